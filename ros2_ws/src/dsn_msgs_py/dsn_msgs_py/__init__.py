@@ -1,0 +1,1 @@
+"""Message contract of dsn_nav: topic names, QoS profiles and message encode/decode."""

@@ -1,0 +1,1 @@
+"""dsn_nav sensor node: translates messages to and from dsn_core estimator calls."""
