@@ -1,0 +1,132 @@
+"""The robot side: Algorithm 1, the event-triggered task-switching controller (SPEC section 3).
+
+:class:`TaskSwitchController` is what the robot node runs: at each step ``t`` it takes the
+reporting sensor's estimate ``x_hat_s(t)``, evaluates the trigger ``f(t) <= R_eta`` with the
+bounds of the chosen mode, counts the dwell, decides a switch (returning the hand-over message
+``M_{eta+1}``) and computes ``u(t) = K (x_hat_s(t) - r(t)) + u_r(t)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dsn_core.bounds import BOUND_MODES, Bounds, make_tracker, SwitchInfo
+from dsn_core.errors import DsnCoreError
+from dsn_core.estimator import feedback_control, HandOver
+from dsn_core.scenario import Scenario
+
+Array = NDArray[np.float64]
+
+
+def trigger_value(h_e: float, g_e: float, h_c: float, g_c: float) -> float:
+    """``f = min(h_e + g_e, h_c + g_c)``; ``f <= R`` proves ``x`` is in the target set."""
+    return min(h_e + g_e, h_c + g_c)
+
+
+def update_dwell(count: int, hit: bool, mode: str) -> int:
+    """Dwell counter after one step: ``consecutive`` resets on a miss, ``cumulative`` keeps."""
+    if hit:
+        return count + 1
+    return 0 if mode == 'consecutive' else count
+
+
+@dataclass(frozen=True)
+class Decision:
+    """Everything the robot decided at step ``t``.
+
+    ``eta`` is the task whose trigger was evaluated (in force at the start of ``t``);
+    ``eta_next`` the task in force for the rest of the step (``!= eta`` after a switch).
+    ``r_eval`` is the reference of ``eta`` at ``t`` (the one the bounds refer to) and
+    ``dwell_count`` the count after this step's evaluation. ``mission_complete`` is set
+    when task ``d`` was accomplished at ``t`` (the run ends; ``u`` is not applied).
+    """
+
+    t: int
+    eta: int
+    eta_next: int
+    m: int
+    u: Array
+    f: float
+    g_e: float
+    g_c: float
+    bounds: Bounds
+    r_eval: Array
+    dwell_count: int
+    hit: bool
+    handover: HandOver | None
+    mission_complete: bool
+
+
+class TaskSwitchController:
+    """Algorithm 1 with a bound mode (``tight``, ``paper`` or ``oracle``)."""
+
+    def __init__(self, scenario: Scenario, *, bounds: str = 'tight') -> None:
+        if bounds not in BOUND_MODES:
+            msg = f'bounds must be one of {list(BOUND_MODES)}, got {bounds!r}'
+            raise DsnCoreError(msg)
+        self.scenario = scenario
+        self.mode = bounds
+        self.tracker = make_tracker(scenario, bounds)
+        self.eta = 1
+        self.t_start = 1
+        self.count = 0
+        self.done = False
+        self.switch_times: list[int] = []
+
+    def step(self, t: int, xhat_s: Array, *, x_true: Array | None = None) -> Decision:
+        """Run Algorithm 1 at step ``t`` (1-based) with the received ``x_hat_s(t)``.
+
+        ``x_true`` is needed (and only used) by the ``oracle`` mode.
+        """
+        if self.done:
+            raise DsnCoreError(f'step {t}: the mission is already complete')
+        sc = self.scenario
+        task = sc.task(self.eta)
+        m = t - self.t_start
+        r, u_r = task.reference.at(m)
+        bd = self.tracker.at(m)
+        g_e = float(np.linalg.norm(task.D @ xhat_s - task.center))
+        g_c = float(np.linalg.norm(task.D @ r - task.center))
+        if self.mode == 'oracle':
+            if x_true is None:
+                raise DsnCoreError('the oracle bound mode needs the true state (simulation only)')
+            f = float(np.linalg.norm(task.D @ x_true - task.center))
+        else:
+            f = trigger_value(bd.h_e, g_e, bd.h_c, g_c)
+        hit = f <= task.radius
+        self.count = update_dwell(self.count, hit, sc.dwell_mode)
+        count = self.count
+        eta = self.eta
+        handover: HandOver | None = None
+        complete = False
+        r_eval = r
+        if self.count >= task.dwell:
+            self.switch_times.append(t)
+            if self.eta == len(sc.tasks):
+                complete = True
+                self.done = True
+            else:
+                new = sc.task(self.eta + 1)
+                recipients = tuple(sorted(set(task.network.members) | set(new.network.members)))
+                handover = HandOver(eta=self.eta + 1, t=t, xhat=np.array(xhat_s, dtype=float),
+                                    reporting=new.network.reporting, recipients=recipients)
+                r_new, u_new = new.reference.at(0)
+                jump = float(np.linalg.norm(r_new - r))
+                self.tracker.start_task(self.eta + 1, SwitchInfo(bd, jump))
+                self.eta += 1
+                self.t_start = t
+                self.count = 0
+                r, u_r = r_new, u_new
+        u = feedback_control(sc.K, xhat_s, r, u_r)
+        return Decision(t=t, eta=eta, eta_next=self.eta, m=m, u=u, f=f, g_e=g_e, g_c=g_c,
+                        bounds=bd, r_eval=r_eval, dwell_count=count, hit=hit,
+                        handover=handover, mission_complete=complete)
+
+
+def finite(x: float) -> float | None:
+    """``x`` for JSON, ``None`` when not finite."""
+    return x if math.isfinite(x) else None

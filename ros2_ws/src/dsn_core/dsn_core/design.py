@@ -1,0 +1,175 @@
+"""Gain design and graph quantities (SPEC section 2 and section 1, networks).
+
+All functions are pure: they take numpy arrays and return numpy arrays or plain numbers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+import scipy.linalg
+import scipy.signal
+
+from dsn_core.errors import DesignError
+
+Array = NDArray[np.float64]
+
+#: Tolerance on |eigenvalue| used by the stability / detectability tests.
+STABILITY_MARGIN = 1e-9
+
+
+def spectral_radius(F: Array) -> float:
+    """Largest absolute eigenvalue of the square matrix ``F``."""
+    return float(np.max(np.abs(np.linalg.eigvals(F)))) if F.size else 0.0
+
+
+def is_schur(F: Array) -> bool:
+    """True when every eigenvalue of ``F`` lies strictly inside the unit circle."""
+    return spectral_radius(F) < 1.0 - STABILITY_MARGIN
+
+
+def norm2(M: Array) -> float:
+    """Induced 2-norm (largest singular value) of a matrix, Euclidean norm of a vector."""
+    if M.ndim == 1:
+        return float(np.linalg.norm(M))
+    return float(np.linalg.norm(M, 2)) if M.size else 0.0
+
+
+def place_state_feedback(A: Array, B: Array, poles: Sequence[float], *, field: str) -> Array:
+    """Return ``K`` (p x n) such that ``eig(A + B K)`` equals ``poles``.
+
+    scipy's ``place_poles`` solves ``eig(A - B K_s) = poles``; we return ``K = -K_s``.
+    """
+    try:
+        result = scipy.signal.place_poles(A, B, np.asarray(poles, dtype=float))
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        msg = f'poles {list(poles)} cannot be placed for (A, B): {exc}'
+        raise DesignError(field, msg) from exc
+    return np.asarray(-result.gain_matrix, dtype=float)
+
+
+def row_basis(C: Array, *, tol: float = 1e-10) -> tuple[Array, Array]:
+    """Split ``C`` (m x n) into ``M @ C_r`` with ``C_r`` a full-row-rank set of rows of ``C``.
+
+    Rows are taken greedily in order, keeping each row that raises the rank.
+
+    Returns
+    -------
+    C_r : (r, n) array
+        Linearly independent rows of ``C``.
+    M : (m, r) array
+        ``C = M @ C_r`` (least squares, exact up to rounding).
+    """
+    kept: list[int] = []
+    for k in range(C.shape[0]):
+        trial = C[kept + [k]]
+        if np.linalg.matrix_rank(trial, tol=tol) == len(kept) + 1:
+            kept.append(k)
+    C_r = C[kept]
+    M = C @ np.linalg.pinv(C_r)
+    return C_r, M
+
+
+def is_detectable(A: Array, C: Array) -> bool:
+    """PBH test: ``rank [lambda I - A; C] = n`` for every eigenvalue with ``|lambda| >= 1``."""
+    n = A.shape[0]
+    for lam in np.linalg.eigvals(A):
+        if abs(lam) >= 1.0 - STABILITY_MARGIN:
+            pbh = np.vstack([lam * np.eye(n) - A, C.astype(complex)])
+            if np.linalg.matrix_rank(pbh, tol=1e-9) < n:
+                return False
+    return True
+
+
+def place_observer(A: Array, C_stack: Array, poles: Sequence[float], *, field: str) -> Array:
+    """Return the collective gain ``G`` (n x m) with ``eig(A - G C_stack) = poles``.
+
+    When ``C_stack`` has dependent rows, the poles are placed on a row basis ``C_r``
+    (``C_stack = M C_r``) and the minimum-norm ``G = G_r M^+`` is returned (SPEC section 2).
+    """
+    if not is_detectable(A, C_stack):
+        raise DesignError(field, '(A, C) is not collectively detectable over the network')
+    C_r, M = row_basis(C_stack)
+    try:
+        result = scipy.signal.place_poles(A.T, C_r.T, np.asarray(poles, dtype=float))
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        msg = (f'observer poles {list(poles)} cannot be placed for (A, C) '
+               f'(rank of the stacked C is {C_r.shape[0]}): {exc}')
+        raise DesignError(field, msg) from exc
+    G_r = np.asarray(result.gain_matrix, dtype=float).T
+    return np.asarray(G_r @ np.linalg.pinv(M), dtype=float)
+
+
+def split_observer_gain(G: Array, row_counts: Sequence[int]) -> list[Array]:
+    """Per-sensor gains ``G_i = N * (column block i of G)`` (SPEC section 2).
+
+    ``row_counts[k]`` is ``M_i`` of the k-th member (ascending id order).
+    """
+    N = len(row_counts)
+    out: list[Array] = []
+    col = 0
+    for m_i in row_counts:
+        out.append(np.array(N * G[:, col:col + m_i], dtype=float))
+        col += m_i
+    return out
+
+
+def stack_observer_gain(gains: Sequence[Array]) -> Array:
+    """Inverse of :func:`split_observer_gain`: ``G = [G_i / N]`` stacked by columns."""
+    N = len(gains)
+    return np.hstack([g / N for g in gains])
+
+
+def laplacian(members: Sequence[int], edges: Sequence[tuple[int, int]]) -> Array:
+    """Graph Laplacian ``D - A`` of an undirected graph, rows in the order of ``members``."""
+    index = {m: k for k, m in enumerate(members)}
+    Lap = np.zeros((len(members), len(members)))
+    for a, b in edges:
+        i, j = index[a], index[b]
+        Lap[i, j] -= 1.0
+        Lap[j, i] -= 1.0
+        Lap[i, i] += 1.0
+        Lap[j, j] += 1.0
+    return Lap
+
+
+@dataclass(frozen=True)
+class GraphSpectrum:
+    """Spectral quantities of a network's Laplacian."""
+
+    lambda_2: float
+    lambda_max: float
+
+    @property
+    def default_alpha(self) -> float:
+        """``2 / (lambda_2 + lambda_max)``: the step minimizing ``lambda_c``."""
+        return 2.0 / (self.lambda_2 + self.lambda_max)
+
+    def contraction(self, alpha: float) -> float:
+        """``lambda_c = max(|1 - alpha lambda_2|, |1 - alpha lambda_max|)``."""
+        return max(abs(1.0 - alpha * self.lambda_2), abs(1.0 - alpha * self.lambda_max))
+
+
+def graph_spectrum(Lap: Array) -> GraphSpectrum:
+    """Second-smallest and largest eigenvalue of a Laplacian (``lambda_2 > 0`` iff connected)."""
+    ev = np.sort(np.linalg.eigvalsh(Lap))
+    lam2 = float(ev[1]) if ev.size > 1 else 0.0
+    return GraphSpectrum(lambda_2=lam2, lambda_max=float(ev[-1]))
+
+
+def consensus_matrix(Lap: Array, alpha: float, rounds: int) -> Array:
+    """``W_L = (I - alpha Lap)^rounds``: the effect of ``rounds`` consensus rounds."""
+    W = np.eye(Lap.shape[0]) - alpha * Lap
+    return np.linalg.matrix_power(W, rounds)
+
+
+def lyapunov_identity(F: Array) -> Array:
+    """Solve ``F^T P F + I = P`` for ``P`` (the paper's 'Riccati' equations (14) and (16)).
+
+    ``F`` must be Schur stable; ``P`` is then symmetric positive definite.
+    """
+    P = scipy.linalg.solve_discrete_lyapunov(F.T, np.eye(F.shape[0]))
+    return np.asarray(0.5 * (P + P.T), dtype=float)

@@ -1,0 +1,41 @@
+"""Errors raised by the dsn_core package.
+
+Every error names what is wrong, so that a command-line front end can print it as one line
+(exit status 2) without a traceback.
+"""
+
+from __future__ import annotations
+
+
+class DsnCoreError(Exception):
+    """Base class of every error raised on purpose by dsn_core."""
+
+
+class ScenarioError(DsnCoreError, ValueError):
+    """A scenario file (or a scenario dictionary) is invalid.
+
+    Parameters
+    ----------
+    field
+        Dotted path of the offending field, e.g. ``tasks[1].radius``.
+    problem
+        What is wrong with it, in words.
+    source
+        The file the scenario came from, if any.
+    """
+
+    def __init__(self, field: str, problem: str, *, source: str | None = None) -> None:
+        self.field = field
+        self.problem = problem
+        self.source = source
+        where = f'{source}: ' if source else ''
+        msg = f'{where}{field}: {problem}'
+        super().__init__(msg)
+
+
+class DesignError(ScenarioError):
+    """Gains cannot be designed as requested (poles not placeable, not detectable, ...)."""
+
+
+class SimulationError(DsnCoreError, RuntimeError):
+    """A simulation was asked for something it cannot do (e.g. a bag that does not match)."""

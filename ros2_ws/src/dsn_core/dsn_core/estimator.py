@@ -1,0 +1,144 @@
+"""The sensor side: Algorithm 2 of the paper as pure per-step functions (SPEC section 4).
+
+A sensor node calls, at step ``t``:
+
+1. :meth:`SensorEstimator.receive_handover` if the robot's task message ``M`` arrived at ``t``;
+2. :meth:`SensorEstimator.local_update` with its measurement ``y_i(t)`` (predicted control and
+   the innovation step; returns ``x_bar_{i,0} = x_tilde_i``);
+3. ``L`` times :func:`consensus_round` with the neighbours' values of the previous round;
+4. :meth:`SensorEstimator.finish_step` with ``x_bar_{i,L}``, which becomes ``x_hat_i(t+1)``.
+
+The ROS-free simulator and the ROS sensor node call exactly these functions in this order with
+the same inputs, so both produce bit-identical estimates.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dsn_core.scenario import Scenario
+
+Array = NDArray[np.float64]
+
+
+def feedback_control(K: Array, xhat: Array, r: Array, u_r: Array) -> Array:
+    """``u = K (x_hat - r) + u_r``: the robot's control and the sensors' predicted control."""
+    return K @ (xhat - r) + u_r
+
+
+def measure(C: Array, x: Array, v: Array) -> Array:
+    """``y_i = C_i x + v_i``."""
+    return C @ x + v
+
+
+def local_update(A: Array, B: Array, G_i: Array, C_i: Array, xhat: Array, u_hat: Array,
+                 y: Array) -> Array:
+    """``x_tilde_i = A x_hat_i + B u_hat_i + G_i (y_i - C_i x_hat_i)`` (Algorithm 2)."""
+    return A @ xhat + B @ u_hat + G_i @ (y - C_i @ xhat)
+
+
+def consensus_round(own: Array, neighbours: Sequence[tuple[int, Array]], alpha: float) -> Array:
+    """One round ``x_i <- x_i - alpha sum_j (x_i - x_j)``.
+
+    The sum runs over the neighbours in ascending id, accumulated left to right, so that every
+    implementation rounds identically (SPEC section 4).
+    """
+    acc = np.zeros_like(own)
+    for _, xj in sorted(neighbours, key=lambda item: item[0]):
+        acc = acc + (own - xj)
+    return own - alpha * acc
+
+
+@dataclass(frozen=True)
+class HandOver:
+    """The robot's task message ``M_eta = {eta, x_hat_{s_{eta-1}}(t), s_eta}`` sent at step ``t``.
+
+    ``recipients`` is ``V_{eta-1} | V_eta`` in ascending order.
+    """
+
+    eta: int
+    t: int
+    xhat: Array
+    reporting: int
+    recipients: tuple[int, ...]
+
+
+class SensorEstimator:
+    """State of sensor ``sensor_id`` running Algorithm 2.
+
+    Attributes
+    ----------
+    eta : int
+        The task the sensor believes is in force (1-based).
+    t_start : int
+        ``t_{eta-1}``: the step the task began (``t_0 = 1``).
+    active : bool
+        Whether the sensor measures, computes and communicates.
+    xhat : (n,) array
+        ``x_hat_i(t)`` at the start of the current step.
+    """
+
+    def __init__(self, scenario: Scenario, sensor_id: int, xhat1: Array) -> None:
+        self.scenario = scenario
+        self.id = sensor_id
+        self.eta = 1
+        self.t_start = 1
+        self.active = sensor_id in scenario.task(1).network.members
+        self.xhat = np.array(xhat1, dtype=float)
+
+    def receive_handover(self, msg: HandOver) -> None:
+        """Apply task message ``M_eta`` received at step ``msg.t`` (before the update)."""
+        net = self.scenario.task(msg.eta).network
+        if self.id in net.members:
+            self.eta = msg.eta
+            self.t_start = msg.t
+            self.active = True
+            self.xhat = np.array(msg.xhat, dtype=float)
+        else:
+            self.eta = msg.eta
+            self.active = False
+
+    def reference_at(self, t: int) -> tuple[Array, Array]:
+        """``r(t), u_r(t)`` of the task in force (held after its end)."""
+        return self.scenario.task(self.eta).reference.at(t - self.t_start)
+
+    def local_update(self, t: int, y: Array) -> Array:
+        """Predicted control and innovation step at ``t``; returns ``x_bar_{i,0}``."""
+        sc = self.scenario
+        net = sc.task(self.eta).network
+        r, u_r = self.reference_at(t)
+        u_hat = feedback_control(sc.K, self.xhat, r, u_r)
+        return local_update(sc.A, sc.B, net.gains[self.id], sc.sensors[self.id].C, self.xhat,
+                            u_hat, y)
+
+    def consensus(self, own: Array, neighbours: Sequence[tuple[int, Array]]) -> Array:
+        """One consensus round with the task's ``alpha``."""
+        return consensus_round(own, neighbours, self.scenario.task(self.eta).network.alpha)
+
+    def finish_step(self, xbar_L: Array) -> None:
+        """``x_hat_i(t+1) = x_bar_{i,L}``."""
+        self.xhat = xbar_L
+
+    @property
+    def network(self) -> tuple[int, ...]:
+        """Members of the network of the task in force."""
+        return self.scenario.task(self.eta).network.members
+
+    @property
+    def neighbours(self) -> tuple[int, ...]:
+        """Neighbours in the network of the task in force, ascending."""
+        return self.scenario.task(self.eta).network.neighbours(self.id)
+
+    @property
+    def rounds(self) -> int:
+        """``L`` of the task in force."""
+        return self.scenario.task(self.eta).network.L
+
+    @property
+    def is_reporting(self) -> bool:
+        """Whether this sensor sends ``x_hat_i(t+1)`` to the robot."""
+        return self.active and self.scenario.task(self.eta).network.reporting == self.id

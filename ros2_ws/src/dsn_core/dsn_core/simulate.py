@@ -1,0 +1,217 @@
+"""The reference single-run simulator (SPEC sections 3, 4 and 8) and run files.
+
+:func:`simulate` calls the per-node functions (:class:`~dsn_core.estimator.SensorEstimator`,
+:class:`~dsn_core.controller.TaskSwitchController`, :func:`~dsn_core.estimator.measure`) in the
+order of the lock-step protocol the ROS nodes follow, so its numbers are bit-for-bit those of
+the distributed system. Per step ``t``:
+
+1. the robot takes ``x_hat_s(t)``, evaluates the trigger, maybe switches (sends ``M``) and
+   computes ``u(t)``;
+2. the plant measures ``y_i(t) = C_i x(t) + v_i(t)`` for the sensors active after the decision;
+3. every recipient of ``M`` applies it, every active sensor does its local update;
+4. ``L`` consensus rounds over the task's graph; the reporting sensor's ``x_hat(t+1)`` goes back;
+5. the plant advances ``x(t+1) = A x(t) + B u(t) + w(t)``.
+
+Arrays in a :class:`RunResult` are indexed by ``k = t - 1``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dsn_core import rng
+from dsn_core.controller import Decision, TaskSwitchController
+from dsn_core.estimator import measure, SensorEstimator
+from dsn_core.scenario import Scenario
+
+Array = NDArray[np.float64]
+
+TRAJECTORY_FIELDS = ('t', 'x', 'xhat', 'u', 'eta', 'f', 'h_e', 'h_c', 'g_e', 'g_c', 'hbar_e',
+                     'hbar_c', 'r', 'dwell', 'est_error', 'track_error', 'sensor_ids')
+
+
+@dataclass
+class RunResult:
+    """One run: per-step arrays (``k = t - 1``) plus the switching times.
+
+    ``xhat`` is (steps, N_all, n) over ``sensor_ids`` (ascending); entries of sensors that are
+    inactive at the start of step ``t`` are NaN. ``eta`` is the task whose trigger was evaluated
+    at ``t``; ``r`` its reference; ``est_error = max_{i in V_eta} ||x_hat_i - x||`` and
+    ``track_error = ||x - r||`` are what the bounds ``hbar_e``, ``hbar_c`` must dominate.
+    """
+
+    scenario: Scenario
+    seed: int
+    bounds: str
+    arrays: dict[str, Array]
+    switch_times: list[int]
+    mission_complete: bool
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        """Number of steps run."""
+        return int(self.arrays['t'].shape[0])
+
+    def violations(self) -> dict[str, int]:
+        """Steps where an error exceeded its bound (SPEC 5.4): a bug or an input outside
+        the assumptions, never clipped."""
+        a = self.arrays
+        return {'estimation': int(np.sum(a['est_error'] > a['hbar_e'])),
+                'tracking': int(np.sum(a['track_error'] > a['hbar_c']))}
+
+    def summary(self) -> dict[str, Any]:
+        """The ``summary.json`` content."""
+        a = self.arrays
+        v = self.violations()
+        return {
+            'scenario': self.scenario.name,
+            'scenario_file': self.scenario.source,
+            'seed': self.seed,
+            'bounds': self.bounds,
+            'bounds_note': ('oracle uses the true state: simulation only, never available on a '
+                            'real robot') if self.bounds == 'oracle' else None,
+            'mission_complete': self.mission_complete,
+            'tasks_accomplished': len(self.switch_times),
+            'switch_times': list(self.switch_times),
+            'steps': self.steps,
+            'max_estimation_error': float(np.max(a['est_error'])),
+            'max_tracking_error': float(np.max(a['track_error'])),
+            'bound_violations': v['estimation'] + v['tracking'],
+            'bound_violations_by_kind': v,
+            **self.extra,
+        }
+
+    def write(self, out: Path) -> None:
+        """Write ``summary.json`` and ``trajectory.npz`` into directory ``out``."""
+        write_run(out, self.summary(), self.arrays)
+
+
+def write_run(out: Path, summary: dict[str, Any], arrays: dict[str, Array]) -> None:
+    """Write a run's ``summary.json`` and ``trajectory.npz`` (atomically, via temp files)."""
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / '.trajectory.npz.tmp'
+    with open(tmp, 'wb') as fh:
+        np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
+    tmp.replace(out / 'trajectory.npz')
+    tmpj = out / '.summary.json.tmp'
+    tmpj.write_text(json.dumps(summary, indent=2) + '\n', encoding='utf-8')
+    tmpj.replace(out / 'summary.json')
+
+
+def load_trajectory(path: Path) -> dict[str, Array]:
+    """Read a ``trajectory.npz`` back into a dict of arrays."""
+    with np.load(path) as data:
+        return {k: np.array(data[k]) for k in data.files}
+
+
+class Recorder:
+    """Accumulates the per-step records of a run (used by the simulator and the ROS nodes)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.ids = sorted(scenario.sensors)
+        self.rows: dict[str, list[Any]] = {k: [] for k in TRAJECTORY_FIELDS if k != 'sensor_ids'}
+
+    def add(self, dec: Decision, x: Array, xhat: dict[int, Array]) -> None:
+        """Record step ``dec.t`` with true state ``x`` and the active sensors' ``x_hat(t)``."""
+        sc = self.scenario
+        n = sc.n
+        members = sc.task(dec.eta).network.members
+        X = np.full((len(self.ids), n), np.nan)
+        for k, i in enumerate(self.ids):
+            if i in members:
+                X[k] = xhat[i]
+        rw = self.rows
+        rw['t'].append(dec.t)
+        rw['x'].append(np.array(x))
+        rw['xhat'].append(X)
+        rw['u'].append(np.array(dec.u))
+        rw['eta'].append(dec.eta)
+        rw['f'].append(dec.f)
+        rw['h_e'].append(dec.bounds.h_e)
+        rw['h_c'].append(dec.bounds.h_c)
+        rw['g_e'].append(dec.g_e)
+        rw['g_c'].append(dec.g_c)
+        rw['hbar_e'].append(dec.bounds.hbar_e)
+        rw['hbar_c'].append(dec.bounds.hbar_c)
+        rw['r'].append(np.array(dec.r_eval))
+        rw['dwell'].append(dec.dwell_count)
+        rw['est_error'].append(max(float(np.linalg.norm(xhat[i] - x)) for i in members))
+        rw['track_error'].append(float(np.linalg.norm(x - dec.r_eval)))
+
+    def arrays(self) -> dict[str, Array]:
+        """The records as arrays (``trajectory.npz`` layout)."""
+        out: dict[str, Array] = {}
+        n = self.scenario.n
+        p = self.scenario.p
+        empty = {'x': (0, n), 'xhat': (0, len(self.ids), n), 'u': (0, p), 'r': (0, n)}
+        for k, v in self.rows.items():
+            if not v and k in empty:
+                out[k] = np.zeros(empty[k])
+            else:
+                dtype = np.int64 if k in ('t', 'eta', 'dwell') else np.float64
+                out[k] = np.array(v, dtype=dtype)
+        out['sensor_ids'] = np.array(self.ids, dtype=np.int64)
+        return out
+
+
+def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
+             horizon: int | None = None, noise: rng.NoiseTrace | None = None) -> RunResult:
+    """Run the method once, node function by node function (the reference loop).
+
+    Parameters
+    ----------
+    scenario
+        A validated scenario.
+    seed
+        Seeds the named streams of :mod:`dsn_core.rng`.
+    bounds
+        ``tight``, ``paper`` or ``oracle``.
+    horizon
+        Maximum number of steps (default: the scenario's).
+    noise
+        Pre-drawn noise (default: drawn from ``seed``).
+    """
+    sc = scenario
+    H = sc.horizon if horizon is None else horizon
+    nz = noise if noise is not None else rng.draw_noise(sc, seed, horizon=H)
+    robot = TaskSwitchController(sc, bounds=bounds)
+    sensors = {i: SensorEstimator(sc, i, sc.x1 + nz.e0[i]) for i in sorted(sc.sensors)}
+    rec = Recorder(sc)
+    x = np.array(sc.x1, dtype=float)
+    xhat_s = sensors[sc.task(1).network.reporting].xhat
+    complete = False
+    for k in range(H):
+        t = k + 1
+        dec = robot.step(t, xhat_s, x_true=x)
+        rec.add(dec, x, {i: s.xhat for i, s in sensors.items()})
+        if dec.mission_complete:
+            complete = True
+            break
+        net = sc.task(dec.eta_next).network
+        ys = {i: measure(sc.sensors[i].C, x, nz.v[i][k]) for i in net.members}
+        if dec.handover is not None:
+            for i in dec.handover.recipients:
+                sensors[i].receive_handover(dec.handover)
+        vals = {i: sensors[i].local_update(t, ys[i]) for i in net.members}
+        for _ in range(net.L):
+            vals = {i: sensors[i].consensus(vals[i], [(j, vals[j]) for j in net.neighbours(i)])
+                    for i in net.members}
+        for i in net.members:
+            sensors[i].finish_step(vals[i])
+        xhat_s = sensors[net.reporting].xhat
+        x = plant_step(sc, x, dec.u, nz.w[k])
+    return RunResult(scenario=sc, seed=seed, bounds=bounds, arrays=rec.arrays(),
+                     switch_times=list(robot.switch_times), mission_complete=complete)
+
+
+def plant_step(scenario: Scenario, x: Array, u: Array, w: Array) -> Array:
+    """``x(t+1) = A x(t) + B u(t) + w(t)``."""
+    return scenario.A @ x + scenario.B @ u + w
