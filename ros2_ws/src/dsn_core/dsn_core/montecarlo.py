@@ -94,6 +94,7 @@ def _pad_last(arrs: list[Array], length: int) -> Array:
 
 def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str = 'tight',
                    horizon: int | None = None, record_xhat: bool = False,
+                   switching: bool = True,
                    progress: Callable[[int, int], None] | None = None) -> MonteCarloResult:
     """Run ``runs`` realisations (seeds ``seed .. seed + runs - 1``) of the scenario.
 
@@ -101,6 +102,9 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
     ----------
     record_xhat
         Also keep every sensor's estimate, (steps, N_all, runs, n) (memory-hungry).
+    switching
+        ``False`` keeps every run in task 1 (the trigger is evaluated but never acted on), for
+        the paper's comparison over a fixed window of task 1.
     progress
         Called as ``progress(step, horizon)`` every 50 steps.
     """
@@ -259,7 +263,7 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                 rec_xhat[k, q, sel] = XH[q, sel]
         steps[live] = t
         # Accomplishment and switching.
-        acc_mask = live & (count >= dwell[e_idx])
+        acc_mask = live & (count >= dwell[e_idx]) & switching
         if acc_mask.any():
             switch_times[acc_mask, e_idx[acc_mask]] = t
             fin = acc_mask & (eta == d)
