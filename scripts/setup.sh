@@ -57,7 +57,11 @@ if ((${#PKG_DIRS[@]})); then
   log "installing workspace packages editable (--no-deps --no-build-isolation): ${PKG_DIRS[*]}"
   editable_args=()
   for d in "${PKG_DIRS[@]}"; do editable_args+=(-e "${d}"); done
-  "${PY}" -m pip install --quiet --no-deps --no-build-isolation "${editable_args[@]}"
+  # compat mode puts each package directory on sys.path (a .pth file), so modules and
+  # subpackages added later are importable without reinstalling; the default finder mode
+  # freezes the module list at install time.
+  "${PY}" -m pip install --quiet --no-deps --no-build-isolation \
+    --config-settings editable_mode=compat "${editable_args[@]}"
 
   # pip install -e drops data_files (ament index marker, package.xml, config/*.yaml).
   log "linking ament data_files into ${VENV}"

@@ -323,6 +323,8 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         a_runs = np.nonzero(alive)[0]
         X[a_runs] = X[a_runs] @ A_T + u_full[a_runs] @ B_T + Wn[a_runs, k]
     used = last_k + 1
+    if progress is not None:
+        progress(used, used)
     complete = np.all(switch_times >= 0, axis=1)
     return MonteCarloResult(
         scenario=sc, seeds=seeds, bounds=bounds,

@@ -277,6 +277,15 @@ TOP_OPTIONAL = ('description', 'seed', 'horizon', 'trigger')
 
 def scenario_from_dict(data: Any, *, source: str = '<dict>') -> Scenario:
     """Validate a scenario given as a (YAML-like) dictionary; see :func:`load_scenario`."""
+    try:
+        return _build(data, source)
+    except ScenarioError as exc:
+        if exc.source is None:      # raised by a design helper that does not know the file
+            raise type(exc)(exc.field, exc.problem, source=source) from None
+        raise
+
+
+def _build(data: Any, source: str) -> Scenario:
     rd = _Reader(source)
     top = rd.mapping(data, '<top>', required=TOP_KEYS, optional=TOP_OPTIONAL)
     raw = copy.deepcopy(dict(top))

@@ -1,0 +1,266 @@
+"""``dsn-nav``: the command line of the ROS-free core.
+
+Commands: ``certify``, ``simulate``, ``montecarlo``, ``compare``. Bad input (a scenario that
+fails validation, a bad flag, an unwritable output directory) prints one line
+``dsn-nav: error: ...`` and exits with status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+import csv
+import json
+from pathlib import Path
+import sys
+import time
+from typing import Any, NoReturn
+
+import numpy as np
+
+from dsn_core.bounds import BOUND_MODES
+from dsn_core.errors import DsnCoreError
+from dsn_core.scenario import load_scenario, Scenario
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """Bad command-line input: reported as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f'{self.prog}: {message}')
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a positive integer, got {text!r}') from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'expected a positive integer, got {text!r}')
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        msg = f'expected a non-negative integer, got {text!r}'
+        raise argparse.ArgumentTypeError(msg) from None
+    if value < 0 or value >= 2 ** 63:
+        raise argparse.ArgumentTypeError(f'seed must be in [0, 2^63), got {text!r}')
+    return value
+
+
+def _out_dir(path: Path) -> Path:
+    if path.exists() and not path.is_dir():
+        raise UsageError(f'--out {path}: exists and is not a directory')
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f'--out {path}: cannot create: {exc.strerror}') from None
+    return path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``dsn-nav``."""
+    p = _Parser(prog='dsn-nav', description='Navigate a robot with switching distributed '
+                'sensor networks: certify, simulate and Monte-Carlo a scenario (ROS-free).')
+    sub = p.add_subparsers(dest='command', required=True, parser_class=_Parser)
+
+    c = sub.add_parser('certify', help='gains, Theorem 1 and 2 figures and bounds per task')
+    c.add_argument('scenario', type=Path)
+    c.add_argument('--json', action='store_true', help='print JSON instead of text')
+
+    s = sub.add_parser('simulate', help='one run: summary.json and trajectory.npz')
+    s.add_argument('scenario', type=Path)
+    s.add_argument('--seed', type=_seed, default=None, help='default: the scenario seed')
+    s.add_argument('--bounds', choices=BOUND_MODES, default='tight')
+    s.add_argument('--horizon', type=_positive_int, default=None,
+                   help='maximum steps (default: the scenario horizon)')
+    s.add_argument('--out', type=Path, default=Path('out/simulate'))
+
+    m = sub.add_parser('montecarlo', help='many runs (vectorised): metrics CSV and figures')
+    m.add_argument('scenario', type=Path)
+    m.add_argument('--runs', type=_positive_int, default=100)
+    m.add_argument('--seed', type=_seed, default=None,
+                   help='seed of run 0; run j uses seed + j (default: the scenario seed)')
+    m.add_argument('--bounds', choices=BOUND_MODES, default='tight')
+    m.add_argument('--horizon', type=_positive_int, default=None)
+    m.add_argument('--out', type=Path, default=Path('out/montecarlo'))
+    m.add_argument('--no-figures', action='store_true')
+
+    k = sub.add_parser('compare', help="the paper's Fig. 6: ours vs CKFFC vs CSGEFC vs "
+                       'reference input over task 1')
+    k.add_argument('scenario', type=Path)
+    k.add_argument('--runs', type=_positive_int, default=100)
+    k.add_argument('--seed', type=_seed, default=None)
+    k.add_argument('--steps', type=_positive_int, default=400)
+    k.add_argument('--out', type=Path, default=Path('out/compare'))
+    return p
+
+
+def _progress(label: str) -> Any:
+    tty = sys.stderr.isatty()
+    state = {'last': -1}
+
+    def report(step: int, total: int) -> None:
+        pct = int(100 * step / max(total, 1))
+        if tty:
+            bar = '#' * (pct // 5)
+            sys.stderr.write(f'\r{label} [{bar:<20}] {pct:3d}% (step {step}/{total})')
+            sys.stderr.flush()
+        elif pct // 10 != state['last']:
+            state['last'] = pct // 10
+            sys.stderr.write(f'{label}: step {step}/{total}\n')
+    return report
+
+
+def _end_progress() -> None:
+    if sys.stderr.isatty():
+        sys.stderr.write('\n')
+
+
+def cmd_certify(args: argparse.Namespace) -> int:
+    from dsn_core.certify import certify, format_certify
+    sc = load_scenario(args.scenario)
+    rep = certify(sc)
+    print(json.dumps(rep, indent=2) if args.json else format_certify(rep))
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from dsn_core.simulate import simulate
+    sc = load_scenario(args.scenario)
+    out = _out_dir(args.out)
+    seed = sc.seed if args.seed is None else args.seed
+    t0 = time.perf_counter()
+    res = simulate(sc, seed, bounds=args.bounds, horizon=args.horizon)
+    res.extra['wall_seconds'] = time.perf_counter() - t0
+    res.write(out)
+    s = res.summary()
+    status = 'complete' if s['mission_complete'] else 'NOT complete'
+    print(f"{sc.name} seed {seed} bounds {args.bounds}: mission {status} after {s['steps']} "
+          f"steps, switches at {s['switch_times']}, bound violations {s['bound_violations']}")
+    print(f'wrote {out / "summary.json"} and {out / "trajectory.npz"}')
+    return 0
+
+
+def _stats(values: np.ndarray[Any, Any]) -> dict[str, float | None]:
+    v = values[values >= 0].astype(float)
+    if v.size == 0:
+        return {'mean': None, 'std': None, 'min': None, 'max': None, 'count': 0}
+    return {'mean': float(v.mean()), 'std': float(v.std()), 'min': float(v.min()),
+            'max': float(v.max()), 'count': int(v.size)}
+
+
+def _write_csv(path: Path, columns: dict[str, np.ndarray[Any, Any]]) -> None:
+    names = list(columns)
+    rows = zip(*(columns[n] for n in names), strict=True)
+    with open(path, 'w', newline='', encoding='utf-8') as fh:
+        w = csv.writer(fh)
+        w.writerow(names)
+        for row in rows:
+            w.writerow(['' if (isinstance(v, float) and np.isnan(v)) else
+                        (f'{v:.10g}' if isinstance(v, float) else v) for v in
+                        (x.item() if hasattr(x, 'item') else x for x in row)])
+
+
+def montecarlo_summary(sc: Scenario, mc: Any, wall: float) -> dict[str, Any]:
+    """``summary.json`` of a Monte Carlo experiment."""
+    v = mc.violations()
+    return {
+        'scenario': sc.name, 'scenario_file': sc.source, 'bounds': mc.bounds,
+        'bounds_note': ('oracle uses the true state: simulation only') if mc.bounds == 'oracle'
+        else None,
+        'runs': mc.runs, 'seeds': [mc.seeds[0], mc.seeds[-1]],
+        'success_rate': float(np.mean(mc.complete)),
+        'failed_seeds': [s for s, ok in zip(mc.seeds, mc.complete, strict=True) if not ok],
+        'switch_time_stats': {f'task_{k + 1}': _stats(mc.switch_times[:, k])
+                              for k in range(len(sc.tasks))},
+        'mission_steps': _stats(np.where(mc.complete, mc.steps, -1)),
+        'bound_violations': v['estimation'] + v['tracking'],
+        'bound_violations_by_kind': v,
+        'wall_seconds': wall,
+    }
+
+
+def cmd_montecarlo(args: argparse.Namespace) -> int:
+    from dsn_core import figures
+    from dsn_core.montecarlo import run_montecarlo
+    sc = load_scenario(args.scenario)
+    out = _out_dir(args.out)
+    seed = sc.seed if args.seed is None else args.seed
+    t0 = time.perf_counter()
+    mc = run_montecarlo(sc, args.runs, seed=seed, bounds=args.bounds, horizon=args.horizon,
+                        progress=_progress(f'montecarlo {args.runs} runs'))
+    _end_progress()
+    wall = time.perf_counter() - t0
+    summ = montecarlo_summary(sc, mc, wall)
+    (out / 'summary.json').write_text(json.dumps(summ, indent=2) + '\n', encoding='utf-8')
+    _write_csv(out / 'metrics.csv', mc.metrics())
+    np.savetxt(out / 'switch_times.csv', mc.switch_times, fmt='%d', delimiter=',',
+               header=','.join(f'task_{k + 1}' for k in range(len(sc.tasks))), comments='')
+    made = []
+    if not args.no_figures:
+        made = [figures.fig_errors(mc, out / 'fig3_errors.png'),
+                figures.fig_trajectory(mc, out / 'fig4_trajectory.png'),
+                figures.fig_trigger(mc, out / 'fig5_trigger.png')]
+    print(f"{sc.name}: {args.runs} runs, bounds {args.bounds}: success rate "
+          f"{summ['success_rate']:.3f}, bound violations {summ['bound_violations']}, "
+          f'{wall:.2f} s')
+    for k in range(len(sc.tasks)):
+        st = summ['switch_time_stats'][f'task_{k + 1}']
+        if st['count']:
+            print(f"  task {k + 1} accomplished at t = {st['mean']:.1f} +- {st['std']:.1f} "
+                  f"(min {st['min']:.0f}, max {st['max']:.0f})")
+    print(f'wrote {out}/summary.json, metrics.csv, switch_times.csv'
+          + (', ' + ', '.join(p.name for p in made) if made else ''))
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from dsn_core import figures
+    from dsn_core.baselines import compare_task1
+    sc = load_scenario(args.scenario)
+    out = _out_dir(args.out)
+    seed = sc.seed if args.seed is None else args.seed
+    curves = compare_task1(sc, args.runs, seed=seed, steps=args.steps)
+    cols: dict[str, np.ndarray[Any, Any]] = {'t': np.arange(1, args.steps + 1)}
+    cols.update(curves)
+    _write_csv(out / 'compare.csv', cols)
+    figures.fig_compare(curves, out / 'fig6_compare.png', scenario=sc, runs=args.runs)
+    for name, eps in curves.items():
+        print(f'  {name:16s} epsilon(t={args.steps}) = {eps[-1]:.4g}, mean over window '
+              f'{np.mean(eps):.4g}')
+    print(f'wrote {out}/compare.csv and fig6_compare.png')
+    return 0
+
+
+COMMANDS = {'certify': cmd_certify, 'simulate': cmd_simulate, 'montecarlo': cmd_montecarlo,
+            'compare': cmd_compare}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    try:
+        args = build_parser().parse_args(argv)
+        return COMMANDS[args.command](args)
+    except UsageError as exc:
+        print(f'dsn-nav: error: {exc}', file=sys.stderr)
+        return EXIT_USAGE
+    except DsnCoreError as exc:
+        print(f'dsn-nav: error: {exc}', file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print('dsn-nav: interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

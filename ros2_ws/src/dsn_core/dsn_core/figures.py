@@ -1,0 +1,106 @@
+"""The paper's figures 3-6 from Monte Carlo results (matplotlib, Agg backend, PNG files)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
+
+from dsn_core.montecarlo import MonteCarloResult  # noqa: E402
+from dsn_core.scenario import Scenario  # noqa: E402
+
+Array = NDArray[np.float64]
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def fig_errors(mc: MonteCarloResult, path: Path) -> Path:
+    """Fig. 3: ``mu(t)`` (max estimation error) and ``tau(t)`` (max tracking deviation)."""
+    met = mc.metrics()
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    ax[0].semilogy(met['t'], met['mu'], lw=1)
+    ax[0].set_ylabel(r'$\mu(t)$ = max estimation error')
+    ax[1].semilogy(met['t'], met['tau'], lw=1, color='C1')
+    ax[1].set_ylabel(r'$\tau(t)$ = max tracking deviation')
+    ax[1].set_xlabel('t (steps)')
+    ax[0].set_title(f'{mc.scenario.name}: {mc.runs} runs, bounds={mc.bounds}')
+    for a in ax:
+        a.grid(True, which='both', alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_trajectory(mc: MonteCarloResult, path: Path, *, run: int = 0) -> Path:
+    """Fig. 4: one run's position trajectory, the reference paths and the target balls."""
+    sc = mc.scenario
+    D = sc.task(1).D
+    fig, ax = plt.subplots(figsize=(7, 7))
+    if D.shape[0] == 2:
+        x = mc.x[:, run]
+        ok = ~np.isnan(x[:, 0])
+        p = x[ok] @ D.T
+        for task in sc.tasks:
+            rp = task.reference.r @ task.D.T
+            ax.plot(rp[:, 0], rp[:, 1], '--', lw=1, color='gray')
+            circ = plt.Circle(tuple(task.center), task.radius, fill=False, color='C2')
+            ax.add_patch(circ)
+            ax.annotate(f'task {task.index}', tuple(task.center), ha='center')
+        ax.plot(p[:, 0], p[:, 1], lw=1, color='C0', label=f'robot (seed {mc.seeds[run]})')
+        for eta, ts in enumerate(mc.switch_times[run]):
+            if ts > 0:
+                q = mc.x[ts - 1, run] @ D.T
+                ax.plot(q[0], q[1], 'o', color='C3', ms=5,
+                        label='task switches' if eta == 0 else None)
+        ax.plot(*(sc.start_position[:2]), 's', color='k', label='start')
+        ax.set_aspect('equal')
+        ax.legend(loc='best')
+        ax.set_xlabel('position 1')
+        ax.set_ylabel('position 2')
+    ax.set_title(f'{sc.name}: trajectory and target sets')
+    ax.grid(True, alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_trigger(mc: MonteCarloResult, path: Path, *, run: int = 0) -> Path:
+    """Fig. 5: ``f(t)`` of one run with the switching instants and the radii ``R_eta``."""
+    sc = mc.scenario
+    f = mc.f[:, run]
+    t = np.arange(1, f.size + 1)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.semilogy(t, f, lw=1, label=f'f(t), seed {mc.seeds[run]} (bounds={mc.bounds})')
+    eta = mc.eta[:, run]
+    radius = np.array([sc.task(int(e)).radius if e > 0 else np.nan for e in eta])
+    ax.semilogy(t, radius, color='C2', lw=1, label=r'$R_\eta$')
+    for k, ts in enumerate(mc.switch_times[run]):
+        if ts > 0:
+            ax.axvline(ts, color='C3', ls=':', lw=1, label='switch' if k == 0 else None)
+    ax.set_xlabel('t (steps)')
+    ax.set_ylabel('f(t)')
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(loc='best')
+    ax.set_title(f'{sc.name}: event trigger')
+    return _save(fig, path)
+
+
+def fig_compare(curves: Mapping[str, Array], path: Path, *, scenario: Scenario,
+                runs: int) -> Path:
+    """Fig. 6: average navigation error ``epsilon(t)`` of every method over task 1."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for name, eps in curves.items():
+        ax.semilogy(np.arange(1, eps.size + 1), eps, lw=1.2, label=name)
+    ax.set_xlabel('t (steps)')
+    ax.set_ylabel(r'$\epsilon(t)$ = mean $\|x - r\|$')
+    ax.set_title(f'{scenario.name}: task 1, {runs} runs')
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(loc='best')
+    return _save(fig, path)

@@ -1,0 +1,215 @@
+"""Simulation properties: reference loop == vectorised engine, bounds never exceeded, the
+trigger, determinism, and the per-node functions."""
+
+from __future__ import annotations
+
+from helpers import MIXED, PAPER, raw, variant
+import numpy as np
+import pytest
+
+from dsn_core import rng
+from dsn_core.controller import TaskSwitchController, update_dwell
+from dsn_core.errors import DsnCoreError
+from dsn_core.estimator import (
+    consensus_round,
+    feedback_control,
+    HandOver,
+    local_update,
+    SensorEstimator,
+)
+from dsn_core.montecarlo import run_montecarlo
+from dsn_core.scenario import load_scenario, scenario_from_dict
+from dsn_core.simulate import simulate
+
+
+@pytest.fixture(scope='module')
+def paper():
+    return load_scenario(PAPER)
+
+
+@pytest.fixture(scope='module')
+def mixed():
+    return load_scenario(MIXED)
+
+
+def _close(a, b, rtol=1e-9):
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    assert a.shape == b.shape
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    ok = ~np.isnan(a)
+    scale = max(1.0, float(np.max(np.abs(a[ok])))) if ok.any() else 1.0
+    err = float(np.max(np.abs(a[ok] - b[ok]))) if ok.any() else 0.0
+    assert err <= rtol * scale, (err, scale)
+
+
+@pytest.mark.parametrize('which,bounds,horizon', [
+    ('paper', 'tight', None), ('mixed', 'tight', None), ('paper', 'oracle', None),
+    ('mixed', 'paper', 300)])
+def test_reference_loop_equals_vectorised_engine(which, bounds, horizon, paper, mixed):
+    sc = paper if which == 'paper' else mixed
+    runs = 3
+    mc = run_montecarlo(sc, runs, seed=sc.seed, bounds=bounds, horizon=horizon,
+                        record_xhat=True)
+    for j in range(runs):
+        ref = simulate(sc, sc.seed + j, bounds=bounds, horizon=horizon)
+        a = ref.arrays
+        S = ref.steps
+        assert S == mc.steps[j]
+        assert ref.switch_times == [int(t) for t in mc.switch_times[j] if t >= 0]
+        _close(a['x'], mc.x[:S, j])
+        _close(a['u'], mc.u[:S, j])
+        _close(a['xhat'], mc.xhat[:S, :, j])
+        for name in ('f', 'hbar_e', 'hbar_c', 'h_e', 'h_c', 'est_error', 'track_error'):
+            _close(a[name], getattr(mc, name)[:S, j])
+        np.testing.assert_array_equal(a['eta'], mc.eta[:S, j])
+
+
+def _check_never_exceeded(sc, runs, chunk=250):
+    done = 0
+    while done < runs:
+        k = min(chunk, runs - done)
+        mc = run_montecarlo(sc, k, seed=1000 + done)
+        v = mc.violations()
+        assert v == {'estimation': 0, 'tracking': 0}, v
+        assert mc.complete.all(), np.array(mc.seeds)[~mc.complete]
+        # the bounds really are used by the trigger, so they must not be vacuous
+        assert np.nanmin(mc.h_e) < 0.1
+        done += k
+
+
+@pytest.mark.slow
+def test_tight_bounds_never_exceeded_uniform_noise_1000_runs(paper):
+    _check_never_exceeded(paper, 1000)
+
+
+@pytest.mark.slow
+def test_tight_bounds_never_exceeded_noise_at_its_bounds_1000_runs():
+    sc = variant(PAPER, process='corner', measurement='corner', initial_error='corner')
+    nz = rng.draw_noise(sc, 5, horizon=10)
+    assert np.linalg.norm(nz.w, axis=1) == pytest.approx(sc.q_w)   # really at the bound
+    assert np.linalg.norm(nz.e0[1]) == pytest.approx(sc.q_x)
+    _check_never_exceeded(sc, 1000)
+
+
+def test_noise_above_its_bound_is_counted_not_clipped():
+    d = raw(PAPER)
+    d['bounds']['q_w'] = 1e-5            # the real process noise is 1000x larger
+    d['bounds']['q_v'] = 1e-5
+    sc = scenario_from_dict(d)
+    res = simulate(sc, 1, horizon=300)
+    assert sum(res.violations().values()) > 0
+    assert res.summary()['bound_violations'] > 0
+
+
+def test_tight_switches_within_a_few_steps_of_the_oracle(paper):
+    tight = run_montecarlo(paper, 200, seed=1, bounds='tight')
+    oracle = run_montecarlo(paper, 200, seed=1, bounds='oracle')
+    assert tight.complete.all() and oracle.complete.all()
+    delay = tight.switch_times - oracle.switch_times
+    # until the first switch both runs see the same trajectory and f_tight >= the true
+    # distance, so the certified trigger can only be later
+    assert (delay[:, 0] >= 0).all()
+    assert np.abs(delay).max() <= 5, np.abs(delay).max()
+
+
+def test_paper_bounds_are_astronomical_and_never_fire(paper):
+    res = simulate(paper, 1, bounds='paper', horizon=400)
+    a = res.arrays
+    assert not res.mission_complete and res.switch_times == []
+    assert 1e9 < a['hbar_e'][10] < 1e13          # order 1e10..1e11 (SPEC 5.1)
+    assert (a['f'][2:] > 1e9).all() and a['f'][1] > 1e5
+    assert res.violations() == {'estimation': 0, 'tracking': 0}
+
+
+def test_a_seed_fixes_every_number(paper):
+    a = simulate(paper, 3, horizon=200).arrays
+    b = simulate(paper, 3, horizon=200).arrays
+    c = simulate(paper, 4, horizon=200).arrays
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert not np.array_equal(a['x'], c['x'])
+
+
+def test_named_streams_are_independent(paper):
+    e_before = rng.initial_error(paper, 9, 3)
+    rng.process_noise(paper, 9, 100)            # drawing elsewhere changes nothing
+    np.testing.assert_array_equal(rng.initial_error(paper, 9, 3), e_before)
+    assert not np.array_equal(rng.initial_error(paper, 9, 4), e_before)
+    w = rng.process_noise(paper, 9, 50)
+    assert (np.abs(w) <= paper.process_noise.half_width).all()
+    np.testing.assert_array_equal(rng.process_noise(paper, 9, 10), w[:10])
+
+
+def test_consensus_round_sums_neighbours_in_ascending_id():
+    own = np.array([1.0, 2.0])
+    nb = [(7, np.array([0.1, 0.2])), (2, np.array([3.0, -1.0]))]
+    got = consensus_round(own, nb, 0.25)
+    want = own - 0.25 * ((own - nb[1][1]) + (own - nb[0][1]))
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(consensus_round(own, nb[::-1], 0.25), got)
+
+
+def test_sensor_class_matches_the_pure_functions(paper):
+    s = SensorEstimator(paper, 2, paper.x1 + 1.0)
+    y = np.array([20.3])
+    t = 5
+    r, u_r = paper.task(1).reference.at(t - 1)
+    u_hat = feedback_control(paper.K, s.xhat, r, u_r)
+    want = local_update(paper.A, paper.B, paper.task(1).network.gains[2], paper.sensors[2].C,
+                        s.xhat, u_hat, y)
+    np.testing.assert_array_equal(s.local_update(t, y), want)
+
+
+def test_handover_overwrites_and_deactivates(paper):
+    old = SensorEstimator(paper, 1, paper.x1)
+    new = SensorEstimator(paper, 5, paper.x1 + 3.0)
+    assert old.active and not new.active
+    msg = HandOver(eta=2, t=400, xhat=np.arange(4.0), reporting=5,
+                   recipients=(1, 2, 3, 4, 5, 6, 7, 8))
+    old.receive_handover(msg)
+    new.receive_handover(msg)
+    assert not old.active
+    assert new.active and new.eta == 2 and new.t_start == 400 and new.is_reporting
+    np.testing.assert_array_equal(new.xhat, np.arange(4.0))
+    np.testing.assert_array_equal(new.reference_at(400)[0], paper.task(2).reference.r[0])
+
+
+def test_simulated_handover_gives_every_new_member_the_reporting_estimate(mixed):
+    res = simulate(mixed, 7)
+    a = res.arrays
+    t_sw = res.switch_times[0]
+    ids = list(a['sensor_ids'])
+    k = t_sw - 1
+    s_old = mixed.task(1).network.reporting
+    # after the switch only the new network's members carry estimates
+    after = a['xhat'][k + 1]
+    active = {ids[q] for q in range(len(ids)) if not np.isnan(after[q, 0])}
+    assert active == set(mixed.task(2).network.members)
+    # and sensor 3 (in both networks) was not skipped: it kept running through the switch
+    assert not np.isnan(a['xhat'][k, ids.index(3), 0])
+    assert a['eta'][k] == 1 and a['eta'][k + 1] == 2
+    assert s_old in mixed.task(1).network.members
+
+
+def test_dwell_modes():
+    assert update_dwell(1, True, 'consecutive') == 2
+    assert update_dwell(5, False, 'consecutive') == 0
+    assert update_dwell(5, False, 'cumulative') == 5
+
+
+def test_cumulative_dwell_never_later_than_consecutive():
+    d = raw(PAPER)
+    d['trigger']['dwell_mode'] = 'cumulative'
+    cum = simulate(scenario_from_dict(d), 2)
+    con = simulate(load_scenario(PAPER), 2)
+    assert cum.mission_complete
+    assert cum.switch_times[0] <= con.switch_times[0]
+
+
+def test_oracle_needs_the_true_state(paper):
+    robot = TaskSwitchController(paper, bounds='oracle')
+    with pytest.raises(DsnCoreError, match='true state'):
+        robot.step(1, paper.x1)
+    with pytest.raises(DsnCoreError, match='bounds must be one of'):
+        TaskSwitchController(paper, bounds='loose')
