@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 import math
+import warnings
 
 import numpy as np
 from numpy.typing import NDArray
@@ -68,8 +69,8 @@ class MonteCarloResult:
 
     def metrics(self) -> dict[str, Array]:
         """The paper's metric series over ``t``: ``mu``, ``tau``, ``epsilon`` and ``f`` stats."""
-        with np.errstate(invalid='ignore'), np.testing.suppress_warnings() as sup:
-            sup.filter(RuntimeWarning)
+        with np.errstate(invalid='ignore'), warnings.catch_warnings():
+            warnings.simplefilter('ignore', RuntimeWarning)     # all-NaN steps after the end
             return {
                 't': np.arange(1, self.est_error.shape[0] + 1),
                 'mu': np.nanmax(self.est_error, axis=1),
