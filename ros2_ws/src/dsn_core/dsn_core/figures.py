@@ -93,11 +93,23 @@ def fig_trigger(mc: MonteCarloResult, path: Path, *, run: int = 0) -> Path:
 
 
 def fig_compare(curves: Mapping[str, Array], path: Path, *, scenario: Scenario,
-                runs: int) -> Path:
-    """Fig. 6: average navigation error ``epsilon(t)`` of every method over task 1."""
+                runs: int, diverged_above: float = 1e6) -> Path:
+    """Fig. 6: average navigation error ``epsilon(t)`` of every method over task 1.
+
+    A method whose error passes ``diverged_above`` is drawn up to the top of the axes and
+    labelled 'diverges', so that it does not squash the others.
+    """
     fig, ax = plt.subplots(figsize=(8, 4.5))
+    finite = [e for e in curves.values() if np.all(np.isfinite(e)) and e.max() <= diverged_above]
+    top = 30.0 * max(float(e.max()) for e in finite) if finite else None
     for name, eps in curves.items():
-        ax.semilogy(np.arange(1, eps.size + 1), eps, lw=1.2, label=name)
+        label = name
+        if not (np.all(np.isfinite(eps)) and eps.max() <= diverged_above):
+            label = f'{name} (diverges: {eps[-1]:.1e} at t={eps.size})'
+        ax.semilogy(np.arange(1, eps.size + 1), eps, lw=1.2, label=label)
+    if top is not None:
+        bottom = 0.3 * min(float(e[e > 0].min()) for e in finite)
+        ax.set_ylim(bottom=bottom, top=top)
     ax.set_xlabel('t (steps)')
     ax.set_ylabel(r'$\epsilon(t)$ = mean $\|x - r\|$')
     ax.set_title(f'{scenario.name}: task 1, {runs} runs')

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Regenerate the numbers and figures of docs/RESULTS.md from the seed scenario:
+# certify (text + JSON), 100 Monte Carlo runs per bound mode, and the Fig. 6 comparison.
+# Outputs go to docs/results/ (figures are committed so the docs render without a run).
+set -euo pipefail
+# shellcheck source=scripts/env.sh
+source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
+cd "${REPO_ROOT}"
+bash scripts/setup.sh
+out=docs/results
+scenario=scenarios/paper.yaml
+mkdir -p "${out}"
+echo "+ dsn-nav certify ${scenario}"
+dsn-nav certify "${scenario}" | tee "${out}/certify.txt"
+dsn-nav certify "${scenario}" --json > "${out}/certify.json"
+for bounds in tight oracle; do
+  echo "+ dsn-nav montecarlo ${scenario} --runs 100 --bounds ${bounds}"
+  dsn-nav montecarlo "${scenario}" --runs 100 --bounds "${bounds}" --out "${out}/mc_${bounds}"
+done
+echo "+ dsn-nav montecarlo ${scenario} --runs 100 --bounds paper --horizon 1500 (never fires)"
+dsn-nav montecarlo "${scenario}" --runs 100 --bounds paper --horizon 1500 \
+  --out "${out}/mc_paper"
+echo "+ dsn-nav compare ${scenario} --runs 100"
+dsn-nav compare "${scenario}" --runs 100 --out "${out}/compare"
+echo "done: ${out}"
