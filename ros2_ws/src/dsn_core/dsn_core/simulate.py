@@ -121,30 +121,42 @@ class Recorder:
 
     def add(self, dec: Decision, x: Array, xhat: dict[int, Array]) -> None:
         """Record step ``dec.t`` with true state ``x`` and the active sensors' ``x_hat(t)``."""
+        b = dec.bounds
+        self.add_row(dec.t, x, xhat, dec.u, dec.eta, dec.f, b.h_e, b.h_c, dec.g_e, dec.g_c,
+                     b.hbar_e, b.hbar_c, dec.r_eval, dec.dwell_count)
+
+    def add_row(self, t: int, x: Array, xhat: dict[int, Array], u: Array, eta: int, f: float,
+                h_e: float, h_c: float, g_e: float, g_c: float, hbar_e: float, hbar_c: float,
+                r: Array, dwell: int) -> None:
+        """Record step ``t`` from its parts (what the ROS recorder receives as messages).
+
+        ``xhat`` maps sensor id to ``x_hat_i(t)`` and must hold every member of task ``eta``'s
+        network (other entries are ignored; the trajectory has NaN for them).
+        """
         sc = self.scenario
         n = sc.n
-        members = sc.task(dec.eta).network.members
+        members = sc.task(eta).network.members
         X = np.full((len(self.ids), n), np.nan)
         for k, i in enumerate(self.ids):
             if i in members:
                 X[k] = xhat[i]
         rw = self.rows
-        rw['t'].append(dec.t)
+        rw['t'].append(t)
         rw['x'].append(np.array(x))
         rw['xhat'].append(X)
-        rw['u'].append(np.array(dec.u))
-        rw['eta'].append(dec.eta)
-        rw['f'].append(dec.f)
-        rw['h_e'].append(dec.bounds.h_e)
-        rw['h_c'].append(dec.bounds.h_c)
-        rw['g_e'].append(dec.g_e)
-        rw['g_c'].append(dec.g_c)
-        rw['hbar_e'].append(dec.bounds.hbar_e)
-        rw['hbar_c'].append(dec.bounds.hbar_c)
-        rw['r'].append(np.array(dec.r_eval))
-        rw['dwell'].append(dec.dwell_count)
+        rw['u'].append(np.array(u))
+        rw['eta'].append(eta)
+        rw['f'].append(f)
+        rw['h_e'].append(h_e)
+        rw['h_c'].append(h_c)
+        rw['g_e'].append(g_e)
+        rw['g_c'].append(g_c)
+        rw['hbar_e'].append(hbar_e)
+        rw['hbar_c'].append(hbar_c)
+        rw['r'].append(np.array(r))
+        rw['dwell'].append(dwell)
         rw['est_error'].append(max(float(np.linalg.norm(xhat[i] - x)) for i in members))
-        rw['track_error'].append(float(np.linalg.norm(x - dec.r_eval)))
+        rw['track_error'].append(float(np.linalg.norm(x - r)))
 
     def arrays(self) -> dict[str, Array]:
         """The records as arrays (``trajectory.npz`` layout)."""

@@ -1,0 +1,192 @@
+"""What every dsn_nav node process shares: executor choice, the spin loop, endpoint matching
+and the scenario parameter.
+
+Machine notes (rclpy 7.1 from the PyPI wheels, verified): ``rclpy.experimental.EventsExecutor``
+is about ten times faster than ``SingleThreadedExecutor`` but an unbounded ``spin()`` busy-loops
+and never runs a callback, so every spin here is ``spin_once(timeout_sec=...)`` in a loop;
+``MultiThreadedExecutor`` is not offered (broken in this rclpy).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+import functools
+import os
+from pathlib import Path
+
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from dsn_core.scenario import load_scenario, Scenario
+
+#: Environment variable choosing the executor of a node process: ``events`` or ``single``.
+EXECUTOR_ENV = 'DSN_EXECUTOR'
+EXECUTORS = ('events', 'single')
+#: Timeout of one ``spin_once`` (s): bounds how long a shutdown request waits; never a step.
+SPIN_TIMEOUT = 0.25
+#: Period (s) of the start-up check that every endpoint of a node has matched its peers.
+MATCH_PERIOD = 0.01
+
+#: The seed scenario, found next to the workspace in a source checkout.
+_REPO_SCENARIOS = Path(__file__).resolve().parents[4] / 'scenarios'
+
+
+def make_executor(kind: str | None = None, *, context: rclpy.context.Context | None = None,
+                  ) -> EventsExecutor | SingleThreadedExecutor:
+    """The executor ``kind`` (default: ``$DSN_EXECUTOR`` or ``events``)."""
+    kind = kind or os.environ.get(EXECUTOR_ENV, 'events')
+    if kind == 'events':
+        return EventsExecutor(context=context)
+    if kind == 'single':
+        return SingleThreadedExecutor(context=context)
+    msg = f'{EXECUTOR_ENV} must be one of {list(EXECUTORS)}, got {kind!r}'
+    raise ValueError(msg)
+
+
+def spin_until(executor: EventsExecutor | SingleThreadedExecutor, done: Callable[[], bool], *,
+               context: rclpy.context.Context | None = None) -> None:
+    """Spin ``executor`` until ``done()`` or the context shuts down (never busy-waits)."""
+    while not done() and rclpy.ok(context=context):
+        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+
+
+def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None:
+    """The Jazzy ``main()`` body: init, spin the node until shutdown (or ``node.finished``),
+    clean up (``node.close()`` first, if the node has one)."""
+    rclpy.init(args=args)  # installs rclpy's SIGINT/SIGTERM handlers (shutdown the context)
+    node = None
+    executor = None
+    try:
+        node = node_factory()
+        executor = make_executor()
+        executor.add_node(node)
+        spin_until(executor, lambda: bool(getattr(node, 'finished', False)))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def scenario_path(value: str) -> Path:
+    """Resolve the ``scenario`` parameter: a path, or a bare name in the repo's scenarios/
+    (``''`` = the seed scenario ``paper.yaml``)."""
+    if not value:
+        return _REPO_SCENARIOS / 'paper.yaml'
+    p = Path(value)
+    if p.exists() or p.is_absolute() or len(p.parts) > 1:
+        return p
+    cand = _REPO_SCENARIOS / (value if value.endswith('.yaml') else value + '.yaml')
+    return cand if cand.exists() else p
+
+
+@functools.lru_cache(maxsize=8)
+def cached_scenario(path: str) -> Scenario:
+    """``load_scenario(path)``, once per process (nodes sharing a process share it; a Scenario
+    is immutable)."""
+    return load_scenario(path)
+
+
+def matched(pub_counts: Iterable[tuple[int, int]]) -> bool:
+    """Whether every ``(matched, required)`` pair has ``matched >= required``."""
+    return all(have >= need for have, need in pub_counts)
+
+
+class LockStepNode(Node):
+    """A node of the lock-step protocol: declared read-only parameters validated in an on-set
+    callback, and a start-up gate that opens once every endpoint has matched its peers.
+
+    Reliable volatile samples published before the reader has matched are lost, so a node
+    publishes nothing (and processes nothing) before :attr:`ready`; a short timer polls the
+    matched counts during start-up only and is destroyed when the gate opens. Steps are then
+    advanced by messages alone.
+    """
+
+    def __init__(self, name: str, **kwargs: object) -> None:
+        super().__init__(name, **kwargs)  # type: ignore[arg-type]
+        self._validators: dict[str, Callable[[object], str | None]] = {}
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._endpoints: list[tuple[Callable[[], int], int, str]] = []
+        self._gate = None
+        self.ready = False
+        self.finished = False
+
+    # -- parameters ---------------------------------------------------------------------
+    def param(self, name: str, default: object, description: str, *,
+              int_range: tuple[int, int] | None = None,
+              float_range: tuple[float, float] | None = None,
+              validate: Callable[[object], str | None] | None = None) -> object:
+        """Declare read-only parameter ``name`` with a descriptor and return its value."""
+        desc = ParameterDescriptor(description=description, read_only=True)
+        if int_range is not None:
+            desc.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1],
+                                               step=1)]
+        if float_range is not None:
+            desc.floating_point_range = [FloatingPointRange(from_value=float_range[0],
+                                                            to_value=float_range[1], step=0.0)]
+        if validate is not None:
+            self._validators[name] = validate
+        return self.declare_parameter(name, default, desc).value
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            check = self._validators.get(p.name)
+            problem = check(p.value) if check is not None else None
+            if problem:
+                return SetParametersResult(successful=False, reason=f'{p.name}: {problem}')
+        return SetParametersResult(successful=True)
+
+    # -- start-up gate ------------------------------------------------------------------
+    def require(self, count: Callable[[], int], need: int, what: str) -> None:
+        """Open the gate only once ``count() >= need`` (a matched-endpoint count)."""
+        if need > 0:
+            self._endpoints.append((count, need, what))
+
+    def start_gate(self) -> None:
+        """Start polling the matched counts; :meth:`on_ready` runs once they all suffice."""
+        self._gate = self.create_timer(MATCH_PERIOD, self._check_gate)
+
+    def unmatched(self) -> list[str]:
+        """Endpoints still short of their peers, as ``'what: have/need'``."""
+        return [f'{what}: {count()}/{need}' for count, need, what in self._endpoints
+                if count() < need]
+
+    def _check_gate(self) -> None:
+        if self.ready or self.unmatched():
+            return
+        self.ready = True
+        if self._gate is not None:
+            self.destroy_timer(self._gate)
+            self._gate = None
+        self.on_ready()
+
+    def on_ready(self) -> None:
+        """Called once, when every endpoint has matched (override)."""
+
+
+def choice(options: Iterable[str]) -> Callable[[object], str | None]:
+    """A validator accepting one of ``options``."""
+    opts = tuple(options)
+    return lambda v: None if v in opts else f'must be one of {list(opts)}, got {v!r}'
+
+
+def existing_scenario(value: object) -> str | None:
+    """A validator: the ``scenario`` parameter must name a readable file."""
+    p = scenario_path(str(value))
+    return None if p.is_file() else f'scenario file {str(p)!r} does not exist'

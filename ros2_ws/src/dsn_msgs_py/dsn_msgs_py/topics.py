@@ -1,0 +1,81 @@
+"""Topic names and QoS profiles of the dsn_nav protocol (see docs/PROTOCOL.md).
+
+Every name except ``/clock`` is *relative*, so a node namespace (``--ros-args -r __ns:=/run1``)
+moves the whole system; ``/clock`` is absolute because ``use_sim_time`` listens there.
+
+One topic per message kind (two endpoints of different types on one topic in one Context fail
+in rmw_fastrtps with "invalid allocator"), and one consensus topic per sensor, subscribed only by
+that sensor's graph neighbours (and optionally the recorder, for message counts).
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+#: The robot's task message ``M`` (hand-over), to ``V_eta | V_eta+1``.
+TASK = 'task'
+#: The reporting sensor's estimate ``x_hat_s(t)`` to the robot.
+REPORT = 'report'
+#: The robot's control ``u(t)`` (with the task epoch decided for ``t``) to the plant.
+CONTROL = 'control'
+#: The robot's per-step trigger diagnostics (``f, h_e, h_c, g_e, g_c, eta, dwell``, ...).
+DIAGNOSTICS = 'diagnostics'
+#: The plant's true state ``x(t)`` (simulation only).
+GROUND_TRUTH = 'ground_truth'
+#: The plant's end-of-mission message (last step, complete or not).
+MISSION_END = 'mission_end'
+#: Simulated time ``t * T`` (rosgraph_msgs/Clock).
+CLOCK = '/clock'
+
+
+def measurement_topic(sensor_id: int) -> str:
+    """The plant's measurement ``y_i(t)`` for sensor ``sensor_id``."""
+    return f'sensor_{sensor_id}/measurement'
+
+
+def consensus_topic(sensor_id: int) -> str:
+    """Sensor ``sensor_id``'s consensus values ``x_bar_{i,l}(t)``, ``l = 0..L-1``."""
+    return f'sensor_{sensor_id}/consensus'
+
+
+def estimate_topic(sensor_id: int) -> str:
+    """Sensor ``sensor_id``'s estimate ``x_hat_i(t)`` (for the recorder)."""
+    return f'sensor_{sensor_id}/estimate'
+
+
+#: Depth of the reliable keep-last history. Lock-step bounds how far a writer can run ahead of
+#: a reader: a sensor is at most one consensus round ahead of a neighbour, the plant and the
+#: robot one step ahead of anyone. The recorder is a pure sink that may lag: its topics use
+#: KEEP_ALL (``SINK_QOS``) so a slow recorder throttles the writer instead of losing samples.
+DEPTH = 64
+
+#: Lock-step traffic (measurement, consensus, report, task, control): reliable, volatile.
+STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+#: Traffic the recorder must not lose (ground truth, estimates, diagnostics, mission end):
+#: reliable, volatile, keep all.
+SINK_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+#: ``/clock``: reliable keep-last 1 is enough for time (nobody needs old samples).
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+
+#: QoS per topic kind (``measurement``, ``consensus`` and ``estimate`` stand for every
+#: sensor's topic of that kind).
+QOS = {
+    TASK: STEP_QOS,
+    REPORT: STEP_QOS,
+    CONTROL: SINK_QOS,
+    DIAGNOSTICS: SINK_QOS,
+    GROUND_TRUTH: SINK_QOS,
+    MISSION_END: SINK_QOS,
+    CLOCK: CLOCK_QOS,
+    'measurement': STEP_QOS,
+    'consensus': STEP_QOS,
+    'estimate': SINK_QOS,
+}

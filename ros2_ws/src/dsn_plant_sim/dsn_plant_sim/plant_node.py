@@ -1,0 +1,125 @@
+"""The plant simulator: holds the true state and draws the noise (SPEC sections 1 and 8).
+
+At start-up (once every endpoint has matched) it publishes the ground truth ``x(1)``. Then, on
+the robot's control ``u(t)`` (lock-step; see docs/PROTOCOL.md):
+
+* if the mission is complete, or ``t`` is the horizon: it publishes the mission end;
+* otherwise it publishes each active sensor's measurement ``y_i(t) = C_i x(t) + v_i(t)``
+  (active = members of the network of ``eta_next``, the epoch the control carries, which the
+  measurement carries on), the clock ``t * T``, then steps ``x(t+1) = A x(t) + B u(t) + w(t)``
+  and publishes the ground truth ``x(t+1)``.
+
+``w`` and every ``v_i`` come from the named seed streams of :mod:`dsn_core.rng`, so the numbers
+are those of :func:`dsn_core.simulate.simulate`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
+
+from dsn_core import rng
+from dsn_core.estimator import measure
+from dsn_core.simulate import plant_step
+from dsn_msgs_py import topics
+from dsn_msgs_py.errors import DecodeError
+from dsn_msgs_py.messages import Control, encode_clock, GroundTruth, Measurement, MissionEnd
+from dsn_msgs_py.runtime import (
+    cached_scenario,
+    existing_scenario,
+    LockStepNode,
+    run,
+    scenario_path,
+)
+
+#: Parameter defaults (see config/plant_node.yaml).
+DEFAULTS = {'scenario': '', 'seed': -1, 'horizon': 0}
+
+
+class PlantNode(LockStepNode):
+    """The plant simulator node; parameters ``scenario``, ``seed``, ``horizon``."""
+
+    def __init__(self, *, node_name: str = 'plant', **kwargs: object) -> None:
+        super().__init__(node_name, **kwargs)
+        path = str(self.param('scenario', DEFAULTS['scenario'],
+                              'scenario YAML (path, or a name in scenarios/; empty = seed)',
+                              validate=existing_scenario))
+        seed = int(self.param('seed', DEFAULTS['seed'],
+                              "random seed of the run (-1 = the scenario file's seed)",
+                              int_range=(-1, 2**31 - 1)))
+        horizon = int(self.param('horizon', DEFAULTS['horizon'],
+                                 "maximum number of steps (0 = the scenario file's horizon)",
+                                 int_range=(0, 10_000_000)))
+        sc = cached_scenario(str(scenario_path(path)))
+        self.scenario = sc
+        self.seed = sc.seed if seed < 0 else seed
+        self.horizon = sc.horizon if horizon == 0 else horizon
+        self.ids = sorted({i for t in sc.tasks for i in t.network.members})
+        self.w = rng.process_noise(sc, self.seed, self.horizon)
+        self.v = {i: rng.measurement_noise(sc, self.seed, i, self.horizon) for i in self.ids}
+        self.x = np.array(sc.x1, dtype=float)
+        self.t = 1
+        self.rejected = 0
+        self.mission_over = False
+
+        self.pub_meas = {i: self.create_publisher(Float64MultiArray,
+                                                  topics.measurement_topic(i),
+                                                  topics.QOS['measurement'])
+                         for i in self.ids}
+        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, topics.QOS[topics.CLOCK])
+        self.pub_truth = self.create_publisher(Float64MultiArray, topics.GROUND_TRUTH,
+                                               topics.QOS[topics.GROUND_TRUTH])
+        self.pub_end = self.create_publisher(Float64MultiArray, topics.MISSION_END,
+                                             topics.QOS[topics.MISSION_END])
+        self.sub_control = self.create_subscription(Float64MultiArray, topics.CONTROL,
+                                                    self._on_control,
+                                                    topics.QOS[topics.CONTROL])
+        for i, pub in self.pub_meas.items():
+            self.require(pub.get_subscription_count, 1, f'measurement subscriber (sensor {i})')
+        self.require(self.pub_truth.get_subscription_count, 2,
+                     'ground-truth subscribers (robot, recorder)')
+        self.require(self.pub_end.get_subscription_count, 1, 'mission-end subscriber (recorder)')
+        self.require(self.sub_control.get_publisher_count, 1, 'control publisher (robot)')
+        self.start_gate()
+
+    def on_ready(self) -> None:
+        """Publish ``x(1)``."""
+        self.pub_truth.publish(GroundTruth(t=1, x=self.x).encode())
+
+    def _on_control(self, msg: Float64MultiArray) -> None:
+        try:
+            c = Control.decode(msg, p=self.scenario.p)
+        except DecodeError as exc:
+            self.rejected += 1
+            self.get_logger().warning(f'rejected a message: {exc}')
+            return
+        if self.mission_over or c.t != self.t:
+            self.rejected += 1
+            self.get_logger().warning(f'rejected control for step {c.t} at step {self.t}')
+            return
+        sc = self.scenario
+        t = self.t
+        k = t - 1
+        if c.mission_complete or t >= self.horizon:
+            self.pub_end.publish(MissionEnd(t=t, mission_complete=c.mission_complete,
+                                            steps=t).encode())
+            self.mission_over = True
+            self.get_logger().info(f'mission end at step {t} (complete: {c.mission_complete})')
+            return
+        for i in sc.task(c.eta_next).network.members:
+            y = measure(sc.sensors[i].C, self.x, self.v[i][k])
+            self.pub_meas[i].publish(Measurement(t=t, epoch=c.eta_next, sensor=i, y=y).encode())
+        self.pub_clock.publish(encode_clock(t, sc.dt))
+        self.x = plant_step(sc, self.x, c.u, self.w[k])
+        self.t = t + 1
+        self.pub_truth.publish(GroundTruth(t=self.t, x=self.x).encode())
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point (``plant_node``): ``--ros-args -p scenario:=... -p seed:=1``."""
+    run(PlantNode, args)
+
+
+if __name__ == '__main__':
+    main()

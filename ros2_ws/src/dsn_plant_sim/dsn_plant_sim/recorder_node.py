@@ -1,0 +1,257 @@
+"""The collector: records a distributed run into the simulator's file format.
+
+Subscribes to the ground truth, every sensor's estimate, the control, the diagnostics and the
+mission end (and, for message counts only, the report, task and consensus topics), and builds
+``trajectory.npz`` / ``summary.json`` with the core's own :class:`~dsn_core.simulate.Recorder`
+and :func:`~dsn_core.simulate.write_run`, so the format is that of the ROS-free simulator.
+
+The recorder is a pure sink: it is not part of the lock-step loop, its topics are KEEP_ALL, and
+the run is complete once the mission end has arrived *and* every row ``t = 1..T_end`` has all
+its parts (messages from different writers may arrive in any order). On shutdown (SIGINT /
+SIGTERM) :meth:`close` writes what it has: the longest complete prefix of rows.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+import time
+from typing import Any
+
+import numpy as np
+from std_msgs.msg import Float64MultiArray
+
+from dsn_core.bounds import BOUND_MODES
+from dsn_core.simulate import Recorder, RunResult, write_run
+from dsn_msgs_py import topics
+from dsn_msgs_py.errors import DecodeError
+from dsn_msgs_py.messages import Control, Diagnostics, Estimate, GroundTruth, MissionEnd
+from dsn_msgs_py.runtime import (
+    cached_scenario,
+    choice,
+    existing_scenario,
+    LockStepNode,
+    run,
+    scenario_path,
+)
+
+#: Parameter defaults (see config/recorder_node.yaml).
+DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'bounds': 'tight', 'out_dir': '',
+                            'wall_clock_origin': 0.0, 'count_consensus': True}
+
+
+class RecorderNode(LockStepNode):
+    """The collector node; see :data:`DEFAULTS` and config/recorder_node.yaml."""
+
+    def __init__(self, *, node_name: str = 'recorder', **kwargs: object) -> None:
+        super().__init__(node_name, **kwargs)
+        self.t_created = time.time()
+        path = str(self.param('scenario', DEFAULTS['scenario'],
+                              'scenario YAML (path, or a name in scenarios/; empty = seed)',
+                              validate=existing_scenario))
+        seed = int(self.param('seed', DEFAULTS['seed'],
+                              "seed of the run, for the summary (-1 = the scenario's seed)",
+                              int_range=(-1, 2**31 - 1)))
+        self.mode = str(self.param('bounds', DEFAULTS['bounds'],
+                                   'bound mode of the robot, for the summary',
+                                   validate=choice(BOUND_MODES)))
+        self.out_dir = str(self.param('out_dir', DEFAULTS['out_dir'],
+                                      'directory for summary.json / trajectory.npz '
+                                      '(empty = do not write)'))
+        origin = float(self.param('wall_clock_origin', DEFAULTS['wall_clock_origin'],
+                                  'UNIX time (s) the run was started, for wall_seconds '
+                                  '(0 = when this node was created)',
+                                  float_range=(0.0, 1e12)))
+        count_consensus = bool(self.param('count_consensus', DEFAULTS['count_consensus'],
+                                          'also subscribe to every consensus topic, only to '
+                                          'count its messages'))
+        self.origin = origin if origin > 0 else self.t_created
+        sc = cached_scenario(str(scenario_path(path)))
+        self.scenario = sc
+        self.seed = sc.seed if seed < 0 else seed
+        self.ids = sorted({i for t in sc.tasks for i in t.network.members})
+        self.truth: dict[int, np.ndarray] = {}
+        self.controls: dict[int, Control] = {}
+        self.diags: dict[int, Diagnostics] = {}
+        self.estimates: dict[int, dict[int, np.ndarray]] = {}
+        self.end: MissionEnd | None = None
+        self.counts: dict[str, int] = {}
+        self.rejected = 0
+        self.first_step_time: float | None = None
+        self.end_time: float | None = None
+        self.written = False
+
+        def sub(topic: str, callback: Any, qos_kind: str) -> Any:
+            self.counts[topic] = 0
+            return self.create_subscription(Float64MultiArray, topic, callback,
+                                            topics.QOS[qos_kind])
+
+        self.subs = [
+            sub(topics.GROUND_TRUTH, self._on_truth, topics.GROUND_TRUTH),
+            sub(topics.CONTROL, self._on_control, topics.CONTROL),
+            sub(topics.DIAGNOSTICS, self._on_diag, topics.DIAGNOSTICS),
+            sub(topics.MISSION_END, self._on_end, topics.MISSION_END),
+            sub(topics.REPORT, self._counter(topics.REPORT), topics.REPORT),
+            sub(topics.TASK, self._counter(topics.TASK), topics.TASK),
+        ]
+        for i in self.ids:
+            name = topics.estimate_topic(i)
+            self.subs.append(sub(name, self._on_estimate_of(name), 'estimate'))
+        if count_consensus:
+            for i in self.ids:
+                name = topics.consensus_topic(i)
+                if any(t.network.neighbours(i) for t in sc.tasks if i in t.network.members):
+                    self.subs.append(sub(name, self._counter(name), 'consensus'))
+        self.ready = True  # a pure sink: the writers wait for it, it waits for nobody
+
+    # -- callbacks --------------------------------------------------------------------
+    def _counter(self, topic: str) -> Any:
+        def cb(_msg: Float64MultiArray) -> None:
+            self.counts[topic] += 1
+        return cb
+
+    def _reject(self, exc: DecodeError) -> None:
+        self.rejected += 1
+        self.get_logger().warning(f'rejected a message: {exc}')
+
+    def _on_truth(self, msg: Float64MultiArray) -> None:
+        self.counts[topics.GROUND_TRUTH] += 1
+        try:
+            g = GroundTruth.decode(msg, n=self.scenario.n)
+        except DecodeError as exc:
+            self._reject(exc)
+            return
+        self.truth[g.t] = g.x
+
+    def _on_control(self, msg: Float64MultiArray) -> None:
+        self.counts[topics.CONTROL] += 1
+        try:
+            c = Control.decode(msg, p=self.scenario.p)
+        except DecodeError as exc:
+            self._reject(exc)
+            return
+        self.controls[c.t] = c
+        if self.first_step_time is None:
+            self.first_step_time = time.time()
+
+    def _on_diag(self, msg: Float64MultiArray) -> None:
+        self.counts[topics.DIAGNOSTICS] += 1
+        try:
+            d = Diagnostics.decode(msg, n=self.scenario.n)
+        except DecodeError as exc:
+            self._reject(exc)
+            return
+        self.diags[d.t] = d
+        self._check_done()
+
+    def _on_estimate_of(self, topic: str) -> Any:
+        senders = (int(topic.split('/')[0].split('_')[1]),)
+
+        def cb(msg: Float64MultiArray) -> None:
+            self.counts[topic] += 1
+            try:
+                e = Estimate.decode(msg, n=self.scenario.n, senders=senders)
+            except DecodeError as exc:
+                self._reject(exc)
+                return
+            self.estimates.setdefault(e.t, {})[e.sender] = e.xhat
+            self._check_done()
+        return cb
+
+    def _on_end(self, msg: Float64MultiArray) -> None:
+        self.counts[topics.MISSION_END] += 1
+        try:
+            self.end = MissionEnd.decode(msg)
+        except DecodeError as exc:
+            self._reject(exc)
+            return
+        self.end_time = time.time()
+        self._check_done()
+
+    # -- assembling -------------------------------------------------------------------
+    def _row_complete(self, t: int) -> bool:
+        d = self.diags.get(t)
+        if d is None or t not in self.truth or t not in self.controls:
+            return False
+        have = self.estimates.get(t, {})
+        return all(i in have for i in self.scenario.task(d.eta).network.members)
+
+    def complete_rows(self) -> int:
+        """Length of the longest prefix ``t = 1..k`` of complete rows."""
+        k = 0
+        while self._row_complete(k + 1):
+            k += 1
+        return k
+
+    def _check_done(self) -> None:
+        if self.end is None or self.finished:
+            return
+        if all(self._row_complete(t) for t in range(1, self.end.t + 1)):
+            self.finished = True
+            if self.out_dir:
+                self.write(Path(self.out_dir))
+
+    def result(self) -> RunResult:
+        """The run so far (complete rows only) as a :class:`~dsn_core.simulate.RunResult`."""
+        sc = self.scenario
+        rec = Recorder(sc)
+        rows = self.complete_rows()
+        switches = []
+        for t in range(1, rows + 1):
+            d = self.diags[t]
+            rec.add_row(t, self.truth[t], self.estimates[t], self.controls[t].u, d.eta, d.f,
+                        d.h_e, d.h_c, d.g_e, d.g_c, d.hbar_e, d.hbar_c, d.r, d.dwell)
+            if d.eta_next != d.eta or d.mission_complete:
+                switches.append(t)
+        complete = bool(self.finished and self.end is not None and self.end.mission_complete)
+        now = time.time()
+        first = self.first_step_time or now
+        last = self.end_time or now
+        extra = {
+            'transport': 'ros2',
+            'run_finished': self.finished,
+            'wall_seconds': now - self.origin,
+            'mission_wall_seconds': last - first,
+            'steps_per_second': rows / (last - first) if rows and last > first else None,
+            'message_counts': dict(sorted(self.counts.items())),
+            'messages_total': int(sum(self.counts.values())),
+            'rejected_messages': self.rejected,
+        }
+        return RunResult(scenario=sc, seed=self.seed, bounds=self.mode, arrays=rec.arrays(),
+                         switch_times=switches, mission_complete=complete, extra=extra)
+
+    def write(self, out: Path) -> dict[str, Any]:
+        """Write ``summary.json`` and ``trajectory.npz``; return the summary."""
+        res = self.result()
+        summary = res.summary()
+        write_run(out, summary, res.arrays)
+        self.written = True
+        return summary
+
+    def close(self) -> None:
+        """On shutdown: write what we have, if not written yet."""
+        if self.out_dir and not self.written:
+            self.write(Path(self.out_dir))
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point (``recorder_node``): ``--ros-args -p out_dir:=out/launch ...``.
+
+    Exits 0 when the mission completed, 3 when the run ended incomplete (at the horizon), 4
+    when it was stopped before the mission end.
+    """
+    holder: dict[str, RecorderNode] = {}
+
+    def make() -> RecorderNode:
+        holder['node'] = RecorderNode()
+        return holder['node']
+
+    run(make, args)
+    node = holder.get('node')
+    if node is None or not node.finished:
+        raise SystemExit(4)
+    if node.end is None or not node.end.mission_complete:
+        raise SystemExit(3)
+
+
+if __name__ == '__main__':
+    main()
