@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from dsn_core.cli import main
-from dsn_core.simulate import load_trajectory, simulate, TRAJECTORY_FIELDS
 from dsn_core.scenario import load_scenario
+from dsn_core.simulate import load_trajectory, simulate, TRAJECTORY_FIELDS
 
 from helpers import MIXED, PAPER
 

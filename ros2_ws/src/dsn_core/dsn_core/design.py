@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+import warnings
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,17 +39,40 @@ def norm2(M: Array) -> float:
     return float(np.linalg.norm(M, 2)) if M.size else 0.0
 
 
+#: Largest acceptable distance between a requested and an achieved pole.
+POLE_TOL = 1e-6
+
+
+def _place(A: Array, B: Array, poles: Sequence[float], what: str, field: str) -> Array:
+    """scipy ``place_poles`` (``eig(A - B K) = poles``) with its failures as DesignError.
+
+    scipy only warns when its iteration does not converge and may return a gain that misses
+    the poles (uncontrollable modes): the achieved poles are checked against the request.
+    """
+    want = np.sort_complex(np.asarray(poles, dtype=complex))
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            result = scipy.signal.place_poles(A, B, np.asarray(poles, dtype=float))
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        msg = f'poles {list(poles)} cannot be placed for {what}: {exc}'
+        raise DesignError(field, msg) from exc
+    gain = np.asarray(result.gain_matrix, dtype=float)
+    got = np.sort_complex(np.linalg.eigvals(A - B @ gain))
+    if not np.all(np.isfinite(gain)) or np.max(np.abs(got - want)) > POLE_TOL * max(
+            1.0, float(np.max(np.abs(want)))):
+        msg = (f'poles {list(poles)} cannot be placed for {what} (achieved '
+               f'{np.round(got, 6).tolist()}; is the pair controllable/observable?)')
+        raise DesignError(field, msg)
+    return gain
+
+
 def place_state_feedback(A: Array, B: Array, poles: Sequence[float], *, field: str) -> Array:
     """Return ``K`` (p x n) such that ``eig(A + B K)`` equals ``poles``.
 
     scipy's ``place_poles`` solves ``eig(A - B K_s) = poles``; we return ``K = -K_s``.
     """
-    try:
-        result = scipy.signal.place_poles(A, B, np.asarray(poles, dtype=float))
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        msg = f'poles {list(poles)} cannot be placed for (A, B): {exc}'
-        raise DesignError(field, msg) from exc
-    return np.asarray(-result.gain_matrix, dtype=float)
+    return -_place(A, B, poles, '(A, B)', field)
 
 
 def row_basis(C: Array, *, tol: float = 1e-10) -> tuple[Array, Array]:
@@ -93,13 +117,8 @@ def place_observer(A: Array, C_stack: Array, poles: Sequence[float], *, field: s
     if not is_detectable(A, C_stack):
         raise DesignError(field, '(A, C) is not collectively detectable over the network')
     C_r, M = row_basis(C_stack)
-    try:
-        result = scipy.signal.place_poles(A.T, C_r.T, np.asarray(poles, dtype=float))
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        msg = (f'observer poles {list(poles)} cannot be placed for (A, C) '
-               f'(rank of the stacked C is {C_r.shape[0]}): {exc}')
-        raise DesignError(field, msg) from exc
-    G_r = np.asarray(result.gain_matrix, dtype=float).T
+    G_r = _place(A.T, C_r.T, poles, f'(A, C) (rank of the stacked C is {C_r.shape[0]})',
+                 field).T
     return np.asarray(G_r @ np.linalg.pinv(M), dtype=float)
 
 
