@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from helpers import MIXED, PAPER
 import numpy as np
 import pytest
 
@@ -11,6 +10,8 @@ from dsn_core.bounds import paper_controller_parameters, paper_task_parameters
 from dsn_core.errors import DesignError
 from dsn_core.reference import dynamics_residual, equilibrium_residual
 from dsn_core.scenario import load_scenario
+
+from helpers import MIXED, PAPER
 
 
 @pytest.fixture(scope='module', params=[PAPER, MIXED], ids=['paper', 'mixed'])

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from helpers import MIXED, PAPER, raw
 import pytest
 
 from dsn_core.errors import ScenarioError
 from dsn_core.scenario import load_scenario, scenario_from_dict
+
+from helpers import MIXED, PAPER, raw
 
 
 def _set(d, path, value):

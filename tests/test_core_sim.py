@@ -3,7 +3,6 @@ trigger, determinism, and the per-node functions."""
 
 from __future__ import annotations
 
-from helpers import MIXED, PAPER, raw, variant
 import numpy as np
 import pytest
 
@@ -20,6 +19,8 @@ from dsn_core.estimator import (
 from dsn_core.montecarlo import run_montecarlo
 from dsn_core.scenario import load_scenario, scenario_from_dict
 from dsn_core.simulate import simulate
+
+from helpers import MIXED, PAPER, raw, variant
 
 
 @pytest.fixture(scope='module')
