@@ -89,14 +89,16 @@ def _frame(kind: str, t: int, rnd: int, sender: int, epoch: int,
 def _unframe(kind: str, msg: Float64MultiArray, *, length: int | None = None,
              min_length: int | None = None, senders: Collection[int] | None = None,
              finite: bool = True) -> tuple[int, int, int, int, Array]:
-    """Check the label and the header; return ``(t, l, sender, epoch, payload)``."""
+    """Check the label and the header; return ``(t, l, sender, epoch, payload)``.
+
+    (Scalar Python on purpose: this runs for every received message.)
+    """
     dims = msg.layout.dim
     if len(dims) != 1 or dims[0].label != LABEL_PREFIX + kind:
         got = [d.label for d in dims]
         raise DecodeError(kind, f'layout label must be [{LABEL_PREFIX + kind!r}], got {got}')
-    data = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) \
-        else np.asarray(msg.data, dtype=np.float64)
-    size = data.shape[0]
+    raw = msg.data
+    size = len(raw)
     if dims[0].size != size:
         raise DecodeError(kind, f'layout size {dims[0].size} != data length {size}')
     if size < HEADER_LEN:
@@ -106,18 +108,24 @@ def _unframe(kind: str, msg: Float64MultiArray, *, length: int | None = None,
         raise DecodeError(kind, f'payload length {plen}, expected {length}')
     if min_length is not None and plen < min_length:
         raise DecodeError(kind, f'payload length {plen}, expected at least {min_length}')
-    head = data[:HEADER_LEN]
-    if not np.all(np.isfinite(head)) or np.any(head != np.round(head)):
-        raise DecodeError(kind, f'header {head.tolist()} must be finite integers')
-    t, rnd, sender, epoch = (int(v) for v in head)
+    try:
+        t, rnd, sender, epoch = (int(v) for v in raw[:HEADER_LEN])
+    except (OverflowError, ValueError):
+        raise DecodeError(kind, f'header {list(raw[:HEADER_LEN])} must be finite integers') \
+            from None
+    if t != raw[0] or rnd != raw[1] or sender != raw[2] or epoch != raw[3]:
+        raise DecodeError(kind, f'header {list(raw[:HEADER_LEN])} must be integers')
     if t < 1:
         raise DecodeError(kind, f'step t = {t} must be >= 1')
     if rnd < 0 or epoch < 0:
         raise DecodeError(kind, f'round l = {rnd} and epoch = {epoch} must be >= 0')
     if senders is not None and sender not in senders:
         raise DecodeError(kind, f'unknown sender {sender}')
-    payload = np.array(data[HEADER_LEN:])
-    if finite and not np.all(np.isfinite(payload)):
+    if isinstance(raw, array.array):
+        payload = np.frombuffer(raw, dtype=np.float64, offset=HEADER_LEN * 8)
+    else:
+        payload = np.array(raw[HEADER_LEN:], dtype=np.float64)
+    if finite and not np.isfinite(payload).all():
         raise DecodeError(kind, 'payload contains a non-finite value')
     return t, rnd, sender, epoch, payload
 

@@ -13,6 +13,7 @@ from collections.abc import Callable, Iterable
 import functools
 import os
 from pathlib import Path
+import time
 
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -25,6 +26,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.task import Future
 
 from dsn_core.scenario import load_scenario, Scenario
 
@@ -52,16 +54,23 @@ def make_executor(kind: str | None = None, *, context: rclpy.context.Context | N
     raise ValueError(msg)
 
 
-def spin_until(executor: EventsExecutor | SingleThreadedExecutor, done: Callable[[], bool], *,
-               context: rclpy.context.Context | None = None) -> None:
-    """Spin ``executor`` until ``done()`` or the context shuts down (never busy-waits)."""
-    while not done() and rclpy.ok(context=context):
-        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+def spin_until(executor: EventsExecutor | SingleThreadedExecutor, future: Future, *,
+               context: rclpy.context.Context | None = None,
+               deadline: float | None = None) -> bool:
+    """Spin ``executor`` until ``future`` is done, the context shuts down or the monotonic
+    ``deadline`` passes; return whether the future is done. Never busy-waits: the C++ loop of
+    ``spin_until_future_complete`` runs the callbacks, and its timeout only bounds how late a
+    shutdown or the deadline is noticed."""
+    while not future.done() and rclpy.ok(context=context):
+        if deadline is not None and time.monotonic() >= deadline:
+            break
+        executor.spin_until_future_complete(future, timeout_sec=SPIN_TIMEOUT)
+    return future.done()
 
 
-def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None:
-    """The Jazzy ``main()`` body: init, spin the node until shutdown (or ``node.finished``),
-    clean up (``node.close()`` first, if the node has one)."""
+def run(node_factory: Callable[[], LockStepNode], args: list[str] | None = None) -> None:
+    """The Jazzy ``main()`` body: init, spin the node until shutdown (or until it has
+    finished its job), clean up (``node.close()`` first)."""
     rclpy.init(args=args)  # installs rclpy's SIGINT/SIGTERM handlers (shutdown the context)
     node = None
     executor = None
@@ -69,14 +78,12 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
         node = node_factory()
         executor = make_executor()
         executor.add_node(node)
-        spin_until(executor, lambda: bool(getattr(node, 'finished', False)))
+        spin_until(executor, node.finished_future)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
-            close = getattr(node, 'close', None)
-            if close is not None:
-                close()
+            node.close()
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         if node is not None:
@@ -125,7 +132,21 @@ class LockStepNode(Node):
         self._endpoints: list[tuple[Callable[[], int], int, str]] = []
         self._gate = None
         self.ready = False
-        self.finished = False
+        #: Done when the node has finished its job (the recorder: the run is recorded).
+        self.finished_future = Future()
+
+    @property
+    def finished(self) -> bool:
+        """Whether the node has finished its job."""
+        return self.finished_future.done()
+
+    def finish(self) -> None:
+        """Mark the node's job as finished (ends :func:`run`'s spin loop)."""
+        if not self.finished_future.done():
+            self.finished_future.set_result(True)
+
+    def close(self) -> None:
+        """Called by :func:`run` before the node is destroyed (override)."""
 
     # -- parameters ---------------------------------------------------------------------
     def param(self, name: str, default: object, description: str, *,

@@ -79,6 +79,7 @@ class RecorderNode(LockStepNode):
         self.first_step_time: float | None = None
         self.end_time: float | None = None
         self.written = False
+        self.recorded = False
 
         def sub(topic: str, callback: Any, qos_kind: str) -> Any:
             self.counts[topic] = 0
@@ -183,12 +184,13 @@ class RecorderNode(LockStepNode):
         return k
 
     def _check_done(self) -> None:
-        if self.end is None or self.finished:
+        if self.end is None or self.recorded:
             return
         if all(self._row_complete(t) for t in range(1, self.end.t + 1)):
-            self.finished = True
+            self.recorded = True
             if self.out_dir:
                 self.write(Path(self.out_dir))
+            self.finish()
 
     def result(self) -> RunResult:
         """The run so far (complete rows only) as a :class:`~dsn_core.simulate.RunResult`."""
@@ -202,13 +204,13 @@ class RecorderNode(LockStepNode):
                         d.h_e, d.h_c, d.g_e, d.g_c, d.hbar_e, d.hbar_c, d.r, d.dwell)
             if d.eta_next != d.eta or d.mission_complete:
                 switches.append(t)
-        complete = bool(self.finished and self.end is not None and self.end.mission_complete)
+        complete = bool(self.recorded and self.end is not None and self.end.mission_complete)
         now = time.time()
         first = self.first_step_time or now
         last = self.end_time or now
         extra = {
             'transport': 'ros2',
-            'run_finished': self.finished,
+            'run_finished': self.recorded,
             'wall_seconds': now - self.origin,
             'mission_wall_seconds': last - first,
             'steps_per_second': rows / (last - first) if rows and last > first else None,
@@ -247,7 +249,7 @@ def main(args: list[str] | None = None) -> None:
 
     run(make, args)
     node = holder.get('node')
-    if node is None or not node.finished:
+    if node is None or not node.recorded:
         raise SystemExit(4)
     if node.end is None or not node.end.mission_complete:
         raise SystemExit(3)

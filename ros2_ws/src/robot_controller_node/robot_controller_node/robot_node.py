@@ -110,7 +110,7 @@ class RobotNode(LockStepNode):
         self._advance()
 
     def _advance(self) -> None:
-        if not self.ready or self.finished:
+        if not self.ready or self.controller.done:
             return
         t = self.t
         rep = self.reports.get(t)

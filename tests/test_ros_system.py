@@ -1,0 +1,56 @@
+"""The distributed system in one process reproduces the ROS-free simulator bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from ros_system import system
+
+from dsn_core.scenario import load_scenario
+from dsn_core.simulate import simulate, TRAJECTORY_FIELDS
+
+from helpers import MIXED, PAPER
+
+pytestmark = [pytest.mark.ros]
+
+
+def assert_same_run(got: dict[str, np.ndarray], want: dict[str, np.ndarray]) -> None:
+    """Every array identical (NaN-aware: inactive sensors' x_hat are NaN in both)."""
+    assert set(got) == set(want) == set(TRAJECTORY_FIELDS)
+    for k in TRAJECTORY_FIELDS:
+        a, b = got[k], want[k]
+        assert a.dtype == b.dtype and a.shape == b.shape, k
+        same = np.array_equal(a, b, equal_nan=True) if a.dtype.kind == 'f' else \
+            np.array_equal(a, b)
+        assert same, f'{k} differs at {np.argwhere(~((a == b) | (np.isnan(a) & np.isnan(b))))[:5]}'
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize(('path', 'bounds'), [(PAPER, 'tight'), (MIXED, 'tight'),
+                                              (MIXED, 'oracle')],
+                         ids=['paper-tight', 'mixed-tight', 'mixed-oracle'])
+def test_inprocess_run_equals_simulate_bit_for_bit(ros_context, path, bounds):
+    ref = simulate(load_scenario(path), load_scenario(path).seed, bounds=bounds)
+    with system(ros_context, path, bounds=bounds) as sysm:
+        sysm.run(timeout=90)
+        res = sysm.recorder.result()
+    assert res.mission_complete and ref.mission_complete
+    assert res.switch_times == ref.switch_times
+    assert_same_run(res.arrays, ref.arrays)
+    summ = res.summary()
+    for k, v in ref.summary().items():
+        assert summ[k] == v, k
+    assert summ['rejected_messages'] == 0
+
+
+@pytest.mark.timeout(120)
+def test_inprocess_run_with_another_seed_and_a_horizon_cut(ros_context):
+    """Seed 5 with the plant's horizon at 150 steps: the run ends incomplete, identically."""
+    sc = load_scenario(MIXED)
+    ref = simulate(sc, 5, horizon=150)
+    with system(ros_context, MIXED, seed=5, horizon=150) as sysm:
+        sysm.run(timeout=60)
+        res = sysm.recorder.result()
+    assert not res.mission_complete and not ref.mission_complete
+    assert res.steps == ref.steps == 150
+    assert_same_run(res.arrays, ref.arrays)
