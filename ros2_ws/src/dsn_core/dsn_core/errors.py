@@ -39,3 +39,21 @@ class DesignError(ScenarioError):
 
 class SimulationError(DsnCoreError, RuntimeError):
     """A simulation was asked for something it cannot do (e.g. a bag that does not match)."""
+
+
+class LossModelError(DsnCoreError, ValueError):
+    """A message-loss model was given a bad value (a probability outside [0, 1), ...).
+
+    Parameters
+    ----------
+    field
+        The offending parameter, e.g. ``probability``.
+    problem
+        What is wrong with it, in words.
+    """
+
+    def __init__(self, field: str, problem: str) -> None:
+        self.field = field
+        self.problem = problem
+        msg = f'{field}: {problem}'
+        super().__init__(msg)
