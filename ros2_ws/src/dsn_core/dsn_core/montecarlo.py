@@ -5,6 +5,11 @@ streams, same trigger and bounds), with whole-array operations: per step one gat
 reporting estimates, one masked update per task, and one ``W @ X`` product per consensus round.
 It agrees with the reference loop to rounding (tested to 1e-9), not bit for bit: the matrix
 products sum in another order. Run ``j`` uses seed ``seed + j``.
+
+With a :class:`~dsn_core.loss.LossModel` ``loss``, run ``j`` uses the loss model
+``loss.for_run(j)`` (loss seed ``loss.seed + j``), so ``simulate(sc, seed + j,
+loss=loss.for_run(j))`` reproduces it; each consensus round is then one batched product with
+the runs' Metropolis matrices, (R, N, N) @ (R, N, n).
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from dsn_core.bounds import (
     tight_coefficients,
 )
 from dsn_core.errors import DsnCoreError
+from dsn_core.loss import link_mask, LossModel, metropolis_matrices
 from dsn_core.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -36,6 +42,7 @@ class MonteCarloResult:
 
     Entries after a run's mission completed are NaN (``eta`` is 0 there).
     ``switch_times[run, eta-1]`` is the 1-based step task ``eta`` was accomplished, -1 if never.
+    ``loss`` is the loss model of run 0 (run ``j``: ``loss.for_run(j)``), ``None`` if lossless.
     """
 
     scenario: Scenario
@@ -55,6 +62,7 @@ class MonteCarloResult:
     complete: NDArray[np.bool_]
     steps: NDArray[np.int64]
     xhat: Array | None = None
+    loss: LossModel | None = None
 
     @property
     def runs(self) -> int:
@@ -96,7 +104,8 @@ def _pad_last(arrs: list[Array], length: int) -> Array:
 def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str = 'tight',
                    horizon: int | None = None, record_xhat: bool = False,
                    switching: bool = True,
-                   progress: Callable[[int, int], None] | None = None) -> MonteCarloResult:
+                   progress: Callable[[int, int], None] | None = None,
+                   loss: LossModel | None = None) -> MonteCarloResult:
     """Run ``runs`` realisations (seeds ``seed .. seed + runs - 1``) of the scenario.
 
     Parameters
@@ -108,6 +117,9 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         the paper's comparison over a fixed window of task 1.
     progress
         Called as ``progress(step, horizon)`` every 50 steps.
+    loss
+        Emulated message loss (:mod:`dsn_core.loss`); run ``j`` uses ``loss.for_run(j)``.
+        ``None``: lossless rounds with ``alpha`` (unchanged).
     """
     if bounds not in BOUND_MODES:
         raise DsnCoreError(f'bounds must be one of {list(BOUND_MODES)}, got {bounds!r}')
@@ -122,6 +134,8 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
     R = runs
     seeds = [seed + j for j in range(R)]
     ar = np.arange(R)
+    loss_seeds = (None if loss is None else
+                  np.array([loss.for_run(j).seed for j in range(R)], dtype=np.uint64))
 
     # Noise, drawn per run from the named streams (identical to the reference loop).
     traces = [rng.draw_noise(sc, s, horizon=H) for s in seeds]
@@ -313,12 +327,18 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                 y = Xr @ C.T + Vn[i][runs_q, k]
                 u_hat = (xh - rq) @ K_T + uq
                 Xm[a_i] = xh @ A_T + u_hat @ B_T + (y - xh @ C.T) @ net.gains[i].T
-            if net.size > 1:
+            if net.size > 1 and loss_seeds is None:
                 Wc = np.eye(net.size) - net.alpha * net.laplacian
                 flat = Xm.reshape(net.size, -1)
                 for _ in range(net.L):
                     flat = Wc @ flat
                 Xm = flat.reshape(Xm.shape)
+            elif net.size > 1 and loss is not None and loss_seeds is not None:
+                Xb = Xm.transpose(1, 0, 2)                         # (Rq, Nm, n)
+                for rnd in range(1, net.L + 1):
+                    used_mask = link_mask(net, loss_seeds[runs_q], t, rnd, loss.probability)
+                    Xb = metropolis_matrices(net, used_mask) @ Xb
+                Xm = Xb.transpose(1, 0, 2)
             XH[idx[:, None], runs_q[None, :]] = Xm
         # Plant.
         a_runs = np.nonzero(alive)[0]
@@ -332,4 +352,4 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         **{name: arr[:used] for name, arr in rec.items()},
         eta=rec_eta[:used], x=rec_x[:used], u=rec_u[:used], switch_times=switch_times,
         complete=complete, steps=steps,
-        xhat=None if rec_xhat is None else rec_xhat[:used])
+        xhat=None if rec_xhat is None else rec_xhat[:used], loss=loss)

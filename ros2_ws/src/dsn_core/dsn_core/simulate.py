@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from dsn_core import rng
 from dsn_core.controller import Decision, TaskSwitchController
 from dsn_core.estimator import measure, SensorEstimator
+from dsn_core.loss import bounds_note, LossModel, metropolis_round, used_degrees, used_links
 from dsn_core.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -175,7 +176,8 @@ class Recorder:
 
 
 def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
-             horizon: int | None = None, noise: rng.NoiseTrace | None = None) -> RunResult:
+             horizon: int | None = None, noise: rng.NoiseTrace | None = None,
+             loss: LossModel | None = None) -> RunResult:
     """Run the method once, node function by node function (the reference loop).
 
     Parameters
@@ -190,6 +192,11 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
         Maximum number of steps (default: the scenario's).
     noise
         Pre-drawn noise (default: drawn from ``seed``).
+    loss
+        Emulated message loss on the consensus links (:mod:`dsn_core.loss`): round ``l`` of
+        step ``t`` runs :func:`~dsn_core.loss.metropolis_round` over the links used. ``None``
+        (default): lossless rounds with ``alpha``, unchanged. The tight bound is not certified
+        under loss; the summary then says so (``bounds_note``) and violations are counted.
     """
     sc = scenario
     H = sc.horizon if horizon is None else horizon
@@ -213,15 +220,30 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
             for i in dec.handover.recipients:
                 sensors[i].receive_handover(dec.handover)
         vals = {i: sensors[i].local_update(t, ys[i]) for i in net.members}
-        for _ in range(net.L):
-            vals = {i: sensors[i].consensus(vals[i], [(j, vals[j]) for j in net.neighbours(i)])
-                    for i in net.members}
+        if loss is None:
+            for _ in range(net.L):
+                vals = {i: sensors[i].consensus(vals[i],
+                                                [(j, vals[j]) for j in net.neighbours(i)])
+                        for i in net.members}
+        else:
+            for rnd in range(1, net.L + 1):
+                # Every node evaluates the same link stream; computed once per round here.
+                links = used_links(net, loss, t, rnd)
+                deg = used_degrees(net, links)
+                vals = {i: metropolis_round(i, vals[i], [(j, vals[j]) for j in net.neighbours(i)
+                                                         if (min(i, j), max(i, j)) in links],
+                                            deg)
+                        for i in net.members}
         for i in net.members:
             sensors[i].finish_step(vals[i])
         xhat_s = sensors[net.reporting].xhat
         x = plant_step(sc, x, dec.u, nz.w[k])
+    extra = {} if loss is None else {
+        'loss_probability': loss.probability, 'loss_seed': loss.seed,
+        'consensus_weights': 'metropolis', 'bounds_note': bounds_note(bounds, loss)}
     return RunResult(scenario=sc, seed=seed, bounds=bounds, arrays=rec.arrays(),
-                     switch_times=list(robot.switch_times), mission_complete=complete)
+                     switch_times=list(robot.switch_times), mission_complete=complete,
+                     extra=extra)
 
 
 def plant_step(scenario: Scenario, x: Array, u: Array, w: Array) -> Array:
