@@ -1,7 +1,7 @@
 """``dsn-nav``: the command line of the ROS-free core.
 
-Commands: ``certify``, ``simulate``, ``montecarlo``, ``compare``. Bad input (a scenario that
-fails validation, a bad flag, an unwritable output directory) prints one line
+Commands: ``certify``, ``simulate``, ``montecarlo``, ``compare``, ``losssweep``. Bad input (a
+scenario that fails validation, a bad flag, an unwritable output directory) prints one line
 ``dsn-nav: error: ...`` and exits with status 2, never a traceback.
 """
 
@@ -20,7 +20,9 @@ import numpy as np
 
 from dsn_core.bounds import BOUND_MODES
 from dsn_core.errors import DsnCoreError
+from dsn_core.loss import bounds_note, LossModel, NOT_CERTIFIED_NOTE
 from dsn_core.scenario import load_scenario, Scenario
+from dsn_core.sweep import DEFAULT_PROBABILITIES
 
 EXIT_USAGE = 2
 
@@ -57,6 +59,23 @@ def _seed(text: str) -> int:
     return value
 
 
+def _probability(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a probability, got {text!r}') from None
+    if not 0.0 <= value < 1.0:      # also rejects nan
+        raise argparse.ArgumentTypeError(f'probability must lie in [0, 1), got {text!r}')
+    return value
+
+
+def _probabilities(text: str) -> list[float]:
+    parts = [t.strip() for t in text.split(',')]
+    if not parts or any(not t for t in parts):
+        raise argparse.ArgumentTypeError(f'expected comma-separated probabilities, got {text!r}')
+    return [_probability(t) for t in parts]
+
+
 def _out_dir(path: Path) -> Path:
     if path.exists() and not path.is_dir():
         raise UsageError(f'--out {path}: exists and is not a directory')
@@ -84,6 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--horizon', type=_positive_int, default=None,
                    help='maximum steps (default: the scenario horizon)')
     s.add_argument('--out', type=Path, default=Path('out/simulate'))
+    s.add_argument('--loss', type=_probability, default=None, metavar='P',
+                   help='drop each consensus link per round with probability P (Metropolis '
+                   'weights; loss seed = --seed); the tight bound is not certified under loss')
 
     m = sub.add_parser('montecarlo', help='many runs (vectorised): metrics CSV and figures')
     m.add_argument('scenario', type=Path)
@@ -94,6 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument('--horizon', type=_positive_int, default=None)
     m.add_argument('--out', type=Path, default=Path('out/montecarlo'))
     m.add_argument('--no-figures', action='store_true')
+    m.add_argument('--loss', type=_probability, default=None, metavar='P',
+                   help='drop each consensus link per round with probability P (run j: loss '
+                   'seed = seed + j); the tight bound is not certified under loss')
 
     k = sub.add_parser('compare', help="the paper's Fig. 6: ours vs CKFFC vs CSGEFC vs "
                        'reference input over task 1')
@@ -102,6 +127,20 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument('--seed', type=_seed, default=None)
     k.add_argument('--steps', type=_positive_int, default=400)
     k.add_argument('--out', type=Path, default=Path('out/compare'))
+
+    w = sub.add_parser('losssweep', help='emulated message loss: success rate, switching delay '
+                       'and tight-bound violations vs drop probability p')
+    w.add_argument('scenario', type=Path)
+    w.add_argument('--runs', type=_positive_int, default=100, help='runs per p (default 100)')
+    w.add_argument('--p', type=_probabilities, default=list(DEFAULT_PROBABILITIES),
+                   metavar='P,P,...', help='drop probabilities in [0, 1) (default '
+                   f"{','.join(f'{q:g}' for q in DEFAULT_PROBABILITIES)}; 0 is always run)")
+    w.add_argument('--seed', type=_seed, default=None,
+                   help='seed of run 0; run j uses noise and loss seed seed + j '
+                   '(default: the scenario seed)')
+    w.add_argument('--bounds', choices=BOUND_MODES, default='tight')
+    w.add_argument('--horizon', type=_positive_int, default=None)
+    w.add_argument('--out', type=Path, default=Path('out/losssweep'))
     return p
 
 
@@ -140,13 +179,18 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     out = _out_dir(args.out)
     seed = sc.seed if args.seed is None else args.seed
     t0 = time.perf_counter()
-    res = simulate(sc, seed, bounds=args.bounds, horizon=args.horizon)
+    loss = None if args.loss is None else LossModel(args.loss, seed)
+    res = simulate(sc, seed, bounds=args.bounds, horizon=args.horizon, loss=loss)
     res.extra['wall_seconds'] = time.perf_counter() - t0
+    res.extra.setdefault('loss_probability', 0.0)
+    res.extra.setdefault('consensus_weights', 'alpha')
     res.write(out)
     s = res.summary()
     status = 'complete' if s['mission_complete'] else 'NOT complete'
     print(f"{sc.name} seed {seed} bounds {args.bounds}: mission {status} after {s['steps']} "
           f"steps, switches at {s['switch_times']}, bound violations {s['bound_violations']}")
+    if loss is not None and loss.probability > 0:
+        print(f'warning: message loss p = {loss.probability:g}: {NOT_CERTIFIED_NOTE}')
     print(f'wrote {out / "summary.json"} and {out / "trajectory.npz"}')
     return 0
 
@@ -187,6 +231,11 @@ def montecarlo_summary(sc: Scenario, mc: Any, wall: float) -> dict[str, Any]:
         'bound_violations': v['estimation'] + v['tracking'],
         'bound_violations_by_kind': v,
         'wall_seconds': wall,
+        'loss_probability': 0.0 if mc.loss is None else mc.loss.probability,
+        'loss_seeds': (None if mc.loss is None
+                       else [mc.loss.seed, mc.loss.for_run(mc.runs - 1).seed]),
+        'consensus_weights': 'alpha' if mc.loss is None else 'metropolis',
+        **({} if mc.loss is None else {'bounds_note': bounds_note(mc.bounds, mc.loss)}),
     }
 
 
@@ -197,8 +246,9 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     out = _out_dir(args.out)
     seed = sc.seed if args.seed is None else args.seed
     t0 = time.perf_counter()
+    loss = None if args.loss is None else LossModel(args.loss, seed)
     mc = run_montecarlo(sc, args.runs, seed=seed, bounds=args.bounds, horizon=args.horizon,
-                        progress=_progress(f'montecarlo {args.runs} runs'))
+                        progress=_progress(f'montecarlo {args.runs} runs'), loss=loss)
     _end_progress()
     wall = time.perf_counter() - t0
     summ = montecarlo_summary(sc, mc, wall)
@@ -219,6 +269,8 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         if st['count']:
             print(f"  task {k + 1} accomplished at t = {st['mean']:.1f} +- {st['std']:.1f} "
                   f"(min {st['min']:.0f}, max {st['max']:.0f})")
+    if loss is not None and loss.probability > 0:
+        print(f'warning: message loss p = {loss.probability:g}: {NOT_CERTIFIED_NOTE}')
     print(f'wrote {out}/summary.json, metrics.csv, switch_times.csv'
           + (', ' + ', '.join(p.name for p in made) if made else ''))
     return 0
@@ -242,8 +294,51 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fmt(v: Any, spec: str) -> str:
+    return '-' if v is None else format(v, spec)
+
+
+def cmd_losssweep(args: argparse.Namespace) -> int:
+    from dsn_core import figures
+    from dsn_core.sweep import loss_sweep, sweep_table
+    sc = load_scenario(args.scenario)
+    out = _out_dir(args.out)
+    seed = sc.seed if args.seed is None else args.seed
+
+    def report(q: float) -> None:
+        sys.stderr.write(f'losssweep: p = {q:g}, {args.runs} runs\n')
+
+    res = loss_sweep(sc, args.p, args.runs, seed=seed, bounds=args.bounds, horizon=args.horizon,
+                     progress=report)
+    (out / 'loss_sweep.json').write_text(json.dumps(res, indent=2) + '\n', encoding='utf-8')
+    header, rows = sweep_table(res)
+    with open(out / 'loss_sweep.csv', 'w', newline='', encoding='utf-8') as fh:
+        wr = csv.writer(fh)
+        wr.writerow(header)
+        for row in rows:
+            wr.writerow(['' if v is None else (f'{v:.10g}' if isinstance(v, float) else v)
+                         for v in row])
+    figures.fig_loss_sweep(res, out / 'loss_sweep.png')
+    ntask = len(sc.tasks)
+    print(f"{sc.name}: {args.runs} runs per p (seeds {res['seeds'][0]}..{res['seeds'][1]}), "
+          f"bounds {args.bounds}, Metropolis weights on the links used, "
+          f"{res['wall_seconds']:.1f} s")
+    head = ('     p  success' + ''.join(f'  task{k} delay mean/max' for k in range(1, ntask + 1))
+            + '  runs>bound  violating steps')
+    print(head)
+    for r in res['rows']:
+        cells = ''.join(f"  {_fmt(r['delay'][f'task_{k}']['mean'], '8.2f')} /"
+                        f"{_fmt(r['delay'][f'task_{k}']['max'], '5.0f')}     "
+                        for k in range(1, ntask + 1))
+        print(f"{r['p']:6.2f}  {100 * r['success_rate']:6.1f}%{cells}"
+              f"  {100 * r['violation_run_fraction']:8.1f}%  {r['violating_steps']:15d}")
+    print(f"warning: {res['bounds_note']}")
+    print(f'wrote {out}/loss_sweep.json, loss_sweep.csv, loss_sweep.png')
+    return 0
+
+
 COMMANDS = {'certify': cmd_certify, 'simulate': cmd_simulate, 'montecarlo': cmd_montecarlo,
-            'compare': cmd_compare}
+            'compare': cmd_compare, 'losssweep': cmd_losssweep}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

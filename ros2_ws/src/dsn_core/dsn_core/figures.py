@@ -1,9 +1,10 @@
-"""The paper's figures 3-6 from Monte Carlo results (matplotlib, Agg backend, PNG files)."""
+"""The paper's figures 3-6 from Monte Carlo results, and the loss sweep (matplotlib, Agg, PNG)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -115,4 +116,45 @@ def fig_compare(curves: Mapping[str, Array], path: Path, *, scenario: Scenario,
     ax.set_title(f'{scenario.name}: task 1, {runs} runs')
     ax.grid(True, which='both', alpha=0.3)
     ax.legend(loc='best')
+    return _save(fig, path)
+
+
+def fig_loss_sweep(result: Mapping[str, Any], path: Path) -> Path:
+    """Issue 6's loss sweep: success rate, switching delay and bound-violation rate vs ``p``.
+
+    ``result`` is :func:`dsn_core.sweep.loss_sweep`'s output. The title says that the tight
+    bound is not certified under loss; the violation panel is a measurement, not a guarantee.
+    """
+    rows = result['rows']
+    p = np.array([r['p'] for r in rows])
+    fig, ax = plt.subplots(1, 3, figsize=(13, 4.2))
+    ax[0].plot(p, [100 * r['success_rate'] for r in rows], 'o-')
+    ax[0].set_ylabel('missions complete (%)')
+    ax[0].set_ylim(-3, 103)
+    ntask = len(rows[0]['delay'])
+    for k in range(1, ntask + 1):
+        key = f'task_{k}'
+
+        def col(name: str, key: str = key) -> Array:
+            return np.array([np.nan if r['delay'][key][name] is None else r['delay'][key][name]
+                             for r in rows], dtype=float)
+
+        mean, lo, hi = col('mean'), col('min'), col('max')
+        shift = (k - (ntask + 1) / 2) * 0.004      # side by side, not on top of each other
+        ax[1].errorbar(p + shift, mean, yerr=[mean - lo, hi - mean], fmt='o-', capsize=3,
+                       color=f'C{k - 1}', label=f'task {k}: mean, bars min..max')
+    ax[1].set_ylabel(r'switching delay $t_\eta(p) - t_\eta(0)$ (steps)')
+    ax[1].legend(loc='best', fontsize=7)
+    ax[2].plot(p, [100 * r['violation_run_fraction'] for r in rows], 'o-', color='C3')
+    ax[2].set_ylabel('runs exceeding the tight bound (%)', color='C3')
+    ax[2].set_ylim(-3, 103)
+    tw = ax[2].twinx()
+    tw.plot(p, [r['violating_steps'] for r in rows], 's:', color='C7')
+    tw.set_ylabel('violating steps, all runs', color='C7')
+    for a in ax:
+        a.set_xlabel('drop probability p per link and round')
+        a.grid(True, alpha=0.3)
+    fig.suptitle(f"{result['scenario']}: {result['runs']} runs per p, Metropolis weights on the "
+                 'links used\nthe tight bound assumes no loss: NOT certified for p > 0 '
+                 '(right: how often it was exceeded)', fontsize=10)
     return _save(fig, path)

@@ -1,0 +1,177 @@
+"""The message-loss sweep (issue 6): mission success, switching delay and bound violations vs p.
+
+For every drop probability ``p`` the vectorised engine runs the same ``runs`` seeds
+(``seed .. seed + runs - 1``) with ``LossModel(p, seed)`` (run ``j``: loss seed ``seed + j``,
+the same number as its noise seed), so every row sees identical noise and initial errors and
+differs only in the drops. ``p = 0`` (Metropolis weights, nothing dropped) is the baseline the
+delays are measured against; it is always run, added if missing.
+
+The tight bound assumes lossless consensus with ``I - alpha L``: it is not certified for
+``p > 0`` (and at ``p = 0`` only where Metropolis equals ``I - alpha L``, e.g. the seed
+scenario's rings). The sweep measures how often it is exceeded; it does not assume it holds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+import math
+import time
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dsn_core.errors import LossModelError
+from dsn_core.loss import LossModel, metropolis_equals_alpha, NOT_CERTIFIED_NOTE
+from dsn_core.montecarlo import MonteCarloResult, run_montecarlo
+from dsn_core.scenario import Scenario
+
+#: The probabilities of issue 6.
+DEFAULT_PROBABILITIES = (0.0, 0.05, 0.1, 0.2, 0.3, 0.5)
+
+
+def _violating(mc: MonteCarloResult) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Per (step, run): estimation and tracking bound exceeded (NaN after the end: False)."""
+    with np.errstate(invalid='ignore'):
+        return mc.est_error > mc.hbar_e, mc.track_error > mc.hbar_c
+
+
+def _ratio(err: NDArray[np.float64], bound: NDArray[np.float64]) -> float | None:
+    ok = ~np.isnan(err) & ~np.isnan(bound) & (bound > 0)
+    return float(np.max(err[ok] / bound[ok])) if ok.any() else None
+
+
+def _delays(st: NDArray[np.int64], st0: NDArray[np.int64]) -> dict[str, Any]:
+    """Switching-time delay ``t_eta(p) - t_eta(0)`` of one task over the paired seeds."""
+    both = (st >= 0) & (st0 >= 0)
+    if not both.any():
+        return {'paired_runs': 0, 'mean': None, 'max': None, 'min': None}
+    d = (st[both] - st0[both]).astype(float)
+    return {'paired_runs': int(both.sum()), 'mean': float(d.mean()), 'max': float(d.max()),
+            'min': float(d.min())}
+
+
+def sweep_row(mc: MonteCarloResult, mc0: MonteCarloResult, p: float, wall: float,
+              *, certified: bool) -> dict[str, Any]:
+    """One row of the sweep: the Monte Carlo ``mc`` at ``p`` against the ``p = 0`` run ``mc0``."""
+    d = len(mc.scenario.tasks)
+    ve, vc = _violating(mc)
+    any_step = ve | vc
+    per_run = np.any(any_step, axis=0)
+    return {
+        'p': p,
+        'runs': mc.runs,
+        'success_rate': float(np.mean(mc.complete)),
+        'missions_complete': int(np.sum(mc.complete)),
+        'failed_seeds': [s for s, ok in zip(mc.seeds, mc.complete, strict=True) if not ok],
+        'switch_time_mean': {f'task_{k + 1}': (float(np.mean(mc.switch_times[:, k][
+            mc.switch_times[:, k] >= 0])) if np.any(mc.switch_times[:, k] >= 0) else None)
+            for k in range(d)},
+        'delay': {f'task_{k + 1}': _delays(mc.switch_times[:, k], mc0.switch_times[:, k])
+                  for k in range(d)},
+        'bound_certified': certified,
+        'violation_run_fraction': float(np.mean(per_run)),
+        'violating_runs': int(np.sum(per_run)),
+        'violating_steps': int(np.sum(any_step)),
+        'violating_steps_by_kind': {'estimation': int(np.sum(ve)), 'tracking': int(np.sum(vc))},
+        'max_error_over_bound': {'estimation': _ratio(mc.est_error, mc.hbar_e),
+                                 'tracking': _ratio(mc.track_error, mc.hbar_c)},
+        'wall_seconds': wall,
+    }
+
+
+def loss_sweep(scenario: Scenario, probabilities: Sequence[float], runs: int, *, seed: int,
+               bounds: str = 'tight', horizon: int | None = None,
+               progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+    """Run the vectorised engine at every drop probability and compare with ``p = 0``.
+
+    Parameters
+    ----------
+    scenario
+        A validated scenario.
+    probabilities
+        Drop probabilities, each in ``[0, 1)``; ``0`` is added if missing, duplicates dropped,
+        rows sorted by ``p``.
+    runs
+        Runs per probability (seeds ``seed .. seed + runs - 1``, loss seeds the same).
+    seed
+        Seed of run 0.
+    bounds
+        Bound mode of the trigger (``tight`` by default; violations are counted for it).
+    horizon
+        Maximum steps per run (default: the scenario's).
+    progress
+        Called with each ``p`` before it runs.
+
+    Returns
+    -------
+    dict
+        ``rows`` (one per ``p``, see :func:`sweep_row`: ``success_rate``, per-task ``delay``
+        ``{paired_runs, mean, max, min}`` of ``t_eta(p) - t_eta(0)`` over the seeds that
+        accomplished the task at both, ``violation_run_fraction``, ``violating_steps``, ...)
+        and the experiment's description, including ``bounds_note``.
+    """
+    if runs < 1:
+        raise LossModelError('runs', f'must be >= 1, got {runs}')
+    ps = sorted({float(LossModel(p, seed).probability) for p in [0.0, *probabilities]})
+    regular = {f'task_{t.index}': metropolis_equals_alpha(t.network) for t in scenario.tasks}
+    results: dict[float, tuple[MonteCarloResult, float]] = {}
+    for p in ps:
+        if progress is not None:
+            progress(p)
+        t0 = time.perf_counter()
+        mc = run_montecarlo(scenario, runs, seed=seed, bounds=bounds, horizon=horizon,
+                            loss=LossModel(p, seed))
+        results[p] = (mc, time.perf_counter() - t0)
+    mc0 = results[0.0][0]
+    at_zero = all(regular.values())
+    rows = [sweep_row(mc, mc0, p, wall, certified=(p == 0.0 and at_zero))
+            for p, (mc, wall) in results.items()]
+    return {
+        'scenario': scenario.name,
+        'scenario_file': scenario.source,
+        'bounds': bounds,
+        'runs': runs,
+        'seeds': [seed, seed + runs - 1],
+        'loss_seeds': 'run j: loss seed = seed + j (the same number as its noise seed)',
+        'consensus_weights': 'metropolis on the links used: w_ij = 1/(1 + max(d_i, d_j))',
+        'metropolis_equals_alpha': regular,
+        'delay_definition': ('t_eta(p) - t_eta(0) per seed, over the seeds that accomplished '
+                             'task eta at both p and 0'),
+        'bounds_note': (f'{NOT_CERTIFIED_NOTE}. At p = 0 the bound '
+                        + ('holds (Metropolis = I - alpha L on every task graph)' if at_zero
+                           else 'is not certified either (Metropolis != I - alpha L on '
+                           'some task graph)')),
+        'probabilities': ps,
+        'rows': rows,
+        'wall_seconds': math.fsum(w for _, w in results.values()),
+    }
+
+
+CSV_COLUMNS = ('p', 'runs', 'success_rate', 'missions_complete', 'bound_certified',
+               'violation_run_fraction', 'violating_runs', 'violating_steps',
+               'violating_steps_estimation', 'violating_steps_tracking',
+               'max_est_error_over_bound', 'max_track_error_over_bound')
+
+
+def sweep_table(result: dict[str, Any]) -> tuple[list[str], list[list[Any]]]:
+    """The sweep as a flat table (header, rows): one row per ``p``, per-task delay columns."""
+    ntask = len(result['rows'][0]['delay'])
+    header = list(CSV_COLUMNS)
+    for k in range(1, ntask + 1):
+        header += [f'task_{k}_switch_mean', f'task_{k}_delay_mean', f'task_{k}_delay_max',
+                   f'task_{k}_paired_runs']
+    out = []
+    for r in result['rows']:
+        row: list[Any] = [r['p'], r['runs'], r['success_rate'], r['missions_complete'],
+                          r['bound_certified'], r['violation_run_fraction'],
+                          r['violating_runs'], r['violating_steps'],
+                          r['violating_steps_by_kind']['estimation'],
+                          r['violating_steps_by_kind']['tracking'],
+                          r['max_error_over_bound']['estimation'],
+                          r['max_error_over_bound']['tracking']]
+        for k in range(1, ntask + 1):
+            dl = r['delay'][f'task_{k}']
+            row += [r['switch_time_mean'][f'task_{k}'], dl['mean'], dl['max'], dl['paired_runs']]
+        out.append(row)
+    return header, out
