@@ -131,6 +131,7 @@ class LockStepNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._endpoints: list[tuple[Callable[[], int], int, str]] = []
         self._gate = None
+        self._created = time.monotonic()
         self.ready = False
         #: Done when the node has finished its job (the recorder: the run is recorded).
         self.finished_future = Future()
@@ -195,6 +196,8 @@ class LockStepNode(Node):
         if self._gate is not None:
             self.destroy_timer(self._gate)
             self._gate = None
+        self.get_logger().info(f'every endpoint matched {time.monotonic() - self._created:.2f} s'
+                               f' after the node was created (wall {time.time():.3f})')
         self.on_ready()
 
     def on_ready(self) -> None:

@@ -36,7 +36,7 @@ from dsn_msgs_py.runtime import (
 
 #: Parameter defaults (see config/recorder_node.yaml).
 DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'bounds': 'tight', 'out_dir': '',
-                            'wall_clock_origin': 0.0, 'count_consensus': True}
+                            'wall_clock_origin': 0.0, 'count_consensus': False}
 
 
 class RecorderNode(LockStepNode):
@@ -224,7 +224,15 @@ class RecorderNode(LockStepNode):
     def write(self, out: Path) -> dict[str, Any]:
         """Write ``summary.json`` and ``trajectory.npz``; return the summary."""
         res = self.result()
-        summary = res.summary()
+        if res.steps:
+            summary = res.summary()
+        else:  # stopped before the first step: the same keys, nothing measured
+            summary = RunResult(scenario=res.scenario, seed=res.seed, bounds=res.bounds,
+                                arrays=_one_row(res.arrays), switch_times=[],
+                                mission_complete=False, extra=res.extra).summary()
+            summary.update(steps=0, max_estimation_error=None, max_tracking_error=None,
+                           bound_violations=0,
+                           bound_violations_by_kind={'estimation': 0, 'tracking': 0})
         write_run(out, summary, res.arrays)
         self.written = True
         return summary
@@ -233,6 +241,12 @@ class RecorderNode(LockStepNode):
         """On shutdown: write what we have, if not written yet."""
         if self.out_dir and not self.written:
             self.write(Path(self.out_dir))
+
+
+def _one_row(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """A placeholder row so that ``RunResult.summary()`` can run on an empty run."""
+    return {k: (v if k == 'sensor_ids' else np.zeros((1, *v.shape[1:]), dtype=v.dtype))
+            for k, v in arrays.items()}
 
 
 def main(args: list[str] | None = None) -> None:

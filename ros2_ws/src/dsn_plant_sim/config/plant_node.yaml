@@ -1,0 +1,18 @@
+# Parameters of dsn_plant_sim/plant_node (the plant simulator: true state and noise).
+# Load with: plant_node --ros-args --params-file <this file>
+# Every parameter is read-only: it defines the run and is fixed at start-up.
+/**:
+  ros__parameters:
+    # scenario: the scenario YAML, as a path or as a bare name in scenarios/ ("mixed").
+    # Empty = the seed scenario scenarios/paper.yaml. Must exist. Unit: none. Default: "".
+    scenario: ""
+
+    # seed: seed of the named random streams (the plant draws `process` and every
+    # `measurement/<id>`). -1 = the scenario file's `seed`.
+    # Unit: none. Range: -1..2147483647. Default: -1.
+    seed: -1
+
+    # horizon: maximum number of steps; at this step the plant ends the mission (incomplete)
+    # instead of measuring. 0 = the scenario file's `horizon`.
+    # Unit: steps (of T = plant.dt seconds). Range: 0..10000000. Default: 0.
+    horizon: 0

@@ -1,0 +1,31 @@
+# Parameters of dsn_plant_sim/recorder_node (the collector writing summary.json and
+# trajectory.npz in the simulator's format).
+# Load with: recorder_node --ros-args --params-file <this file> -p out_dir:=out/launch
+# Every parameter is read-only: it defines the run and is fixed at start-up.
+/**:
+  ros__parameters:
+    # scenario: the scenario YAML, as a path or as a bare name in scenarios/ ("mixed").
+    # Empty = the seed scenario scenarios/paper.yaml. Must exist. Unit: none. Default: "".
+    scenario: ""
+
+    # seed: the run's seed, written to summary.json (-1 = the scenario file's `seed`).
+    # Unit: none. Range: -1..2147483647. Default: -1.
+    seed: -1
+
+    # bounds: the robot's bound mode, written to summary.json. One of tight | paper | oracle.
+    # Unit: none. Default: tight.
+    bounds: tight
+
+    # out_dir: directory for summary.json and trajectory.npz (created if missing). Empty =
+    # do not write files (in-process use). Unit: none. Default: "".
+    out_dir: ""
+
+    # wall_clock_origin: UNIX time the run was started (by scripts/launch.sh), so that
+    # summary.json's wall_seconds includes process start-up and discovery. 0 = the time this
+    # node was created. Unit: seconds since the epoch. Range: 0..1e12. Default: 0.0.
+    wall_clock_origin: 0.0
+
+    # count_consensus: also subscribe to every sensor's consensus topic, only to count its
+    # messages for summary.json (costs one extra delivery per consensus message).
+    # Unit: none. Default: false.
+    count_consensus: false

@@ -1,0 +1,18 @@
+# Parameters of dsn_sensor_node/sensor_node (one process per sensor).
+# Load with: sensor_node --ros-args --params-file <this file> -p sensor_id:=3
+# Every parameter is read-only: it defines the run and is fixed at start-up.
+/**:
+  ros__parameters:
+    # sensor_id: id of this sensor in the scenario file (`sensors[].id`); must be a sensor of
+    # the scenario. Unit: none. Range: 0..1000000. Default: 1.
+    sensor_id: 1
+
+    # scenario: the scenario YAML, as a path or as a bare name in the repository's
+    # scenarios/ directory ("mixed" = scenarios/mixed.yaml). Empty = the seed scenario
+    # scenarios/paper.yaml. Must exist. Unit: none. Default: "".
+    scenario: ""
+
+    # seed: seed of the named random streams (this sensor draws its initial estimate from
+    # the stream `initial/<sensor_id>`). -1 = the scenario file's `seed`.
+    # Unit: none. Range: -1..2147483647. Default: -1.
+    seed: -1

@@ -1,0 +1,247 @@
+#!/usr/bin/env bash
+# Run the distributed system: every node as its own OS process on a private ROS_DOMAIN_ID.
+#
+#   scripts/launch.sh [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR]
+#                     [--timeout S] [--domain-id N]
+#
+# Starts the recorder, one sensor_node per sensor used by the scenario's tasks, the robot_node
+# and the plant_node (venv console scripts, each with its package's config/*.yaml plus -p
+# overrides), writes DIR/nodes.json (node name -> pid) once they are up, waits for the mission
+# to end, prints a summary, and leaves DIR/summary.json, DIR/trajectory.npz (the simulator's
+# format) and DIR/logs/<node>.log.
+#
+# Exit status: 0 the mission completed; 1 it did not (incomplete at the horizon, timeout, a
+# node died); 2 bad arguments; 130/143 interrupted (SIGINT/SIGTERM: every child is stopped and
+# the recorder still writes what it has).
+set -euo pipefail
+
+# shellcheck source=scripts/env.sh
+source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
+cd "${REPO_ROOT}"
+
+PROG='launch.sh'
+SCENARIO='scenarios/paper.yaml'
+SEED=1
+BOUNDS='tight'
+OUT='out/launch'
+TIMEOUT=120
+DOMAIN_ID=''
+
+log() { printf '[launch] %s\n' "$*"; }
+usage_error() {
+  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N])\n' \
+    "${PROG}" "$1" "${PROG}" >&2
+  exit 2
+}
+need_value() { [[ $# -ge 2 && -n "$2" ]] || usage_error "$1 needs a value"; }
+
+while (($#)); do
+  case "$1" in
+    --scenario) need_value "$@"; SCENARIO="$2"; shift 2 ;;
+    --seed) need_value "$@"; SEED="$2"; shift 2 ;;
+    --bounds) need_value "$@"; BOUNDS="$2"; shift 2 ;;
+    --out) need_value "$@"; OUT="$2"; shift 2 ;;
+    --timeout) need_value "$@"; TIMEOUT="$2"; shift 2 ;;
+    --domain-id) need_value "$@"; DOMAIN_ID="$2"; shift 2 ;;
+    -h | --help) sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    *) usage_error "unknown argument '$1'" ;;
+  esac
+done
+[[ "${SEED}" =~ ^[0-9]+$ ]] || usage_error "--seed must be a non-negative integer, got '${SEED}'"
+case "${BOUNDS}" in tight | paper | oracle) ;; *) usage_error "--bounds must be tight, paper or oracle, got '${BOUNDS}'" ;; esac
+[[ "${TIMEOUT}" =~ ^[0-9]+([.][0-9]+)?$ && "${TIMEOUT}" != 0 ]] ||
+  usage_error "--timeout must be a positive number of seconds, got '${TIMEOUT}'"
+if [[ -n "${DOMAIN_ID}" ]]; then
+  [[ "${DOMAIN_ID}" =~ ^[0-9]+$ && "${DOMAIN_ID}" -le 232 ]] ||
+    usage_error "--domain-id must be an integer in 0..232, got '${DOMAIN_ID}'"
+fi
+[[ -f "${SCENARIO}" ]] || usage_error "scenario file '${SCENARIO}' does not exist"
+
+T0="$(date +%s.%N)"
+if [[ ! -x "${PY}" || ! -f "${VENV}/.dsn_nav_stamp" || ! -x "${VENV}/bin/recorder_node" ]]; then
+  log 'venv missing or incomplete: bootstrapping with scripts/setup.sh'
+  bash scripts/setup.sh
+fi
+
+SCENARIO="$(realpath "${SCENARIO}")"
+mkdir -p "${OUT}/logs"
+OUT="$(realpath "${OUT}")"
+rm -f "${OUT}/summary.json" "${OUT}/trajectory.npz" "${OUT}/nodes.json" "${OUT}"/logs/*.log
+
+# Validate the scenario and list the sensors its tasks use (one process each).
+if ! SENSORS="$("${PY}" - "${SCENARIO}" 2>&1 <<'PYEOF'
+import sys
+
+from dsn_core.errors import DsnCoreError
+from dsn_core.scenario import load_scenario
+
+try:
+    sc = load_scenario(sys.argv[1])
+except DsnCoreError as exc:
+    print(exc)
+    raise SystemExit(2) from None
+print(' '.join(str(i) for i in sorted({i for t in sc.tasks for i in t.network.members})))
+PYEOF
+)"; then
+  usage_error "invalid scenario: ${SENSORS}"
+fi
+
+declare -A PIDS=()
+ORDER=()
+HOLDER_PID=''
+STATUS_MSG=''
+
+# Domain: the given one, or one reserved with domain_coordinator for as long as we run.
+if [[ -z "${DOMAIN_ID}" ]]; then
+  holder_out="${OUT}/logs/.domain"
+  "${PY}" -c '
+import os, sys, time
+import domain_coordinator
+parent = os.getppid()
+with domain_coordinator.domain_id() as d:
+    print(d, flush=True)
+    while os.getppid() == parent:
+        time.sleep(0.5)
+' >"${holder_out}" &
+  HOLDER_PID=$!
+  for _ in $(seq 100); do [[ -s "${holder_out}" ]] && break; sleep 0.05; done
+  DOMAIN_ID="$(head -n1 "${holder_out}")"
+  rm -f "${holder_out}"
+  [[ -n "${DOMAIN_ID}" ]] || { log 'could not reserve a ROS domain id'; exit 1; }
+fi
+export ROS_DOMAIN_ID="${DOMAIN_ID}"
+
+stop_children() {
+  # The recorder first (SIGINT: it writes what it has), then everyone else; SIGKILL stragglers.
+  local name pid deadline
+  for name in recorder "${ORDER[@]}"; do
+    pid="${PIDS[${name}]:-}"
+    if [[ -n "${pid}" ]] && kill -0 "${pid}" 2>/dev/null; then kill -INT "${pid}" 2>/dev/null || true; fi
+    if [[ "${name}" == recorder && -n "${pid}" ]]; then
+      deadline=$((SECONDS + 10))
+      while kill -0 "${pid}" 2>/dev/null && ((SECONDS < deadline)); do sleep 0.05; done
+    fi
+  done
+  deadline=$((SECONDS + 5))
+  for name in "${ORDER[@]}"; do
+    pid="${PIDS[${name}]}"
+    while kill -0 "${pid}" 2>/dev/null && ((SECONDS < deadline)); do sleep 0.05; done
+    if kill -0 "${pid}" 2>/dev/null; then
+      log "node ${name} (pid ${pid}) ignored SIGINT; killing it"
+      kill -KILL "${pid}" 2>/dev/null || true
+    fi
+    wait "${pid}" 2>/dev/null || true
+  done
+  if [[ -n "${HOLDER_PID}" ]]; then kill "${HOLDER_PID}" 2>/dev/null || true; wait "${HOLDER_PID}" 2>/dev/null || true; fi
+  HOLDER_PID=''
+}
+
+on_signal() {
+  local sig="$1" code="$2"
+  trap - INT TERM
+  log "caught SIG${sig}: stopping every node (the recorder writes what it has)"
+  stop_children
+  ORDER=()
+  exit "${code}"
+}
+trap 'on_signal INT 130' INT
+trap 'on_signal TERM 143' TERM
+trap 'stop_children' EXIT
+
+start() {
+  # start NAME EXECUTABLE PKG -- ROS ARGS...
+  local name="$1" exe="$2" pkg="$3"
+  shift 3
+  "${VENV}/bin/${exe}" --ros-args --params-file "${VENV}/share/${pkg}/config/${exe}.yaml" \
+    -r "__node:=${name}" "$@" >"${OUT}/logs/${name}.log" 2>&1 &
+  PIDS[${name}]=$!
+  ORDER+=("${name}")
+}
+
+read -r -a SENSOR_IDS <<<"${SENSORS}"
+log "scenario ${SCENARIO} (sensors: ${SENSORS}), seed ${SEED}, bounds ${BOUNDS}"
+log "ROS_DOMAIN_ID=${ROS_DOMAIN_ID}; executor ${DSN_EXECUTOR:-events}; output ${OUT}"
+log "starting $((${#SENSOR_IDS[@]} + 3)) node processes (logs in ${OUT}/logs/)"
+common=(-p "scenario:=${SCENARIO}")
+start recorder recorder_node dsn_plant_sim "${common[@]}" -p "seed:=${SEED}" \
+  -p "bounds:=${BOUNDS}" -p "out_dir:=${OUT}" -p "wall_clock_origin:=${T0}" \
+  -p "count_consensus:=${DSN_COUNT_CONSENSUS:-false}"
+for i in "${SENSOR_IDS[@]}"; do
+  start "sensor_${i}" sensor_node dsn_sensor_node "${common[@]}" -p "sensor_id:=${i}" \
+    -p "seed:=${SEED}"
+done
+start robot robot_node robot_controller_node "${common[@]}" -p "bounds:=${BOUNDS}"
+start plant plant_node dsn_plant_sim "${common[@]}" -p "seed:=${SEED}"
+
+{
+  printf '{'
+  sep=''
+  for name in "${ORDER[@]}"; do printf '%s"%s": %s' "${sep}" "${name}" "${PIDS[${name}]}"; sep=', '; done
+  printf '}\n'
+} >"${OUT}/nodes.json.tmp"
+mv "${OUT}/nodes.json.tmp" "${OUT}/nodes.json"
+log "processes up (${OUT}/nodes.json); waiting for the mission to end (timeout ${TIMEOUT} s)"
+
+alive() { kill -0 "$1" 2>/dev/null && [[ "$(ps -o stat= -p "$1" 2>/dev/null)" != Z* ]]; }
+
+rc=0
+deadline="$(awk -v t0="${T0}" -v to="${TIMEOUT}" 'BEGIN { printf "%.3f", t0 + to }')"
+while :; do
+  rec_pid="${PIDS[recorder]}"
+  if ! alive "${rec_pid}"; then
+    rec_rc=0
+    wait "${rec_pid}" || rec_rc=$?
+    case "${rec_rc}" in
+      0) STATUS_MSG='mission complete' ;;
+      3) STATUS_MSG='mission incomplete at the horizon'; rc=1 ;;
+      *) STATUS_MSG="the recorder exited with status ${rec_rc} (see ${OUT}/logs/recorder.log)"; rc=1 ;;
+    esac
+    break
+  fi
+  for name in "${ORDER[@]}"; do
+    if [[ "${name}" != recorder ]] && ! alive "${PIDS[${name}]}"; then
+      node_rc=0
+      wait "${PIDS[${name}]}" || node_rc=$?
+      STATUS_MSG="node ${name} died (exit status ${node_rc}; see ${OUT}/logs/${name}.log)"
+      rc=1
+      break 2
+    fi
+  done
+  now="$(date +%s.%N)"
+  if awk -v n="${now}" -v d="${deadline}" 'BEGIN { exit !(n >= d) }'; then
+    STATUS_MSG="timeout: the mission did not end within ${TIMEOUT} s"
+    rc=1
+    break
+  fi
+  sleep 0.05
+done
+
+log 'stopping the nodes'
+stop_children
+trap - EXIT
+WALL="$(awk -v t0="${T0}" -v t1="$(date +%s.%N)" 'BEGIN { printf "%.2f", t1 - t0 }')"
+
+if [[ -f "${OUT}/summary.json" ]]; then
+  "${PY}" - "${OUT}/summary.json" <<'PYEOF'
+import json
+import sys
+
+s = json.load(open(sys.argv[1], encoding='utf-8'))
+sps = s.get('steps_per_second')
+print(f"[launch] {s['scenario']} seed {s['seed']} bounds {s['bounds']}: {s['steps']} steps, "
+      f"switch times {s['switch_times']}, mission complete: {s['mission_complete']}")
+print(f"[launch] max estimation error {s['max_estimation_error']:.4g}, max tracking error "
+      f"{s['max_tracking_error']:.4g}, bound violations {s['bound_violations']}")
+print(f"[launch] wall {s['wall_seconds']:.2f} s (incl. start-up), mission "
+      f"{s['mission_wall_seconds']:.2f} s, {sps if sps is None else round(sps, 1)} steps/s, "
+      f"{s['messages_total']} messages recorded")
+PYEOF
+else
+  log "no summary.json was written (see ${OUT}/logs/)"
+fi
+if ((rc == 0)); then
+  log "OK: ${STATUS_MSG} (${WALL} s); wrote ${OUT}/summary.json, trajectory.npz, nodes.json"
+else
+  log "FAILED: ${STATUS_MSG} (${WALL} s)"
+fi
+exit "${rc}"

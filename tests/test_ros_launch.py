@@ -1,0 +1,118 @@
+"""scripts/launch.sh end to end: every node its own OS process, same numbers as simulate()."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import time
+
+import pytest
+from test_ros_system import assert_same_run
+
+from dsn_core.scenario import load_scenario
+from dsn_core.simulate import load_trajectory, simulate
+
+from helpers import MIXED, REPO
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+LAUNCH = REPO / 'scripts' / 'launch.sh'
+
+
+def _launch(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(['bash', str(LAUNCH), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def _finish(proc: subprocess.Popen[str], timeout: float) -> tuple[int, str]:
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return proc.returncode, out
+
+
+def _assert_gone(nodes: dict[str, int]) -> None:
+    alive = []
+    for name, pid in nodes.items():
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            continue
+        stat = Path(f'/proc/{pid}/stat').read_text().split()[2] if Path(
+            f'/proc/{pid}/stat').exists() else 'X'
+        if stat != 'Z':
+            alive.append(name)
+    assert not alive, f'still running after launch.sh ended: {alive}'
+
+
+@pytest.mark.timeout(240)
+def test_launch_runs_every_node_as_a_process_and_equals_simulate(tmp_path, ros_domain_id):
+    out = tmp_path / 'run'
+    proc = _launch('--scenario', str(MIXED), '--seed', '3', '--out', str(out), '--timeout',
+                   '180', '--domain-id', str(ros_domain_id))
+    rc, log = _finish(proc, timeout=220)
+    assert rc == 0, log
+    nodes = json.loads((out / 'nodes.json').read_text())
+    assert set(nodes) == {'recorder', 'robot', 'plant'} | {f'sensor_{i}' for i in range(1, 7)}
+    assert len(set(nodes.values())) == len(nodes)  # one OS process per node
+    _assert_gone(nodes)
+    sc = load_scenario(MIXED)
+    ref = simulate(sc, 3)
+    summary = json.loads((out / 'summary.json').read_text())
+    want = json.loads(json.dumps(ref.summary()))
+    for k, v in want.items():
+        if k != 'scenario_file':
+            assert summary[k] == v, k
+    assert summary['wall_seconds'] > 0
+    assert summary['message_counts']['control'] == ref.steps
+    assert_same_run(load_trajectory(out / 'trajectory.npz'), ref.arrays)
+    assert 'mission complete' in log
+
+
+@pytest.mark.timeout(120)
+def test_launch_sigterm_stops_every_node_and_writes_what_it_has(tmp_path, ros_domain_id):
+    out = tmp_path / 'run'
+    # paper bounds never fire: the run would go on to the horizon (3000 steps).
+    proc = _launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
+                   '--domain-id', str(ros_domain_id))
+    try:
+        deadline = time.monotonic() + 90
+        plant_log = out / 'logs' / 'plant.log'
+        while not plant_log.exists() or 'matched' not in plant_log.read_text():
+            assert time.monotonic() < deadline, 'the plant never matched its peers'
+            assert proc.poll() is None, proc.communicate()[0]
+            time.sleep(0.2)
+        time.sleep(1.5)  # let some steps run (the paper bounds never end the mission)
+        nodes = json.loads((out / 'nodes.json').read_text())
+        proc.send_signal(signal.SIGTERM)
+        rc, log = _finish(proc, timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert rc == 143, log
+    _assert_gone(nodes)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['run_finished'] is False and summary['mission_complete'] is False
+    traj = load_trajectory(out / 'trajectory.npz')
+    k = summary['steps']
+    assert k > 0 and traj['t'].tolist() == list(range(1, k + 1))
+    ref = simulate(load_scenario(MIXED), 1, bounds='paper', horizon=k)  # launch.sh: seed 1
+    assert_same_run(traj, ref.arrays)
+
+
+@pytest.mark.parametrize('args', [['--bogus'], ['--seed', 'x'], ['--bounds', 'loose'],
+                                  ['--timeout', '-1'], ['--domain-id', '999'],
+                                  ['--scenario', '/nonexistent.yaml'], ['--out']])
+def test_launch_bad_arguments_give_one_line_and_exit_2(args):
+    res = subprocess.run(['bash', str(LAUNCH), *args], capture_output=True, text=True,
+                         timeout=30)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('launch.sh: error:'), res.stderr
+    assert res.stdout == ''
