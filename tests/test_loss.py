@@ -273,12 +273,15 @@ def test_loss_sweep_rows(mixed):
         assert key in res
     for r in res['rows']:
         for key in ('p', 'success_rate', 'delay', 'violation_run_fraction', 'violating_steps',
-                    'violating_steps_by_kind', 'bound_certified', 'switch_time_mean'):
+                    'violating_steps_by_kind', 'bound_certified', 'switch_time_mean',
+                    'false_target_claims', 'false_accomplishments', 'verified_success_rate',
+                    'max_estimation_error'):
             assert key in r
         assert set(r['delay']) == {'task_1', 'task_2'}
         assert 0.0 <= r['violation_run_fraction'] <= 1.0
         assert not r['bound_certified']        # mixed's Metropolis weights are not alpha's
     zero = res['rows'][0]
+    assert zero['false_accomplishments']['tasks'] == 0 and zero['verified_success_rate'] == 1.0
     assert all(d['mean'] == 0.0 and d['paired_runs'] == 3 for d in zero['delay'].values())
 
 

@@ -324,14 +324,18 @@ def cmd_losssweep(args: argparse.Namespace) -> int:
           f"bounds {args.bounds}, Metropolis weights on the links used, "
           f"{res['wall_seconds']:.1f} s")
     head = ('     p  success' + ''.join(f'  task{k} delay mean/max' for k in range(1, ntask + 1))
-            + '  runs>bound  violating steps')
+            + '  runs>bound  violating steps  false claims  false done')
     print(head)
     for r in res['rows']:
         cells = ''.join(f"  {_fmt(r['delay'][f'task_{k}']['mean'], '8.2f')} /"
                         f"{_fmt(r['delay'][f'task_{k}']['max'], '5.0f')}     "
                         for k in range(1, ntask + 1))
         print(f"{r['p']:6.2f}  {100 * r['success_rate']:6.1f}%{cells}"
-              f"  {100 * r['violation_run_fraction']:8.1f}%  {r['violating_steps']:15d}")
+              f"  {100 * r['violation_run_fraction']:8.1f}%  {r['violating_steps']:15d}"
+              f"  {r['false_target_claims']['steps']:12d}"
+              f"  {r['false_accomplishments']['tasks']:10d}")
+    print('false claims: steps with f <= R although the true position was outside the target; '
+          'false done: tasks declared accomplished at such a step')
     print(f"warning: {res['bounds_note']}")
     print(f'wrote {out}/loss_sweep.json, loss_sweep.csv, loss_sweep.png')
     return 0

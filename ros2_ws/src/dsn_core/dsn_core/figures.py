@@ -128,8 +128,11 @@ def fig_loss_sweep(result: Mapping[str, Any], path: Path) -> Path:
     rows = result['rows']
     p = np.array([r['p'] for r in rows])
     fig, ax = plt.subplots(1, 3, figsize=(13, 4.2))
-    ax[0].plot(p, [100 * r['success_rate'] for r in rows], 'o-')
-    ax[0].set_ylabel('missions complete (%)')
+    ax[0].plot(p, [100 * r['success_rate'] for r in rows], 'o-', label='declared complete')
+    ax[0].plot(p, [100 * r['verified_success_rate'] for r in rows], 's--', color='C2',
+               label='complete, every task truly reached\nwhen declared')
+    ax[0].set_ylabel('missions (%)')
+    ax[0].legend(loc='lower left', fontsize=7)
     ax[0].set_ylim(-3, 103)
     ntask = len(rows[0]['delay'])
     for k in range(1, ntask + 1):

@@ -41,6 +41,38 @@ def _ratio(err: NDArray[np.float64], bound: NDArray[np.float64]) -> float | None
     return float(np.max(err[ok] / bound[ok])) if ok.any() else None
 
 
+def _false_claims(mc: MonteCarloResult) -> NDArray[np.bool_]:
+    """Per (step, run): the trigger claimed ``x in O_eta`` (``f <= R_eta``) but it was not.
+
+    This is what an uncertified bound can cost: a task accomplished on a false certificate.
+    """
+    sc = mc.scenario
+    out = np.zeros(mc.f.shape, dtype=bool)
+    for task in sc.tasks:
+        sel = mc.eta == task.index
+        if not sel.any():
+            continue
+        dist = np.linalg.norm(mc.x[sel] @ task.D.T - task.center, axis=1)
+        out[sel] = (mc.f[sel] <= task.radius) & (dist > task.radius)
+    return out
+
+
+def _outside_when_done(mc: MonteCarloResult) -> NDArray[np.float64]:
+    """Per (run, task): ``||D x(t_eta) - c|| - R`` at the accomplishment step (NaN: not done).
+
+    Positive: the task was declared accomplished while the true position was outside ``O_eta``.
+    """
+    sc = mc.scenario
+    out = np.full(mc.switch_times.shape, np.nan)
+    for k, task in enumerate(sc.tasks):
+        runs = np.nonzero(mc.switch_times[:, k] >= 0)[0]
+        if runs.size == 0:
+            continue
+        x = mc.x[mc.switch_times[runs, k] - 1, runs]
+        out[runs, k] = np.linalg.norm(x @ task.D.T - task.center, axis=1) - task.radius
+    return out
+
+
 def _delays(st: NDArray[np.int64], st0: NDArray[np.int64]) -> dict[str, Any]:
     """Switching-time delay ``t_eta(p) - t_eta(0)`` of one task over the paired seeds."""
     both = (st >= 0) & (st0 >= 0)
@@ -58,6 +90,10 @@ def sweep_row(mc: MonteCarloResult, mc0: MonteCarloResult, p: float, wall: float
     ve, vc = _violating(mc)
     any_step = ve | vc
     per_run = np.any(any_step, axis=0)
+    false = _false_claims(mc)
+    outside = _outside_when_done(mc)
+    with np.errstate(invalid='ignore'):
+        false_acc = outside > 0
     return {
         'p': p,
         'runs': mc.runs,
@@ -76,6 +112,14 @@ def sweep_row(mc: MonteCarloResult, mc0: MonteCarloResult, p: float, wall: float
         'violating_steps_by_kind': {'estimation': int(np.sum(ve)), 'tracking': int(np.sum(vc))},
         'max_error_over_bound': {'estimation': _ratio(mc.est_error, mc.hbar_e),
                                  'tracking': _ratio(mc.track_error, mc.hbar_c)},
+        'max_estimation_error': float(np.nanmax(mc.est_error)),
+        'false_target_claims': {'steps': int(np.sum(false)),
+                                'runs': int(np.sum(np.any(false, axis=0)))},
+        'false_accomplishments': {'tasks': int(np.sum(false_acc)),
+                                  'runs': int(np.sum(np.any(false_acc, axis=1))),
+                                  'max_distance_outside': (float(np.max(outside[false_acc]))
+                                                           if false_acc.any() else None)},
+        'verified_success_rate': float(np.mean(mc.complete & ~np.any(false_acc, axis=1))),
         'wall_seconds': wall,
     }
 
@@ -108,8 +152,11 @@ def loss_sweep(scenario: Scenario, probabilities: Sequence[float], runs: int, *,
     dict
         ``rows`` (one per ``p``, see :func:`sweep_row`: ``success_rate``, per-task ``delay``
         ``{paired_runs, mean, max, min}`` of ``t_eta(p) - t_eta(0)`` over the seeds that
-        accomplished the task at both, ``violation_run_fraction``, ``violating_steps``, ...)
-        and the experiment's description, including ``bounds_note``.
+        accomplished the task at both, ``violation_run_fraction``, ``violating_steps``,
+        ``false_target_claims`` -- steps where ``f <= R_eta`` although the true position was
+        outside the target set --, ``false_accomplishments`` -- tasks declared done at a step
+        where the true position was outside -- and ``verified_success_rate``, missions complete
+        without one) and the experiment's description, with ``bounds_note``.
     """
     if runs < 1:
         raise LossModelError('runs', f'must be >= 1, got {runs}')
@@ -148,10 +195,13 @@ def loss_sweep(scenario: Scenario, probabilities: Sequence[float], runs: int, *,
     }
 
 
-CSV_COLUMNS = ('p', 'runs', 'success_rate', 'missions_complete', 'bound_certified',
+CSV_COLUMNS = ('p', 'runs', 'success_rate', 'verified_success_rate', 'missions_complete',
+               'bound_certified',
                'violation_run_fraction', 'violating_runs', 'violating_steps',
                'violating_steps_estimation', 'violating_steps_tracking',
-               'max_est_error_over_bound', 'max_track_error_over_bound')
+               'max_est_error_over_bound', 'max_track_error_over_bound',
+               'max_estimation_error', 'false_target_claim_steps', 'false_target_claim_runs',
+               'false_accomplishment_tasks', 'false_accomplishment_runs')
 
 
 def sweep_table(result: dict[str, Any]) -> tuple[list[str], list[list[Any]]]:
@@ -163,13 +213,15 @@ def sweep_table(result: dict[str, Any]) -> tuple[list[str], list[list[Any]]]:
                    f'task_{k}_paired_runs']
     out = []
     for r in result['rows']:
-        row: list[Any] = [r['p'], r['runs'], r['success_rate'], r['missions_complete'],
-                          r['bound_certified'], r['violation_run_fraction'],
-                          r['violating_runs'], r['violating_steps'],
+        row: list[Any] = [r['p'], r['runs'], r['success_rate'], r['verified_success_rate'],
+                          r['missions_complete'], r['bound_certified'],
+                          r['violation_run_fraction'], r['violating_runs'], r['violating_steps'],
                           r['violating_steps_by_kind']['estimation'],
                           r['violating_steps_by_kind']['tracking'],
                           r['max_error_over_bound']['estimation'],
-                          r['max_error_over_bound']['tracking']]
+                          r['max_error_over_bound']['tracking'], r['max_estimation_error'],
+                          r['false_target_claims']['steps'], r['false_target_claims']['runs'],
+                          r['false_accomplishments']['tasks'], r['false_accomplishments']['runs']]
         for k in range(1, ntask + 1):
             dl = r['delay'][f'task_{k}']
             row += [r['switch_time_mean'][f'task_{k}'], dl['mean'], dl['max'], dl['paired_runs']]
