@@ -132,13 +132,13 @@ def _unframe(kind: str, msg: Float64MultiArray, *, length: int | None = None,
 
 def _as_int(kind: str, name: str, value: float) -> int:
     if not math.isfinite(value) or value != round(value):
-        raise DecodeError(kind, f'{name} = {value!r} must be an integer')
+        raise DecodeError(kind, f'{name} = {float(value)!r} must be an integer')
     return int(value)
 
 
 def _as_flag(kind: str, name: str, value: float) -> bool:
     if value not in (0.0, 1.0):
-        raise DecodeError(kind, f'{name} = {value!r} must be 0 or 1')
+        raise DecodeError(kind, f'{name} = {float(value)!r} must be 0 or 1')
     return value == 1.0
 
 
@@ -306,7 +306,7 @@ class Diagnostics:
                                     finite=False)
         for name, v in zip(DIAG_FIELDS, pl[:_DIAG_LEN], strict=True):
             if math.isnan(v) or (math.isinf(v) and name not in _DIAG_MAY_BE_INF):
-                raise DecodeError(k, f'{name} = {v!r} is not allowed')
+                raise DecodeError(k, f'{name} = {float(v)!r} is not allowed')
         r = pl[_DIAG_LEN:]
         if not np.all(np.isfinite(r)):
             raise DecodeError(k, 'reference r contains a non-finite value')

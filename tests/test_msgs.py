@@ -1,0 +1,145 @@
+"""The message contract: one round trip per message type, and every rejection has a reason."""
+
+from __future__ import annotations
+
+import array
+import math
+
+import numpy as np
+import pytest
+from std_msgs.msg import Float64MultiArray
+
+from dsn_msgs_py import topics
+from dsn_msgs_py.errors import DecodeError
+from dsn_msgs_py.messages import (
+    Consensus,
+    Control,
+    decode_clock,
+    Diagnostics,
+    encode_clock,
+    Estimate,
+    GroundTruth,
+    Measurement,
+    MissionEnd,
+    TaskMessage,
+)
+
+X = np.array([1.0 / 3.0, -2.5e-17, 1e300, -0.0])  # exact float64 bit patterns must survive
+
+
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def test_measurement_round_trip():
+    m = Measurement(t=7, epoch=2, sensor=3, y=X[:2])
+    got = Measurement.decode(m.encode(), sensor=3, rows=2)
+    assert (got.t, got.epoch, got.sensor) == (7, 2, 3) and same_bits(got.y, X[:2])
+
+
+def test_consensus_round_trip():
+    m = Consensus(t=9, rnd=4, sender=5, epoch=1, value=X)
+    got = Consensus.decode(m.encode(), n=4, senders=(5, 6))
+    assert (got.t, got.rnd, got.sender, got.epoch) == (9, 4, 5, 1) and same_bits(got.value, X)
+
+
+def test_estimate_round_trip():
+    got = Estimate.decode(Estimate(t=1, sender=12, epoch=3, xhat=X).encode(), n=4,
+                          senders=(12,))
+    assert (got.t, got.sender, got.epoch) == (1, 12, 3) and same_bits(got.xhat, X)
+
+
+def test_task_message_round_trip():
+    m = TaskMessage(t=407, eta=2, reporting=5, recipients=(1, 2, 3, 4, 5, 6, 7, 8), xhat=X)
+    got = TaskMessage.decode(m.encode(), n=4, sensors=range(1, 13))
+    assert (got.t, got.eta, got.reporting, got.recipients) == (407, 2, 5, m.recipients)
+    assert same_bits(got.xhat, X)
+
+
+def test_control_round_trip():
+    for done in (False, True):
+        got = Control.decode(Control(t=3, eta_next=2, u=X[:2], mission_complete=done).encode(),
+                             p=2)
+        assert (got.t, got.eta_next, got.mission_complete) == (3, 2, done)
+        assert same_bits(got.u, X[:2])
+
+
+def test_diagnostics_round_trip_allows_infinite_bounds():
+    d = Diagnostics(t=5, eta=1, eta_next=2, m=4, f=math.inf, h_e=math.inf, h_c=0.25,
+                    g_e=1.0 / 7.0, g_c=3.0, hbar_e=math.inf, hbar_c=1e10, dwell=2, hit=True,
+                    mission_complete=False, r=X)
+    got = Diagnostics.decode(d.encode(), n=4)
+    for f in ('t', 'eta', 'eta_next', 'm', 'f', 'h_e', 'h_c', 'g_e', 'g_c', 'hbar_e', 'hbar_c',
+              'dwell', 'hit', 'mission_complete'):
+        assert getattr(got, f) == getattr(d, f), f
+    assert same_bits(got.r, X)
+
+
+def test_ground_truth_round_trip():
+    got = GroundTruth.decode(GroundTruth(t=11, x=X).encode(), n=4)
+    assert got.t == 11 and same_bits(got.x, X)
+
+
+def test_mission_end_round_trip():
+    got = MissionEnd.decode(MissionEnd(t=1033, mission_complete=True, steps=1033).encode())
+    assert (got.t, got.mission_complete, got.steps) == (1033, True, 1033)
+
+
+def test_clock_round_trip():
+    for t in (1, 407, 1033, 10_000_000):
+        msg = encode_clock(t, 0.01)
+        assert decode_clock(msg, 0.01) == t
+    assert encode_clock(150, 0.01).clock.sec == 1
+    assert encode_clock(150, 0.01).clock.nanosec == 500_000_000
+
+
+def _raw(kind: str, data: list[float]) -> Float64MultiArray:
+    msg = Consensus(t=1, rnd=0, sender=1, epoch=1, value=np.zeros(4)).encode()
+    msg.layout.dim[0].label = 'dsn_nav/' + kind
+    msg.layout.dim[0].size = len(data)
+    msg.data = array.array('d', data)
+    return msg
+
+
+@pytest.mark.parametrize(('msg', 'decode', 'reason'), [
+    (_raw('consensus', [1, 0, 1, 1, 0, 0, 0]), lambda m: Consensus.decode(m, n=4, senders=(1,)),
+     'payload length 3, expected 4'),
+    (_raw('consensus', [1, 0, 9, 1, 0, 0, 0, 0]),
+     lambda m: Consensus.decode(m, n=4, senders=(1,)), 'unknown sender 9'),
+    (_raw('consensus', [1, 0, 1, 1, 0, math.nan, 0, 0]),
+     lambda m: Consensus.decode(m, n=4, senders=(1,)), 'non-finite'),
+    (_raw('consensus', [1.5, 0, 1, 1, 0, 0, 0, 0]),
+     lambda m: Consensus.decode(m, n=4, senders=(1,)), 'must be integers'),
+    (_raw('consensus', [math.inf, 0, 1, 1, 0, 0, 0, 0]),
+     lambda m: Consensus.decode(m, n=4, senders=(1,)), 'finite integers'),
+    (_raw('consensus', [0, 0, 1, 1, 0, 0, 0, 0]),
+     lambda m: Consensus.decode(m, n=4, senders=(1,)), 'must be >= 1'),
+    (_raw('estimate', [1, 0, 1, 1, 0, 0, 0, 0]),
+     lambda m: Consensus.decode(m, n=4, senders=(1,)), 'layout label'),
+    (_raw('measurement', [1, 0, -2, 1, 4, 0.5]),
+     lambda m: Measurement.decode(m, sensor=3, rows=1), 'addressed to sensor 4'),
+    (_raw('task', [5, 0, -1, 2, 5, 2, 1, 99, 0, 0, 0, 0]),
+     lambda m: TaskMessage.decode(m, n=4, sensors=range(1, 13)), 'unknown sensor id(s) [99]'),
+    (_raw('task', [5, 0, -1, 2, 5, 3, 1, 2, 0, 0, 0, 0]),
+     lambda m: TaskMessage.decode(m, n=4, sensors=range(1, 13)), 'does not match'),
+    (_raw('control', [5, 0, -1, 2, 0.5, 0, 0]), lambda m: Control.decode(m, p=2),
+     'must be 0 or 1'),
+    (_raw('diagnostics', [5, 0, -1, 1, 2, 0, math.nan] + [0] * 13),
+     lambda m: Diagnostics.decode(m, n=4), 'f = nan'),
+    (_raw('ground_truth', [5, 0, 3, 0, 0, 0, 0, 0]), lambda m: GroundTruth.decode(m, n=4),
+     'unknown sender 3'),
+])
+def test_decode_rejects_with_a_reason(msg, decode, reason):
+    with pytest.raises(DecodeError, match='.*') as info:
+        decode(msg)
+    assert reason in str(info.value), str(info.value)
+
+
+def test_topics_are_relative_except_clock_and_reliable():
+    names = [topics.TASK, topics.REPORT, topics.CONTROL, topics.DIAGNOSTICS,
+             topics.GROUND_TRUTH, topics.MISSION_END, topics.measurement_topic(3),
+             topics.consensus_topic(3), topics.estimate_topic(3)]
+    assert all(not n.startswith('/') for n in names) and topics.CLOCK == '/clock'
+    assert len(set(names)) == len(names)
+    from rclpy.qos import ReliabilityPolicy
+    assert all(q.reliability == ReliabilityPolicy.RELIABLE for q in topics.QOS.values())

@@ -1,0 +1,214 @@
+"""Hand-over over ROS, node parameters (overrides, --params-file, shipped YAML), remapping."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ament_index_python.packages import get_package_share_directory
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from ros_system import params, system
+from std_msgs.msg import Float64MultiArray
+
+from dsn_core import rng
+from dsn_core.estimator import HandOver, SensorEstimator
+from dsn_core.scenario import load_scenario
+from dsn_msgs_py import topics
+from dsn_msgs_py.messages import Consensus, Estimate, Measurement, TaskMessage
+from dsn_plant_sim.plant_node import DEFAULTS as PLANT_DEFAULTS
+from dsn_plant_sim.plant_node import PlantNode
+from dsn_plant_sim.recorder_node import DEFAULTS as RECORDER_DEFAULTS
+from dsn_plant_sim.recorder_node import RecorderNode
+from dsn_sensor_node.sensor_node import DEFAULTS as SENSOR_DEFAULTS
+from dsn_sensor_node.sensor_node import SensorNode
+from robot_controller_node.robot_node import DEFAULTS as ROBOT_DEFAULTS
+from robot_controller_node.robot_node import RobotNode
+
+from helpers import MIXED, PAPER
+
+pytestmark = [pytest.mark.ros]
+
+
+class Probe(Node):
+    """Listens to every sensor's consensus, estimate and measurement topic and the task topic."""
+
+    def __init__(self, context: Context, ids: list[int], n: int, rows: dict[int, int],
+                 namespace: str) -> None:
+        super().__init__('probe', context=context, namespace=namespace)
+        self.cons: list[Consensus] = []
+        self.est: list[Estimate] = []
+        self.meas: dict[tuple[int, int], Measurement] = {}
+        self.tasks: list[TaskMessage] = []
+        self.subs = []
+        for i in ids:
+            self.subs.append(self.create_subscription(
+                Float64MultiArray, topics.consensus_topic(i),
+                lambda m, i=i: self.cons.append(Consensus.decode(m, n=n, senders=(i,))),
+                topics.QOS['consensus']))
+            self.subs.append(self.create_subscription(
+                Float64MultiArray, topics.estimate_topic(i),
+                lambda m, i=i: self.est.append(Estimate.decode(m, n=n, senders=(i,))),
+                topics.QOS['estimate']))
+            self.subs.append(self.create_subscription(
+                Float64MultiArray, topics.measurement_topic(i),
+                lambda m, i=i: self._on_meas(Measurement.decode(m, sensor=i, rows=rows[i])),
+                topics.QOS['measurement']))
+        self.subs.append(self.create_subscription(
+            Float64MultiArray, topics.TASK,
+            lambda m: self.tasks.append(TaskMessage.decode(m, n=n, sensors=ids)),
+            topics.QOS[topics.TASK]))
+
+    def _on_meas(self, m: Measurement) -> None:
+        self.meas[(m.t, m.sensor)] = m
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize('path', [MIXED, PAPER], ids=['mixed', 'paper'])
+def test_handover_overwrites_estimates_and_old_sensors_go_quiet(ros_context, path):
+    """Run in a namespace: every relative topic moves with it (the probe listens there)."""
+    sc = load_scenario(path)
+    ids = sorted({i for t in sc.tasks for i in t.network.members})
+    ns = '/handover_test'
+    with system(ros_context, path, namespace=ns) as sysm:
+        probe = Probe(ros_context, ids, sc.n, {i: sc.sensors[i].C.shape[0] for i in ids}, ns)
+        sysm.add(probe)
+        assert sysm.robot.pub_control.topic_name == f'{ns}/control'
+        sysm.run(timeout=90)
+        res = sysm.recorder.result()
+        reports = dict(sysm.recorder.estimates)
+    assert res.mission_complete
+    switches = res.switch_times[:-1]  # the last accomplishment ends the mission, no hand-over
+    assert [m.t for m in probe.tasks] == switches and len(switches) == len(sc.tasks) - 1
+    for k, (t_s, msg) in enumerate(zip(switches, probe.tasks, strict=True), start=1):
+        old, new = sc.task(k).network, sc.task(k + 1).network
+        assert msg.eta == k + 1 and msg.reporting == new.reporting
+        assert msg.recipients == tuple(sorted(set(old.members) | set(new.members)))
+        # M carries exactly the estimate the old reporting sensor reported for t_s ...
+        assert msg.xhat.tobytes() == reports[t_s][old.reporting].tobytes()
+        # ... and every member of the new network overwrote its estimate with it: its
+        # round-0 value at t_s is the local update from M's estimate, bit for bit.
+        for i in new.members:
+            est = SensorEstimator(sc, i, np.zeros(sc.n))
+            est.receive_handover(HandOver(eta=msg.eta, t=msg.t, xhat=msg.xhat,
+                                          reporting=msg.reporting, recipients=msg.recipients))
+            want = est.local_update(t_s, probe.meas[(t_s, i)].y)
+            got = [c for c in probe.cons if (c.sender, c.t, c.rnd) == (i, t_s, 0)]
+            assert len(got) == 1 and got[0].epoch == k + 1
+            assert got[0].value.tobytes() == want.tobytes(), f'sensor {i} at {t_s}'
+        # Sensors that leave are quiet from the switch on: no consensus for t >= t_s, no
+        # estimate beyond x_hat(t_s), no measurement addressed to them.
+        end = res.switch_times[k] if k < len(switches) else res.steps
+        for i in sorted(set(old.members) - set(new.members)):
+            later_cons = [c for c in probe.cons if c.sender == i and t_s <= c.t <= end]
+            later_est = [e for e in probe.est if e.sender == i and t_s < e.t <= end]
+            later_meas = [key for key in probe.meas if key[1] == i and t_s <= key[0] <= end]
+            assert later_cons == [] and later_est == [] and later_meas == [], f'sensor {i}'
+        # Members of the new network do publish after the switch.
+        for i in new.members:
+            assert any(c.sender == i and c.t == t_s + 1 for c in probe.cons)
+    # A sensor outside the network in force never publishes (e.g. 9-12 before task 3).
+    for i in ids:
+        first = min(t for t in range(1, len(sc.tasks) + 1) if i in sc.task(t).network.members)
+        t_first = 1 if first == 1 else switches[first - 2]
+        assert all(c.t >= t_first for c in probe.cons if c.sender == i)
+    assert sum(n.rejected for n in sysm.nodes if hasattr(n, 'rejected')) == 0
+
+
+def test_parameter_overrides_and_descriptors(ros_context):
+    sc = load_scenario(MIXED)
+    node = SensorNode(context=ros_context, parameter_overrides=params(
+        sensor_id=3, scenario=str(MIXED), seed=11))
+    try:
+        assert node.sensor_id == 3 and node.seed == 11
+        assert node.get_parameter('seed').value == 11
+        assert node.est.xhat.tobytes() == rng.initial_estimate(sc, 11, 3).tobytes()
+        d = node.describe_parameter('sensor_id')
+        assert d.read_only and d.integer_range[0].from_value == 0
+        assert 'id of this sensor' in d.description
+        res = node.set_parameters([Parameter('seed', value=12)])
+        assert not res[0].successful  # read-only after start-up
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize(('cls', 'overrides'), [
+    (SensorNode, {'sensor_id': -3}),
+    (SensorNode, {'seed': -2}),
+    (SensorNode, {'scenario': '/nonexistent/scenario.yaml'}),
+    (RobotNode, {'bounds': 'loose'}),
+    (PlantNode, {'horizon': -1}),
+    (RecorderNode, {'bounds': 'optimistic'}),
+])
+def test_invalid_parameters_are_rejected(ros_context, cls, overrides):
+    with pytest.raises(InvalidParameterValueException):
+        cls(context=ros_context, parameter_overrides=params(**overrides))
+
+
+def test_sensor_id_not_in_the_scenario_is_rejected(ros_context):
+    with pytest.raises(ValueError, match='not a sensor of scenario'):
+        SensorNode(context=ros_context, parameter_overrides=params(sensor_id=99))
+
+
+def _with_args(ros_domain_id: int, args: list[str], make, check=None):
+    """Create a node in a context initialised with ``--ros-args args``; return its parameter
+    values (and run ``check(node)`` before it is destroyed)."""
+    ctx = Context()
+    rclpy.init(args=['node', '--ros-args', *args], context=ctx, domain_id=ros_domain_id)
+    node = None
+    try:
+        node = make(ctx)
+        if check is not None:
+            check(node)
+        return {p.name: p.value for p in node._parameters.values()}, node
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_params_file_sets_parameters(ros_domain_id, tmp_path: Path):
+    f = tmp_path / 'p.yaml'
+    f.write_text(f'/sensor_4:\n  ros__parameters:\n    sensor_id: 4\n    scenario: "{MIXED}"\n'
+                 f'    seed: 9\n', encoding='utf-8')
+    want = rng.initial_estimate(load_scenario(MIXED), 9, 4).tobytes()
+
+    def check(node: SensorNode) -> None:
+        assert node.est.xhat.tobytes() == want
+
+    values, _ = _with_args(ros_domain_id, ['--params-file', str(f)],
+                           lambda ctx: SensorNode(node_name='sensor_4', context=ctx), check)
+    assert (values['sensor_id'], values['scenario'], values['seed']) == (4, str(MIXED), 9)
+
+
+@pytest.mark.parametrize(('pkg', 'exe', 'cls', 'defaults'), [
+    ('dsn_sensor_node', 'sensor_node', SensorNode, SENSOR_DEFAULTS),
+    ('robot_controller_node', 'robot_node', RobotNode, ROBOT_DEFAULTS),
+    ('dsn_plant_sim', 'plant_node', PlantNode, PLANT_DEFAULTS),
+    ('dsn_plant_sim', 'recorder_node', RecorderNode, RECORDER_DEFAULTS),
+])
+def test_shipped_params_yaml_is_installed_and_matches_the_defaults(ros_domain_id, pkg, exe,
+                                                                   cls, defaults):
+    f = Path(get_package_share_directory(pkg)) / 'config' / f'{exe}.yaml'
+    text = f.read_text(encoding='utf-8')
+    values, _ = _with_args(ros_domain_id, ['--params-file', str(f)],
+                           lambda ctx: cls(context=ctx))
+    for name, default in defaults.items():
+        assert values[name] == default, name
+        assert f'# {name}:' in text, f'{name} is not documented in {f}'
+
+
+def test_remapping_and_namespace_from_ros_args(ros_domain_id):
+    def check(node: SensorNode) -> None:
+        assert node.sub_task.topic_name == '/fleet7/handover'
+        assert node.pub_est.topic_name == '/fleet7/sensor_2/estimate'
+        assert node.get_namespace() == '/fleet7'
+
+    values, _ = _with_args(ros_domain_id, ['-r', '__ns:=/fleet7', '-r', 'task:=handover', '-p',
+                                           'sensor_id:=2'],
+                           lambda ctx: SensorNode(context=ctx), check)
+    assert values['sensor_id'] == 2
