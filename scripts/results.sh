@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate the numbers and figures of docs/RESULTS.md from the seed scenario:
-# certify (text + JSON), 100 Monte Carlo runs per bound mode, and the Fig. 6 comparison.
+# certify (text + JSON), 100 Monte Carlo runs per bound mode, and the Fig. 6 comparison;
+# and the message-loss sweeps of docs/RELIABILITY.md.
 # Outputs go to docs/results/ (figures are committed so the docs render without a run).
 set -euo pipefail
 # shellcheck source=scripts/env.sh
@@ -22,4 +23,9 @@ dsn-nav montecarlo "${scenario}" --runs 100 --bounds paper --horizon 1500 \
   --out "${out}/mc_paper"
 echo "+ dsn-nav compare ${scenario} --runs 100"
 dsn-nav compare "${scenario}" --runs 100 --out "${out}/compare"
+# docs/RELIABILITY.md: emulated message loss (the tight bound is not certified under loss).
+echo "+ dsn-nav losssweep ${scenario} --runs 100"
+dsn-nav losssweep "${scenario}" --runs 100 --out "${out}/loss"
+echo "+ dsn-nav losssweep scenarios/mixed.yaml --runs 100"
+dsn-nav losssweep scenarios/mixed.yaml --runs 100 --out "${out}/loss_mixed"
 echo "done: ${out}"
