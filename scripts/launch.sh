@@ -68,15 +68,18 @@ mkdir -p "${OUT}/logs"
 OUT="$(realpath "${OUT}")"
 rm -f "${OUT}/summary.json" "${OUT}/trajectory.npz" "${OUT}/nodes.json" "${OUT}"/logs/*.log
 
-# Validate the scenario and list the sensors its tasks use (one process each).
-if ! SENSORS="$("${PY}" - "${SCENARIO}" 2>&1 <<'PYEOF'
+# Validate the scenario, design it once into a pickle cache the nodes load instead of
+# designing it again (saves ~0.9 s of imports per process), and list the sensors its tasks use.
+export DSN_SCENARIO_CACHE="${OUT}/.scenario_cache"
+if ! SENSORS="$("${PY}" - "${SCENARIO}" "${DSN_SCENARIO_CACHE}" 2>&1 <<'PYEOF'
 import sys
 
 from dsn_core.errors import DsnCoreError
-from dsn_core.scenario import load_scenario
+from dsn_msgs_py.runtime import cached_scenario, write_scenario_cache
 
 try:
-    sc = load_scenario(sys.argv[1])
+    write_scenario_cache(sys.argv[2], sys.argv[1])
+    sc = cached_scenario(sys.argv[1])
 except DsnCoreError as exc:
     print(exc)
     raise SystemExit(2) from None
@@ -110,6 +113,8 @@ with domain_coordinator.domain_id() as d:
   [[ -n "${DOMAIN_ID}" ]] || { log 'could not reserve a ROS domain id'; exit 1; }
 fi
 export ROS_DOMAIN_ID="${DOMAIN_ID}"
+# Faster discovery at start-up (see the comment in the file); an explicit setting wins.
+export FASTDDS_DEFAULT_PROFILES_FILE="${FASTDDS_DEFAULT_PROFILES_FILE:-${REPO_ROOT}/config/fastdds_profile.xml}"
 
 stop_children() {
   # The recorder first (SIGINT: it writes what it has), then everyone else; SIGKILL stragglers.

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 import warnings
 
 import numpy as np
 from numpy.typing import NDArray
 import scipy.linalg
-import scipy.signal
 
 from dsn_core.errors import DesignError
 
@@ -53,7 +53,7 @@ def _place(A: Array, B: Array, poles: Sequence[float], what: str, field: str) ->
     try:
         with warnings.catch_warnings():
             warnings.simplefilter('ignore')
-            result = scipy.signal.place_poles(A, B, np.asarray(poles, dtype=float))
+            result = _place_poles(A, B, np.asarray(poles, dtype=float))
     except (ValueError, np.linalg.LinAlgError) as exc:
         msg = f'poles {list(poles)} cannot be placed for {what}: {exc}'
         raise DesignError(field, msg) from exc
@@ -192,3 +192,11 @@ def lyapunov_identity(F: Array) -> Array:
     """
     P = scipy.linalg.solve_discrete_lyapunov(F.T, np.eye(F.shape[0]))
     return np.asarray(0.5 * (P + P.T), dtype=float)
+
+
+def _place_poles(A: Array, B: Array, poles: Array) -> Any:
+    """``scipy.signal.place_poles``, imported on first use (the import costs ~0.7 s, and a
+    process that unpickles a designed Scenario never needs it)."""
+    import scipy.signal
+
+    return scipy.signal.place_poles(A, B, poles)

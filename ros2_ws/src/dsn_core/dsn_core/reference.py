@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import CubicSpline
 
 Array = NDArray[np.float64]
 
@@ -87,6 +86,10 @@ def spline_reference(A: Array, B: Array, *, position_index: Sequence[int],
         chords = np.maximum(chords, 1e-12)
     knots = np.concatenate([[0.0], np.cumsum(chords)])
     knots = knots / knots[-1]
+    # Imported here: scipy.interpolate costs ~0.5 s to import, and a process that unpickles a
+    # designed Scenario (the ROS nodes) never needs it.
+    from scipy.interpolate import CubicSpline
+
     spline = CubicSpline(knots, points, bc_type=boundary)
     inner = samples - 2
     s = np.linspace(0.0, 1.0, inner)

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 import functools
+import hashlib
 import os
 from pathlib import Path
+import pickle
 import time
 
 from rcl_interfaces.msg import (
@@ -103,10 +105,41 @@ def scenario_path(value: str) -> Path:
     return cand if cand.exists() else p
 
 
+#: Environment variable naming a directory of pre-designed scenarios (pickles written by
+#: :func:`write_scenario_cache`; scripts/launch.sh does it once per run). A node process then
+#: unpickles the designed Scenario instead of designing it again, and never imports
+#: scipy.signal / scipy.interpolate (about 0.9 s of start-up per process).
+SCENARIO_CACHE_ENV = 'DSN_SCENARIO_CACHE'
+
+
+def _cache_file(directory: str | Path, path: str) -> Path:
+    key = hashlib.sha256(path.encode('utf-8') + b'\0' + Path(path).read_bytes()).hexdigest()
+    return Path(directory) / f'{key}.pickle'
+
+
+def write_scenario_cache(directory: str | Path, path: str) -> Path:
+    """Design scenario ``path`` once and pickle it into ``directory`` (keyed by the path and
+    the file's content); return the pickle's path."""
+    sc = load_scenario(path)
+    out = _cache_file(directory, path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix('.tmp')
+    tmp.write_bytes(pickle.dumps(sc, protocol=pickle.HIGHEST_PROTOCOL))
+    tmp.replace(out)
+    return out
+
+
 @functools.lru_cache(maxsize=8)
 def cached_scenario(path: str) -> Scenario:
     """``load_scenario(path)``, once per process (nodes sharing a process share it; a Scenario
-    is immutable)."""
+    is immutable), from ``$DSN_SCENARIO_CACHE`` when a pickle of this very file is there."""
+    directory = os.environ.get(SCENARIO_CACHE_ENV)
+    if directory:
+        f = _cache_file(directory, path)
+        if f.is_file():
+            sc = pickle.loads(f.read_bytes())
+            if isinstance(sc, Scenario) and sc.source == path:
+                return sc
     return load_scenario(path)
 
 
