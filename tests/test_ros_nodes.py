@@ -212,3 +212,19 @@ def test_remapping_and_namespace_from_ros_args(ros_domain_id):
                                            'sensor_id:=2'],
                            lambda ctx: SensorNode(context=ctx), check)
     assert values['sensor_id'] == 2
+
+
+def test_plant_holds_a_control_that_arrives_before_its_gate_opens(ros_context):
+    """The robot may be ready before the plant: the plant must not step (nor publish
+    measurements nobody matched yet) until every one of its endpoints has matched."""
+    from dsn_msgs_py.messages import Control
+
+    plant = PlantNode(context=ros_context, parameter_overrides=params(scenario=str(MIXED)))
+    try:
+        assert not plant.ready  # alone: no sensor, robot or recorder to match
+        x1 = plant.x.copy()
+        plant._on_control(Control(t=1, eta_next=1, u=np.zeros(2),
+                                  mission_complete=False).encode())
+        assert plant.t == 1 and plant.early is not None and plant.x.tobytes() == x1.tobytes()
+    finally:
+        plant.destroy_node()

@@ -122,7 +122,8 @@ def _unframe(kind: str, msg: Float64MultiArray, *, length: int | None = None,
     if senders is not None and sender not in senders:
         raise DecodeError(kind, f'unknown sender {sender}')
     if isinstance(raw, array.array):
-        payload = np.frombuffer(raw, dtype=np.float64, offset=HEADER_LEN * 8)
+        # A copy: the decoded object must not alias the message's buffer.
+        payload = np.frombuffer(raw, dtype=np.float64, offset=HEADER_LEN * 8).copy()
     else:
         payload = np.array(raw[HEADER_LEN:], dtype=np.float64)
     if finite and not np.isfinite(payload).all():

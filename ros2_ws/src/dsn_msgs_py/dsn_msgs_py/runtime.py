@@ -154,7 +154,7 @@ class LockStepNode(Node):
 
     Reliable volatile samples published before the reader has matched are lost, so a node
     publishes nothing (and processes nothing) before :attr:`ready`; a short timer polls the
-    matched counts during start-up only and is destroyed when the gate opens. Steps are then
+    matched counts during start-up only and is cancelled when the gate opens. Steps are then
     advanced by messages alone.
     """
 
@@ -227,8 +227,8 @@ class LockStepNode(Node):
             return
         self.ready = True
         if self._gate is not None:
-            self.destroy_timer(self._gate)
-            self._gate = None
+            # cancel(), not destroy_timer(): this runs inside the timer's own callback.
+            self._gate.cancel()
         self.get_logger().info(f'every endpoint matched {time.monotonic() - self._created:.2f} s'
                                f' after the node was created (wall {time.time():.3f})')
         self.on_ready()

@@ -62,6 +62,7 @@ class PlantNode(LockStepNode):
         self.t = 1
         self.rejected = 0
         self.mission_over = False
+        self.early: Control | None = None
 
         self.pub_meas = {i: self.create_publisher(Float64MultiArray,
                                                   topics.measurement_topic(i),
@@ -84,8 +85,11 @@ class PlantNode(LockStepNode):
         self.start_gate()
 
     def on_ready(self) -> None:
-        """Publish ``x(1)``."""
+        """Publish ``x(1)``, then run a control that arrived before the gate opened."""
         self.pub_truth.publish(GroundTruth(t=1, x=self.x).encode())
+        if self.early is not None:
+            c, self.early = self.early, None
+            self._step(c)
 
     def _on_control(self, msg: Float64MultiArray) -> None:
         try:
@@ -94,6 +98,14 @@ class PlantNode(LockStepNode):
             self.rejected += 1
             self.get_logger().warning(f'rejected a message: {exc}')
             return
+        if not self.ready:
+            # The robot can be ready first: wait until every sensor's measurement topic (and
+            # the recorder) has matched, or the measurements of step 1 would be lost.
+            self.early = c
+            return
+        self._step(c)
+
+    def _step(self, c: Control) -> None:
         if self.mission_over or c.t != self.t:
             self.rejected += 1
             self.get_logger().warning(f'rejected control for step {c.t} at step {self.t}')
