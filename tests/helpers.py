@@ -6,6 +6,7 @@ import copy
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from dsn_core.scenario import Scenario, scenario_from_dict
@@ -27,3 +28,15 @@ def variant(path: Path = PAPER, **noise: str) -> Scenario:
     for key, dist in noise.items():
         d['noise'][key]['distribution'] = dist
     return scenario_from_dict(d, source=f'{path.name}+{noise}')
+
+
+def assert_close(a: Any, b: Any, rtol: float = 1e-9) -> None:
+    """``a == b`` to ``rtol`` relative to ``max(1, max|a|)``, with NaN in the same places."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    assert a.shape == b.shape
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    ok = ~np.isnan(a)
+    scale = max(1.0, float(np.max(np.abs(a[ok])))) if ok.any() else 1.0
+    err = float(np.max(np.abs(a[ok] - b[ok]))) if ok.any() else 0.0
+    assert err <= rtol * scale, (err, scale)

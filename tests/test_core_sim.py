@@ -20,7 +20,7 @@ from dsn_core.montecarlo import run_montecarlo
 from dsn_core.scenario import load_scenario, scenario_from_dict
 from dsn_core.simulate import simulate
 
-from helpers import MIXED, PAPER, raw, variant
+from helpers import assert_close, MIXED, PAPER, raw, variant
 
 
 @pytest.fixture(scope='module')
@@ -31,17 +31,6 @@ def paper():
 @pytest.fixture(scope='module')
 def mixed():
     return load_scenario(MIXED)
-
-
-def _close(a, b, rtol=1e-9):
-    a = np.asarray(a, float)
-    b = np.asarray(b, float)
-    assert a.shape == b.shape
-    assert np.array_equal(np.isnan(a), np.isnan(b))
-    ok = ~np.isnan(a)
-    scale = max(1.0, float(np.max(np.abs(a[ok])))) if ok.any() else 1.0
-    err = float(np.max(np.abs(a[ok] - b[ok]))) if ok.any() else 0.0
-    assert err <= rtol * scale, (err, scale)
 
 
 @pytest.mark.parametrize('which,bounds,horizon', [
@@ -58,11 +47,11 @@ def test_reference_loop_equals_vectorised_engine(which, bounds, horizon, paper, 
         S = ref.steps
         assert S == mc.steps[j]
         assert ref.switch_times == [int(t) for t in mc.switch_times[j] if t >= 0]
-        _close(a['x'], mc.x[:S, j])
-        _close(a['u'], mc.u[:S, j])
-        _close(a['xhat'], mc.xhat[:S, :, j])
+        assert_close(a['x'], mc.x[:S, j])
+        assert_close(a['u'], mc.u[:S, j])
+        assert_close(a['xhat'], mc.xhat[:S, :, j])
         for name in ('f', 'hbar_e', 'hbar_c', 'h_e', 'h_c', 'est_error', 'track_error'):
-            _close(a[name], getattr(mc, name)[:S, j])
+            assert_close(a[name], getattr(mc, name)[:S, j])
         np.testing.assert_array_equal(a['eta'], mc.eta[:S, j])
 
 

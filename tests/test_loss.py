@@ -31,7 +31,7 @@ from dsn_core.scenario import load_scenario
 from dsn_core.simulate import simulate
 from dsn_core.sweep import loss_sweep
 
-from helpers import MIXED, PAPER
+from helpers import assert_close, MIXED, PAPER
 
 M64 = 2 ** 64 - 1
 
@@ -58,17 +58,6 @@ def _reference_uniform(seed: int, t: int, rnd: int, a: int, b: int) -> float:
     for v in (t, rnd, min(a, b), max(a, b)):
         h = mix(h ^ v)
     return (h >> 11) * 2.0 ** -53
-
-
-def _close(a, b, rtol=1e-9):
-    a = np.asarray(a, float)
-    b = np.asarray(b, float)
-    assert a.shape == b.shape
-    assert np.array_equal(np.isnan(a), np.isnan(b))
-    ok = ~np.isnan(a)
-    scale = max(1.0, float(np.max(np.abs(a[ok])))) if ok.any() else 1.0
-    err = float(np.max(np.abs(a[ok] - b[ok]))) if ok.any() else 0.0
-    assert err <= rtol * scale, (err, scale)
 
 
 # --- the link stream ------------------------------------------------------------------------
@@ -223,7 +212,7 @@ def test_p_zero_on_the_seed_rings_is_the_lossless_run(paper):
     got = simulate(paper, 4, loss=LossModel(0.0, 4))
     assert got.switch_times == ref.switch_times and got.steps == ref.steps
     for name in ('x', 'xhat', 'u', 'f', 'est_error'):
-        _close(got.arrays[name], ref.arrays[name])
+        assert_close(got.arrays[name], ref.arrays[name])
     assert got.summary()['loss_probability'] == 0.0
 
 
@@ -242,11 +231,11 @@ def test_reference_loop_equals_vectorised_engine_under_loss(which, p, paper, mix
         S = ref.steps
         assert S == mc.steps[j]
         assert ref.switch_times == [int(t) for t in mc.switch_times[j] if t >= 0]
-        _close(a['x'], mc.x[:S, j])
-        _close(a['xhat'], mc.xhat[:S, :, j])
-        _close(a['u'], mc.u[:S, j])
+        assert_close(a['x'], mc.x[:S, j])
+        assert_close(a['xhat'], mc.xhat[:S, :, j])
+        assert_close(a['u'], mc.u[:S, j])
         for name in ('est_error', 'track_error', 'f', 'hbar_e', 'hbar_c'):
-            _close(a[name], getattr(mc, name)[:S, j])
+            assert_close(a[name], getattr(mc, name)[:S, j])
         assert ref.violations() == {
             'estimation': int(np.sum(mc.est_error[:S, j] > mc.hbar_e[:S, j])),
             'tracking': int(np.sum(mc.track_error[:S, j] > mc.hbar_c[:S, j]))}
