@@ -8,7 +8,8 @@
 # and the plant_node (venv console scripts, each with its package's config/*.yaml plus -p
 # overrides), writes DIR/nodes.json (node name -> pid) once they are up, waits for the mission
 # to end, prints a summary, and leaves DIR/summary.json, DIR/trajectory.npz (the simulator's
-# format) and DIR/logs/<node>.log.
+# format), DIR/cpu.json (CPU seconds per node process, except the recorder, which has exited)
+# and DIR/logs/<node>.log.
 #
 # Exit status: 0 the mission completed; 1 it did not (incomplete at the horizon, timeout, a
 # node died); 2 bad arguments; 130/143 interrupted (SIGINT/SIGTERM: every child is stopped and
@@ -115,6 +116,14 @@ fi
 export ROS_DOMAIN_ID="${DOMAIN_ID}"
 # Faster discovery at start-up (see the comment in the file); an explicit setting wins.
 export FASTDDS_DEFAULT_PROFILES_FILE="${FASTDDS_DEFAULT_PROFILES_FILE:-${REPO_ROOT}/config/fastdds_profile.xml}"
+# UDP loopback only: measured ~8 % more steps/s and less CPU than the default UDP + shared
+# memory between these 15 small processes (docs/PERFORMANCE.md); an explicit setting wins.
+export FASTDDS_BUILTIN_TRANSPORTS="${FASTDDS_BUILTIN_TRANSPORTS:-UDPv4}"
+# The ROS wheels re-exec every interpreter once to set LD_LIBRARY_PATH; do it once here.
+if [[ -z "${_ROS_WHEELS_BOOTSTRAP_COMPLETE:-}" ]]; then
+  LD_LIBRARY_PATH="$("${PY}" -c 'import os; print(os.environ.get("LD_LIBRARY_PATH", ""))')"
+  export LD_LIBRARY_PATH _ROS_WHEELS_BOOTSTRAP_COMPLETE=1
+fi
 
 stop_children() {
   # The recorder first (SIGINT: it writes what it has), then everyone else; SIGKILL stragglers.
@@ -220,6 +229,22 @@ while :; do
   fi
   sleep 0.05
 done
+
+# CPU seconds (user + system) each node process used, for docs/PERFORMANCE.md.
+{
+  printf '{'
+  sep=''
+  tck="$(getconf CLK_TCK)"
+  for name in "${ORDER[@]}"; do
+    pid="${PIDS[${name}]}"
+    if [[ -r "/proc/${pid}/stat" ]]; then
+      cpu="$(awk -v tck="${tck}" '{ printf "%.2f", ($14 + $15) / tck }' "/proc/${pid}/stat")"
+      printf '%s"%s": %s' "${sep}" "${name}" "${cpu}"
+      sep=', '
+    fi
+  done
+  printf '}\n'
+} >"${OUT}/cpu.json" 2>/dev/null || true
 
 log 'stopping the nodes'
 stop_children

@@ -12,7 +12,6 @@ import warnings
 
 import numpy as np
 from numpy.typing import NDArray
-import scipy.linalg
 
 from dsn_core.errors import DesignError
 
@@ -190,13 +189,16 @@ def lyapunov_identity(F: Array) -> Array:
 
     ``F`` must be Schur stable; ``P`` is then symmetric positive definite.
     """
+    import scipy.linalg  # on first use: ~0.2 s to import, and most node processes never need it
+
     P = scipy.linalg.solve_discrete_lyapunov(F.T, np.eye(F.shape[0]))
     return np.asarray(0.5 * (P + P.T), dtype=float)
 
 
 def _place_poles(A: Array, B: Array, poles: Array) -> Any:
     """``scipy.signal.place_poles``, imported on first use (the import costs ~0.7 s, and a
-    process that unpickles a designed Scenario never needs it)."""
+    process that unpickles a designed Scenario never needs it; the same holds for
+    scipy.linalg in :func:`lyapunov_identity`)."""
     import scipy.signal
 
     return scipy.signal.place_poles(A, B, poles)
