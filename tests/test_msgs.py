@@ -21,6 +21,8 @@ from dsn_msgs_py.messages import (
     GroundTruth,
     Measurement,
     MissionEnd,
+    Ready,
+    Start,
     TaskMessage,
 )
 
@@ -83,6 +85,13 @@ def test_ground_truth_round_trip():
 def test_mission_end_round_trip():
     got = MissionEnd.decode(MissionEnd(t=1033, mission_complete=True, steps=1033).encode())
     assert (got.t, got.mission_complete, got.steps) == (1033, True, 1033)
+
+
+def test_ready_and_start_round_trip():
+    assert Ready.decode(Ready(sender=-3).encode(), senders=(-3, -2, 1)).sender == -3
+    assert Start.decode(Start(nodes=15).encode()).nodes == 15
+    with pytest.raises(DecodeError, match='unknown sender 4'):
+        Ready.decode(Ready(sender=4).encode(), senders=(1, 2))
 
 
 def test_clock_round_trip():

@@ -27,6 +27,8 @@ Payloads (``n`` = state dimension, ``p`` = input dimension, ``M_i`` = rows of ``
                   mission_complete, r_1..r_n]``; ``epoch`` = ``eta`` (the task evaluated)
 ``ground_truth``  ``x(t)`` (n)
 ``mission_end``   ``[mission_complete, steps]``; ``t`` = the last step run
+``ready``         ``[]``: the sender's endpoints have all matched (start-up barrier); ``t`` = 1
+``start``         ``[nodes]``: the robot heard ``ready`` from every node; step 1 may begin
 ================  ==========================================================================
 
 Decoding validates the label, the length, finiteness, integrality of the integer fields and the
@@ -58,10 +60,12 @@ HEADER_LEN = len(HEADER)
 ROBOT = -1
 #: Sender id of the plant simulator.
 PLANT = -2
+#: Sender id of the recorder.
+RECORDER = -3
 
 LABEL_PREFIX = 'dsn_nav/'
 KINDS = ('measurement', 'consensus', 'estimate', 'task', 'control', 'diagnostics',
-         'ground_truth', 'mission_end')
+         'ground_truth', 'mission_end', 'ready', 'start')
 
 DIAG_FIELDS = ('eta_next', 'm', 'f', 'h_e', 'h_c', 'g_e', 'g_c', 'hbar_e', 'hbar_c', 'dwell',
                'hit', 'mission_complete')
@@ -357,6 +361,40 @@ class MissionEnd:
         t, _, _, _, pl = _unframe(k, msg, length=2, senders=(PLANT,))
         return MissionEnd(t=t, mission_complete=_as_flag(k, 'mission_complete', pl[0]),
                           steps=_as_int(k, 'steps', pl[1]))
+
+
+@dataclass(frozen=True, slots=True)
+class Ready:
+    """Node ``sender`` has matched every endpoint it needs (start-up barrier)."""
+
+    sender: int
+
+    def encode(self) -> Float64MultiArray:
+        """As a ``Float64MultiArray``."""
+        return _frame('ready', 1, 0, self.sender, 0)
+
+    @staticmethod
+    def decode(msg: Float64MultiArray, *, senders: Collection[int]) -> Ready:
+        """Decode; ``senders`` = every node expected at the barrier."""
+        _, _, sender, _, _ = _unframe('ready', msg, length=0, senders=senders)
+        return Ready(sender=sender)
+
+
+@dataclass(frozen=True, slots=True)
+class Start:
+    """The robot releases step 1: all ``nodes`` reported ready."""
+
+    nodes: int
+
+    def encode(self) -> Float64MultiArray:
+        """As a ``Float64MultiArray`` (sender :data:`ROBOT`)."""
+        return _frame('start', 1, 0, ROBOT, 0, np.array([float(self.nodes)]))
+
+    @staticmethod
+    def decode(msg: Float64MultiArray) -> Start:
+        """Decode."""
+        _, _, _, _, pl = _unframe('start', msg, length=1, senders=(ROBOT,))
+        return Start(nodes=_as_int('start', 'nodes', pl[0]))
 
 
 def encode_clock(t: int, dt: float) -> Clock:

@@ -9,7 +9,7 @@ and never runs a callback, so every spin here is ``spin_once(timeout_sec=...)`` 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Collection, Iterable
 import functools
 import hashlib
 import os
@@ -29,8 +29,12 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
+from std_msgs.msg import Float64MultiArray
 
 from dsn_core.scenario import load_scenario, Scenario
+from dsn_msgs_py import topics
+from dsn_msgs_py.errors import DecodeError
+from dsn_msgs_py.messages import Ready, Start
 
 #: Environment variable choosing the executor of a node process: ``events`` or ``single``.
 EXECUTOR_ENV = 'DSN_EXECUTOR'
@@ -164,6 +168,9 @@ class LockStepNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._endpoints: list[tuple[Callable[[], int], int, str]] = []
         self._gate = None
+        self._matched = False
+        self._expect: frozenset[int] | None = None
+        self._heard = set()
         self._created = time.monotonic()
         self.ready = False
         #: Done when the node has finished its job (the recorder: the run is recorded).
@@ -207,34 +214,100 @@ class LockStepNode(Node):
                 return SetParametersResult(successful=False, reason=f'{p.name}: {problem}')
         return SetParametersResult(successful=True)
 
-    # -- start-up gate ------------------------------------------------------------------
+    # -- start-up gate and barrier ---------------------------------------------------
     def require(self, count: Callable[[], int], need: int, what: str) -> None:
         """Open the gate only once ``count() >= need`` (a matched-endpoint count)."""
         if need > 0:
             self._endpoints.append((count, need, what))
 
-    def start_gate(self) -> None:
-        """Start polling the matched counts; :meth:`on_ready` runs once they all suffice."""
+    def start_gate(self, sender_id: int, *, coordinate: Collection[int] | None = None) -> None:
+        """Start polling the matched counts, then take part in the start-up barrier.
+
+        Matching is not symmetric in time: a writer may already see a reader whose own side
+        has not yet discovered the writer (samples sent then are dropped by the reader), and
+        a node whose discovery completes late would miss the first messages addressed to it.
+        So no node acts on its own gate alone: every node publishes ``ready`` once all its
+        endpoints (publishers *and* subscriptions) have matched; the coordinator (the robot,
+        ``coordinate`` = the sender ids it waits for) publishes ``start`` once it has heard
+        from all of them and its own gate is open; :meth:`on_ready` runs on ``start``.
+        """
+        self._sender_id = sender_id
+        self._expect = frozenset(coordinate) if coordinate is not None else None
+        self._heard: set[int] = set()
+        if self._expect is not None:
+            self._pub_start = self.create_publisher(Float64MultiArray, topics.START,
+                                                    topics.QOS[topics.START])
+            self._sub_ready = self.create_subscription(
+                Float64MultiArray, topics.READY, self._on_ready_msg, topics.QOS[topics.READY])
+        else:
+            self._pub_ready = self.create_publisher(Float64MultiArray, topics.READY,
+                                                    topics.QOS[topics.READY])
+            self._sub_start = self.create_subscription(
+                Float64MultiArray, topics.START, self._on_start_msg, topics.QOS[topics.START])
+        self._matched = False
         self._gate = self.create_timer(MATCH_PERIOD, self._check_gate)
 
     def unmatched(self) -> list[str]:
-        """Endpoints still short of their peers, as ``'what: have/need'``."""
-        return [f'{what}: {count()}/{need}' for count, need, what in self._endpoints
-                if count() < need]
+        """Endpoints still short of their peers (``'what: have/need'``), then the barrier."""
+        out = [f'{what}: {count()}/{need}' for count, need, what in self._endpoints
+               if count() < need]
+        if self._expect is not None and not out:
+            missing = sorted(self._expect - self._heard)
+            if missing:
+                out.append(f'ready from {missing}')
+        return out
 
     def _check_gate(self) -> None:
-        if self.ready or self.unmatched():
+        if self._matched or any(count() < need for count, need, _ in self._endpoints):
             return
-        self.ready = True
+        self._matched = True
         if self._gate is not None:
             # cancel(), not destroy_timer(): this runs inside the timer's own callback.
             self._gate.cancel()
         self.get_logger().info(f'every endpoint matched {time.monotonic() - self._created:.2f} s'
                                f' after the node was created (wall {time.time():.3f})')
+        if self._expect is None:
+            self._pub_ready.publish(Ready(sender=self._sender_id).encode())
+        else:
+            self._maybe_start()
+
+    def _on_ready_msg(self, msg: Float64MultiArray) -> None:
+        try:
+            r = Ready.decode(msg, senders=self._expect or ())
+        except DecodeError as exc:
+            self.get_logger().warning(f'rejected a message: {exc}')
+            return
+        self._heard.add(r.sender)
+        self._maybe_start()
+
+    def _maybe_start(self) -> None:
+        if self.ready or not self._matched or self._expect is None or \
+                not self._expect <= self._heard:
+            return
+        self._pub_start.publish(Start(nodes=len(self._expect) + 1).encode())
+        self._go()
+
+    def _on_start_msg(self, msg: Float64MultiArray) -> None:
+        try:
+            Start.decode(msg)
+        except DecodeError as exc:
+            self.get_logger().warning(f'rejected a message: {exc}')
+            return
+        if self._matched:
+            self._go()
+        else:  # cannot happen (the robot waits for our ready), but never start unmatched
+            self.get_logger().warning('start received before every endpoint matched')
+
+    def _go(self) -> None:
+        if self.ready:
+            return
+        self.ready = True
+        self.get_logger().info(f'start of the run {time.monotonic() - self._created:.2f} s '
+                               f'after the node was created (wall {time.time():.3f})')
         self.on_ready()
 
     def on_ready(self) -> None:
-        """Called once, when every endpoint has matched (override)."""
+        """Called once, when the run starts (every node has matched all its endpoints)."""
 
 
 def choice(options: Iterable[str]) -> Callable[[object], str | None]:

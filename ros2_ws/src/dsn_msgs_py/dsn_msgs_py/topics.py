@@ -26,6 +26,10 @@ GROUND_TRUTH = 'ground_truth'
 MISSION_END = 'mission_end'
 #: Simulated time ``t * T`` (rosgraph_msgs/Clock).
 CLOCK = '/clock'
+#: Start-up barrier: every node but the robot says its endpoints have matched ...
+READY = 'ready'
+#: ... and the robot, having heard from every node, releases step 1.
+START = 'start'
 
 
 def measurement_topic(sensor_id: int) -> str:
@@ -65,6 +69,13 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 
+#: The start-up barrier (``ready``, ``start``): reliable and TRANSIENT_LOCAL, so that a node
+#: whose discovery completes late still gets the one sample each writer sends; KEEP_ALL because
+#: the robot's reader receives one ``ready`` from every node (keep-last 1 kept only the last).
+BARRIER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=DEPTH,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
 #: QoS per topic kind (``measurement``, ``consensus`` and ``estimate`` stand for every
 #: sensor's topic of that kind).
 QOS = {
@@ -75,6 +86,8 @@ QOS = {
     GROUND_TRUTH: SINK_QOS,
     MISSION_END: SINK_QOS,
     CLOCK: CLOCK_QOS,
+    READY: BARRIER_QOS,
+    START: BARRIER_QOS,
     'measurement': STEP_QOS,
     'consensus': STEP_QOS,
     'estimate': SINK_QOS,

@@ -24,7 +24,7 @@ from dsn_core.estimator import measure
 from dsn_core.simulate import plant_step
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
-from dsn_msgs_py.messages import Control, encode_clock, GroundTruth, Measurement, MissionEnd
+from dsn_msgs_py.messages import Control, encode_clock, GroundTruth, Measurement, MissionEnd, PLANT
 from dsn_msgs_py.runtime import (
     cached_scenario,
     existing_scenario,
@@ -82,7 +82,7 @@ class PlantNode(LockStepNode):
                      'ground-truth subscribers (robot, recorder)')
         self.require(self.pub_end.get_subscription_count, 1, 'mission-end subscriber (recorder)')
         self.require(self.sub_control.get_publisher_count, 1, 'control publisher (robot)')
-        self.start_gate()
+        self.start_gate(PLANT)
 
     def on_ready(self) -> None:
         """Publish ``x(1)``, then run a control that arrived before the gate opened."""

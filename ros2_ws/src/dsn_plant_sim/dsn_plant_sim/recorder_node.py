@@ -24,7 +24,7 @@ from dsn_core.bounds import BOUND_MODES
 from dsn_core.simulate import Recorder, RunResult, write_run
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
-from dsn_msgs_py.messages import Control, Diagnostics, Estimate, GroundTruth, MissionEnd
+from dsn_msgs_py.messages import Control, Diagnostics, Estimate, GroundTruth, MissionEnd, RECORDER
 from dsn_msgs_py.runtime import (
     cached_scenario,
     choice,
@@ -102,7 +102,13 @@ class RecorderNode(LockStepNode):
                 name = topics.consensus_topic(i)
                 if any(t.network.neighbours(i) for t in sc.tasks if i in t.network.members):
                     self.subs.append(sub(name, self._counter(name), 'consensus'))
-        self.ready = True  # a pure sink: the writers wait for it, it waits for nobody
+        # A sink: it records whatever arrives, but takes part in the start-up barrier so that
+        # the run starts only once its subscriptions have matched every writer.
+        for topic_sub in self.subs[:4]:
+            self.require(topic_sub.get_publisher_count, 1, f'{topic_sub.topic_name} publisher')
+        for topic_sub in self.subs[6:6 + len(self.ids)]:
+            self.require(topic_sub.get_publisher_count, 1, f'{topic_sub.topic_name} publisher')
+        self.start_gate(RECORDER)
 
     # -- callbacks --------------------------------------------------------------------
     def _counter(self, topic: str) -> Any:

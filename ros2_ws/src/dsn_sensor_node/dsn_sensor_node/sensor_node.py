@@ -114,7 +114,7 @@ class SensorNode(LockStepNode):
         self.require(self.sub_task.get_publisher_count, 1, 'task publisher (robot)')
         for j, sub in zip(self.all_neighbours, self.sub_cons, strict=True):
             self.require(sub.get_publisher_count, 1, f'consensus publisher of sensor {j}')
-        self.start_gate()
+        self.start_gate(i)
 
     # -- callbacks (short: decode, buffer, advance) --------------------------------------
     def _on_measurement(self, msg: Float64MultiArray) -> None:

@@ -15,7 +15,16 @@ from dsn_core.bounds import BOUND_MODES
 from dsn_core.controller import TaskSwitchController
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
-from dsn_msgs_py.messages import Control, Diagnostics, Estimate, GroundTruth, TaskMessage
+from dsn_msgs_py.messages import (
+    Control,
+    Diagnostics,
+    Estimate,
+    GroundTruth,
+    PLANT,
+    RECORDER,
+    ROBOT,
+    TaskMessage,
+)
 from dsn_msgs_py.runtime import (
     cached_scenario,
     choice,
@@ -73,7 +82,9 @@ class RobotNode(LockStepNode):
         self.require(self.sub_report.get_publisher_count, len(self.reporters),
                      'report publishers (reporting sensors)')
         self.require(self.sub_truth.get_publisher_count, 1, 'ground-truth publisher (plant)')
-        self.start_gate()
+        # The start-up barrier: every sensor process, the plant and the recorder.
+        ids = sorted({i for t in sc.tasks for i in t.network.members})
+        self.start_gate(ROBOT, coordinate=[*ids, PLANT, RECORDER])
 
     def _on_report(self, msg: Float64MultiArray) -> None:
         try:
