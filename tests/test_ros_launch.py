@@ -15,7 +15,7 @@ from test_ros_system import assert_same_run
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
 
-from helpers import MIXED, REPO
+from helpers import MIXED, PAPER, REPO
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 LAUNCH = REPO / 'scripts' / 'launch.sh'
@@ -51,18 +51,21 @@ def _assert_gone(nodes: dict[str, int]) -> None:
 
 
 @pytest.mark.timeout(240)
-def test_launch_runs_every_node_as_a_process_and_equals_simulate(tmp_path, ros_domain_id):
+@pytest.mark.parametrize(('path', 'seed', 'bounds'), [(PAPER, 1, 'tight'), (MIXED, 3, 'oracle')],
+                         ids=['paper-tight', 'mixed-oracle'])
+def test_launch_runs_every_node_as_a_process_and_equals_simulate(tmp_path, ros_domain_id, path,
+                                                                 seed, bounds):
     out = tmp_path / 'run'
-    proc = _launch('--scenario', str(MIXED), '--seed', '3', '--out', str(out), '--timeout',
-                   '180', '--domain-id', str(ros_domain_id))
+    proc = _launch('--scenario', str(path), '--seed', str(seed), '--bounds', bounds, '--out',
+                   str(out), '--timeout', '180', '--domain-id', str(ros_domain_id))
     rc, log = _finish(proc, timeout=220)
     assert rc == 0, log
+    sc = load_scenario(path)
     nodes = json.loads((out / 'nodes.json').read_text())
-    assert set(nodes) == {'recorder', 'robot', 'plant'} | {f'sensor_{i}' for i in range(1, 7)}
+    assert set(nodes) == {'recorder', 'robot', 'plant'} | {f'sensor_{i}' for i in sc.sensor_ids}
     assert len(set(nodes.values())) == len(nodes)  # one OS process per node
     _assert_gone(nodes)
-    sc = load_scenario(MIXED)
-    ref = simulate(sc, 3)
+    ref = simulate(sc, seed, bounds=bounds)
     summary = json.loads((out / 'summary.json').read_text())
     want = json.loads(json.dumps(ref.summary()))
     for k, v in want.items():
