@@ -1,7 +1,8 @@
 """The collector: records a distributed run into the simulator's file format.
 
 Subscribes to the ground truth, every sensor's estimate, the control, the diagnostics and the
-mission end (and, for message counts only, the report, task and consensus topics), and builds
+mission end (and, for message counts only, the task topic and optionally the consensus topics;
+the report is the reporting sensor's estimate, so it is not subscribed twice), and builds
 ``trajectory.npz`` / ``summary.json`` with the core's own :class:`~dsn_core.simulate.Recorder`
 and :func:`~dsn_core.simulate.write_run`, so the format is that of the ROS-free simulator.
 
@@ -91,12 +92,13 @@ class RecorderNode(LockStepNode):
             sub(topics.CONTROL, self._on_control, topics.CONTROL),
             sub(topics.DIAGNOSTICS, self._on_diag, topics.DIAGNOSTICS),
             sub(topics.MISSION_END, self._on_end, topics.MISSION_END),
-            sub(topics.REPORT, self._counter(topics.REPORT), topics.REPORT),
             sub(topics.TASK, self._counter(topics.TASK), topics.TASK),
         ]
+        essential = list(self.subs[:4])
         for i in self.ids:
             name = topics.estimate_topic(i)
             self.subs.append(sub(name, self._on_estimate_of(name), 'estimate'))
+            essential.append(self.subs[-1])
         if count_consensus:
             for i in self.ids:
                 name = topics.consensus_topic(i)
@@ -104,9 +106,7 @@ class RecorderNode(LockStepNode):
                     self.subs.append(sub(name, self._counter(name), 'consensus'))
         # A sink: it records whatever arrives, but takes part in the start-up barrier so that
         # the run starts only once its subscriptions have matched every writer.
-        for topic_sub in self.subs[:4]:
-            self.require(topic_sub.get_publisher_count, 1, f'{topic_sub.topic_name} publisher')
-        for topic_sub in self.subs[6:6 + len(self.ids)]:
+        for topic_sub in essential:
             self.require(topic_sub.get_publisher_count, 1, f'{topic_sub.topic_name} publisher')
         self.start_gate(RECORDER)
 
