@@ -126,11 +126,13 @@ if [[ -z "${_ROS_WHEELS_BOOTSTRAP_COMPLETE:-}" ]]; then
 fi
 
 stop_children() {
-  # The recorder first (SIGINT: it writes what it has), then everyone else; SIGKILL stragglers.
+  # The recorder first (it writes what it has), then everyone else; SIGKILL stragglers.
+  # SIGTERM, not SIGINT: a non-interactive shell starts background jobs with SIGINT ignored,
+  # so a node still importing (before rclpy.init installs its handlers) would not stop.
   local name pid deadline
   for name in recorder "${ORDER[@]}"; do
     pid="${PIDS[${name}]:-}"
-    if [[ -n "${pid}" ]] && kill -0 "${pid}" 2>/dev/null; then kill -INT "${pid}" 2>/dev/null || true; fi
+    if [[ -n "${pid}" ]] && kill -0 "${pid}" 2>/dev/null; then kill -TERM "${pid}" 2>/dev/null || true; fi
     if [[ "${name}" == recorder && -n "${pid}" ]]; then
       deadline=$((SECONDS + 10))
       while kill -0 "${pid}" 2>/dev/null && ((SECONDS < deadline)); do sleep 0.05; done
@@ -141,7 +143,7 @@ stop_children() {
     pid="${PIDS[${name}]}"
     while kill -0 "${pid}" 2>/dev/null && ((SECONDS < deadline)); do sleep 0.05; done
     if kill -0 "${pid}" 2>/dev/null; then
-      log "node ${name} (pid ${pid}) ignored SIGINT; killing it"
+      log "node ${name} (pid ${pid}) ignored SIGTERM; killing it"
       kill -KILL "${pid}" 2>/dev/null || true
     fi
     wait "${pid}" 2>/dev/null || true

@@ -119,3 +119,41 @@ def test_launch_bad_arguments_give_one_line_and_exit_2(args):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith('launch.sh: error:'), res.stderr
     assert res.stdout == ''
+
+
+@pytest.mark.timeout(120)
+def test_launch_reports_a_dead_node_and_stops_the_rest(tmp_path, ros_domain_id):
+    out = tmp_path / 'run'
+    proc = _launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
+                   '--domain-id', str(ros_domain_id))
+    try:
+        deadline = time.monotonic() + 90
+        plant_log = out / 'logs' / 'plant.log'
+        while not plant_log.exists() or 'start of the run' not in plant_log.read_text():
+            assert time.monotonic() < deadline, 'the run never started'
+            assert proc.poll() is None, proc.communicate()[0]
+            time.sleep(0.2)
+        nodes = json.loads((out / 'nodes.json').read_text())
+        os.kill(nodes['sensor_3'], signal.SIGKILL)
+        rc, log = _finish(proc, timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert rc == 1, log
+    assert 'FAILED: node sensor_3 died' in log
+    _assert_gone(nodes)
+    assert json.loads((out / 'summary.json').read_text())['run_finished'] is False
+
+
+@pytest.mark.timeout(120)
+def test_launch_timeout_fails_with_a_reason_and_still_writes_a_summary(tmp_path, ros_domain_id):
+    out = tmp_path / 'run'
+    # paper bounds never fire: the mission would run 2000 steps, far beyond 8 s.
+    rc, log = _finish(_launch('--scenario', str(MIXED), '--bounds', 'paper', '--out', str(out),
+                              '--timeout', '8', '--domain-id', str(ros_domain_id)), timeout=90)
+    assert rc == 1, log
+    assert 'FAILED: timeout: the mission did not end within 8 s' in log
+    _assert_gone(json.loads((out / 'nodes.json').read_text()))
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['mission_complete'] is False and summary['run_finished'] is False
