@@ -2,14 +2,17 @@
 # Run the distributed system: every node as its own OS process on a private ROS_DOMAIN_ID.
 #
 #   scripts/launch.sh [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR]
-#                     [--timeout S] [--domain-id N]
+#                     [--timeout S] [--domain-id N] [--no-record]
 #
 # Starts the recorder, one sensor_node per sensor used by the scenario's tasks, the robot_node
 # and the plant_node (venv console scripts, each with its package's config/*.yaml plus -p
 # overrides), writes DIR/nodes.json (node name -> pid) once they are up, waits for the mission
 # to end, prints a summary, and leaves DIR/summary.json, DIR/trajectory.npz (the simulator's
-# format), DIR/cpu.json (CPU seconds per node process, except the recorder, which has exited)
-# and DIR/logs/<node>.log.
+# format), DIR/cpu.json (CPU seconds per node process, except the recorder, which has exited),
+# DIR/logs/<node>.log, DIR/counts/<node>.json (messages each node sent, per topic; merged into
+# summary.json as message_counts_sent) and, unless --no-record, DIR/bag/: every topic of the
+# run as a rosbag2 bag (MCAP, CDR; finalized at the mission end and on SIGINT/SIGTERM), for
+# `dsn-nav replay info|analyze|verify|play DIR/bag`.
 #
 # Exit status: 0 the mission completed; 1 it did not (incomplete at the horizon, timeout, a
 # node died); 2 bad arguments; 130/143 interrupted (SIGINT/SIGTERM: every child is stopped and
@@ -27,10 +30,11 @@ BOUNDS='tight'
 OUT='out/launch'
 TIMEOUT=120
 DOMAIN_ID=''
+RECORD=1
 
 log() { printf '[launch] %s\n' "$*"; }
 usage_error() {
-  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N])\n' \
+  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record])\n' \
     "${PROG}" "$1" "${PROG}" >&2
   exit 2
 }
@@ -44,7 +48,8 @@ while (($#)); do
     --out) need_value "$@"; OUT="$2"; shift 2 ;;
     --timeout) need_value "$@"; TIMEOUT="$2"; shift 2 ;;
     --domain-id) need_value "$@"; DOMAIN_ID="$2"; shift 2 ;;
-    -h | --help) sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    --no-record) RECORD=0; shift ;;
+    -h | --help) sed -n '2,20p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) usage_error "unknown argument '$1'" ;;
   esac
 done
@@ -68,6 +73,11 @@ SCENARIO="$(realpath "${SCENARIO}")"
 mkdir -p "${OUT}/logs"
 OUT="$(realpath "${OUT}")"
 rm -f "${OUT}/summary.json" "${OUT}/trajectory.npz" "${OUT}/nodes.json" "${OUT}"/logs/*.log
+# A new bag every run (the writer never overwrites) and fresh per-node sent counts.
+rm -rf "${OUT}/bag" "${OUT}/counts"
+export DSN_COUNTS_DIR="${OUT}/counts"
+BAG_DIR=''
+if ((RECORD)); then BAG_DIR="${OUT}/bag"; fi
 
 # Validate the scenario, design it once into a pickle cache the nodes load instead of
 # designing it again (saves ~0.9 s of imports per process), and list the sensors its tasks use.
@@ -158,6 +168,10 @@ on_signal() {
   log "caught SIG${sig}: stopping every node (the recorder writes what it has)"
   stop_children
   ORDER=()
+  if [[ -f "${OUT}/summary.json" ]]; then
+    "${PY}" -c 'import pathlib, sys; from dsn_bag.counts import merge; merge(pathlib.Path(sys.argv[1]))' \
+      "${OUT}" || log 'could not merge the sent counts into summary.json'
+  fi
   exit "${code}"
 }
 trap 'on_signal INT 130' INT
@@ -181,7 +195,7 @@ log "starting $((${#SENSOR_IDS[@]} + 3)) node processes (logs in ${OUT}/logs/)"
 common=(-p "scenario:=${SCENARIO}")
 start recorder recorder_node dsn_plant_sim "${common[@]}" -p "seed:=${SEED}" \
   -p "bounds:=${BOUNDS}" -p "out_dir:=${OUT}" -p "wall_clock_origin:=${T0}" \
-  -p "count_consensus:=${DSN_COUNT_CONSENSUS:-false}"
+  -p "count_consensus:=${DSN_COUNT_CONSENSUS:-false}" -p "bag_dir:=${BAG_DIR}"
 for i in "${SENSOR_IDS[@]}"; do
   start "sensor_${i}" sensor_node dsn_sensor_node "${common[@]}" -p "sensor_id:=${i}" \
     -p "seed:=${SEED}"
@@ -254,11 +268,13 @@ trap - EXIT
 WALL="$(awk -v t0="${T0}" -v t1="$(date +%s.%N)" 'BEGIN { printf "%.2f", t1 - t0 }')"
 
 if [[ -f "${OUT}/summary.json" ]]; then
-  "${PY}" - "${OUT}/summary.json" <<'PYEOF'
-import json
+  "${PY}" - "${OUT}" <<'PYEOF'
+from pathlib import Path
 import sys
 
-s = json.load(open(sys.argv[1], encoding='utf-8'))
+from dsn_bag.counts import merge
+
+s = merge(Path(sys.argv[1]))
 sps = s.get('steps_per_second')
 print(f"[launch] {s['scenario']} seed {s['seed']} bounds {s['bounds']}: {s['steps']} steps, "
       f"switch times {s['switch_times']}, mission complete: {s['mission_complete']}")
@@ -267,6 +283,11 @@ print(f"[launch] max estimation error {s['max_estimation_error']:.4g}, max track
 print(f"[launch] wall {s['wall_seconds']:.2f} s (incl. start-up), mission "
       f"{s['mission_wall_seconds']:.2f} s, {sps if sps is None else round(sps, 1)} steps/s, "
       f"{s['messages_total']} messages recorded")
+if 'bag' in s:
+    lost = s['bag_lost']
+    print(f"[launch] bag {s['bag']}: {s['bag_messages_total']} messages of "
+          f"{s['messages_sent_total']} sent"
+          + (', none lost' if not lost else f', MISSING per topic: {lost}'))
 PYEOF
 else
   log "no summary.json was written (see ${OUT}/logs/)"

@@ -12,10 +12,12 @@ from __future__ import annotations
 from collections.abc import Callable, Collection, Iterable
 import functools
 import hashlib
+import json
 import os
 from pathlib import Path
 import pickle
 import time
+from typing import Any
 
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -28,6 +30,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray
 
@@ -36,6 +39,12 @@ from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import Ready, Start
 
+#: Environment variable naming a directory: at shutdown every node process writes the number
+#: of messages it published per topic to ``<dir>/<node name>.json`` (scripts/launch.sh sets it;
+#: the run's summary then shows sent vs received).
+COUNTS_ENV = 'DSN_COUNTS_DIR'
+#: Topics rclpy itself publishes on; not counted.
+_UNCOUNTED = ('/parameter_events', '/rosout')
 #: Environment variable choosing the executor of a node process: ``events`` or ``single``.
 EXECUTOR_ENV = 'DSN_EXECUTOR'
 EXECUTORS = ('events', 'single')
@@ -90,11 +99,28 @@ def run(node_factory: Callable[[], LockStepNode], args: list[str] | None = None)
     finally:
         if node is not None:
             node.close()
+            write_sent_counts(node)
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def write_sent_counts(node: LockStepNode, directory: str | Path | None = None) -> Path | None:
+    """Write ``node.sent`` (messages published per topic) to ``<directory>/<node>.json``
+    (default directory: ``$DSN_COUNTS_DIR``; nothing is written when neither is set)."""
+    directory = directory or os.environ.get(COUNTS_ENV)
+    if not directory:
+        return None
+    out = Path(directory) / f'{node.get_name()}.json'
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix('.tmp')
+    tmp.write_text(json.dumps({'node': node.get_fully_qualified_name(),
+                               'sent': dict(sorted(node.sent.items()))}, indent=2) + '\n',
+                   encoding='utf-8')
+    tmp.replace(out)
+    return out
 
 
 def scenario_path(value: str) -> Path:
@@ -163,6 +189,8 @@ class LockStepNode(Node):
     """
 
     def __init__(self, name: str, **kwargs: object) -> None:
+        #: Messages published per (absolute) topic, by every publisher of this node.
+        self.sent: dict[str, int] = {}
         super().__init__(name, **kwargs)  # type: ignore[arg-type]
         self._validators: dict[str, Callable[[object], str | None]] = {}
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -188,6 +216,22 @@ class LockStepNode(Node):
 
     def close(self) -> None:
         """Called by :func:`run` before the node is destroyed (override)."""
+
+    def create_publisher(self, *args: Any, **kwargs: Any) -> Publisher:
+        """``Node.create_publisher``, counting what the publisher sends in :attr:`sent`."""
+        pub = super().create_publisher(*args, **kwargs)
+        topic = pub.topic_name
+        if topic.startswith(_UNCOUNTED):
+            return pub
+        self.sent.setdefault(topic, 0)
+        publish = pub.publish
+        sent = self.sent
+
+        def counted(msg: Any) -> None:
+            publish(msg)
+            sent[topic] += 1
+        pub.publish = counted  # type: ignore[method-assign]
+        return pub
 
     # -- parameters ---------------------------------------------------------------------
     def param(self, name: str, default: object, description: str, *,

@@ -29,3 +29,9 @@
     # messages for summary.json (costs one extra delivery per consensus message).
     # Unit: none. Default: false.
     count_consensus: false
+
+    # bag_dir: record every topic of the run (raw CDR) into a new rosbag2 bag (MCAP storage)
+    # in this directory, which must not exist yet; finalized at the mission end, on SIGINT and
+    # on SIGTERM. Empty = do not record. scripts/launch.sh sets DIR/bag unless --no-record.
+    # Unit: none. Default: "".
+    bag_dir: ""

@@ -37,7 +37,7 @@ from dsn_msgs_py.runtime import (
 
 #: Parameter defaults (see config/recorder_node.yaml).
 DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'bounds': 'tight', 'out_dir': '',
-                            'wall_clock_origin': 0.0, 'count_consensus': False}
+                            'wall_clock_origin': 0.0, 'count_consensus': False, 'bag_dir': ''}
 
 
 class RecorderNode(LockStepNode):
@@ -65,6 +65,9 @@ class RecorderNode(LockStepNode):
         count_consensus = bool(self.param('count_consensus', DEFAULTS['count_consensus'],
                                           'also subscribe to every consensus topic, only to '
                                           'count its messages'))
+        bag_dir = str(self.param('bag_dir', DEFAULTS['bag_dir'],
+                                 'record every topic into a new rosbag2 MCAP bag in this '
+                                 'directory (must not exist; empty = do not record)'))
         self.origin = origin if origin > 0 else self.t_created
         sc = cached_scenario(str(scenario_path(path)))
         self.scenario = sc
@@ -108,6 +111,11 @@ class RecorderNode(LockStepNode):
         # the run starts only once its subscriptions have matched every writer.
         for topic_sub in essential:
             self.require(topic_sub.get_publisher_count, 1, f'{topic_sub.topic_name} publisher')
+        self.bag = None
+        if bag_dir:
+            # Imported here: dsn_bag (rosbags) is only needed when recording.
+            from dsn_bag.recorder import BagRecorder
+            self.bag = BagRecorder(self, bag_dir, sc, seed=self.seed, bounds=self.mode)
         self.start_gate(RECORDER)
 
     # -- callbacks --------------------------------------------------------------------
@@ -194,9 +202,17 @@ class RecorderNode(LockStepNode):
             return
         if all(self._row_complete(t) for t in range(1, self.end.t + 1)):
             self.recorded = True
-            if self.out_dir:
-                self.write(Path(self.out_dir))
-            self.finish()
+            if self.bag is not None:
+                self.bag.drain(self._done)  # the bag's last messages may still be in flight
+            else:
+                self._done()
+
+    def _done(self) -> None:
+        if self.bag is not None:
+            self.bag.close(finished=True)
+        if self.out_dir:
+            self.write(Path(self.out_dir))
+        self.finish()
 
     def result(self) -> RunResult:
         """The run so far (complete rows only) as a :class:`~dsn_core.simulate.RunResult`."""
@@ -224,6 +240,10 @@ class RecorderNode(LockStepNode):
             'messages_total': int(sum(self.counts.values())),
             'rejected_messages': self.rejected,
         }
+        if self.bag is not None:
+            extra['bag'] = str(self.bag.path)
+            extra['bag_message_counts'] = dict(sorted(self.bag.counts.items()))
+            extra['bag_messages_total'] = int(sum(self.bag.counts.values()))
         return RunResult(scenario=sc, seed=self.seed, bounds=self.mode, arrays=rec.arrays(),
                          switch_times=switches, mission_complete=complete, extra=extra)
 
@@ -244,7 +264,9 @@ class RecorderNode(LockStepNode):
         return summary
 
     def close(self) -> None:
-        """On shutdown: write what we have, if not written yet."""
+        """On shutdown: finalize the bag, write what we have, if not written yet."""
+        if self.bag is not None:
+            self.bag.close(finished=self.recorded)
         if self.out_dir and not self.written:
             self.write(Path(self.out_dir))
 

@@ -1,0 +1,11 @@
+"""Recording a dsn_nav run to a rosbag2 MCAP bag, and replaying it.
+
+``layout``    the topics, types, QoS, log time and metadata keys of a run's bag;
+``writer``    :class:`~dsn_bag.writer.RunBagWriter` (rosbags ``Writer``, MCAP storage);
+``recorder``  :class:`~dsn_bag.recorder.BagRecorder`, the raw subscriptions feeding the writer
+              inside the collector node;
+``reader``    :class:`~dsn_bag.reader.RunBag`, reading a bag back (``rosbags.highlevel``);
+``replay``    ``info``, ``analyze``, ``verify`` (``dsn-nav replay ...``);
+``play``      republishing a bag on a live ROS graph with ``/clock``;
+``counts``    merging the publishers' sent counts into the run's summary.
+"""

@@ -1,0 +1,41 @@
+"""Sent vs received: merge the publishers' counts into a run's ``summary.json``.
+
+Every node process writes the messages it published per topic to ``DIR/counts/<node>.json``
+at shutdown (:func:`dsn_msgs_py.runtime.write_sent_counts`); the collector's summary already
+has what the bag received per topic (``bag_message_counts``). :func:`merge` adds
+``message_counts_sent`` (summed over the nodes) and ``bag_lost`` (per topic, sent minus
+recorded, only where they differ: empty when nothing was lost).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+
+def sent_counts(counts_dir: Path) -> dict[str, int]:
+    """Messages published per topic, summed over every ``<node>.json`` in ``counts_dir``."""
+    total: dict[str, int] = {}
+    for f in sorted(counts_dir.glob('*.json')):
+        for topic, n in json.loads(f.read_text(encoding='utf-8'))['sent'].items():
+            total[topic] = total.get(topic, 0) + int(n)
+    return dict(sorted(total.items()))
+
+
+def merge(out: Path) -> dict[str, Any]:
+    """Add the sent counts of ``out/counts/`` to ``out/summary.json``; return the summary."""
+    path = out / 'summary.json'
+    summary = json.loads(path.read_text(encoding='utf-8'))
+    sent = sent_counts(out / 'counts')
+    summary['message_counts_sent'] = sent
+    summary['messages_sent_total'] = int(sum(sent.values()))
+    got = summary.get('bag_message_counts')
+    if got is not None:
+        topics = sorted(set(sent) | set(got))
+        summary['bag_lost'] = {t: sent.get(t, 0) - got.get(t, 0) for t in topics
+                               if sent.get(t, 0) != got.get(t, 0)}
+    tmp = path.with_suffix('.json.tmp')
+    tmp.write_text(json.dumps(summary, indent=2) + '\n', encoding='utf-8')
+    tmp.replace(path)
+    return summary

@@ -1,0 +1,125 @@
+"""The bag recorder: raw subscriptions to every topic of the run, written into the bag.
+
+It lives inside the collector node (``dsn_plant_sim.recorder_node``, parameter ``bag_dir``)
+rather than in a process of its own: the collector is already the sink of the start-up barrier
+(its ``ready`` means its subscriptions, these included, have matched every writer), already
+knows the scenario, seed and bound mode, and already has the shutdown path that runs on the
+mission end, on SIGINT and on SIGTERM (``close()`` in :func:`dsn_msgs_py.runtime.run`), where
+the bag is finalized. The subscriptions are ``raw=True``: the CDR bytes go into the bag as they
+came off the wire; KEEP_ALL on the reader side so a slow disk throttles writers instead of
+dropping samples (the offered QoS of the publishers is what the bag records).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+import time
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
+
+from dsn_bag import layout
+from dsn_bag.errors import BagError
+from dsn_bag.writer import run_metadata, RunBagWriter
+from dsn_core.scenario import Scenario
+from dsn_msgs_py import topics
+
+#: After the run is complete, wait until no message has arrived for this long (s) ...
+DRAIN_QUIET = 0.3
+#: ... but at most this long (s), before the bag is finalized.
+DRAIN_MAX = 5.0
+
+
+def reader_qos(offered: QoSProfile) -> QoSProfile:
+    """The recorder's reader QoS for a topic: the offered one, with KEEP_ALL history."""
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=offered.depth,
+                      reliability=offered.reliability, durability=offered.durability)
+
+
+class BagRecorder:
+    """Record every topic of a run of ``scenario`` into a new bag at ``path``, via ``node``.
+
+    Call before the node's :meth:`~dsn_msgs_py.runtime.LockStepNode.start_gate`: the
+    subscriptions join the node's start-up gate (each must see its publishers).
+    """
+
+    def __init__(self, node: Node, path: Path | str, scenario: Scenario, *, seed: int,
+                 bounds: str) -> None:
+        self.node = node
+        self.scenario = scenario
+        ns = node.get_namespace()
+        specs = layout.topic_specs(scenario)
+        self.writer = RunBagWriter(path, specs, dt=scenario.dt, namespace=ns,
+                                   metadata=run_metadata(scenario, seed=seed, bounds=bounds,
+                                                         namespace=ns))
+        self.errors = 0
+        self.last_receive = time.monotonic()
+        self._drain_timer: Any = None
+        self._drain_start = 0.0
+        ids = layout.sensor_ids(scenario)
+        reporters = {t.network.reporting for t in scenario.tasks}
+        # How many publishers each topic must have matched before the run may start.
+        need = {topics.READY: len(ids) + 2, topics.REPORT: len(reporters)}
+        self.subs = []
+        for spec in specs:
+            msg_type = Clock if spec.msgtype == layout.CLOCK_TYPE else Float64MultiArray
+            sub = node.create_subscription(msg_type, spec.name,
+                                           self._writer_of(layout.resolve(spec.name, ns)),
+                                           reader_qos(spec.qos), raw=True)
+            self.subs.append(sub)
+            require = getattr(node, 'require', None)
+            if require is not None:
+                require(sub.get_publisher_count, need.get(spec.name, 1),
+                        f'{sub.topic_name} publisher (bag)')
+
+    @property
+    def path(self) -> Path:
+        """The bag directory."""
+        return self.writer.path
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per (absolute) topic."""
+        return dict(self.writer.counts)
+
+    def _writer_of(self, topic: str) -> Callable[[bytes], None]:
+        write = self.writer.write
+
+        def cb(raw: bytes) -> None:
+            self.last_receive = time.monotonic()
+            if self.writer.closed:
+                return
+            try:
+                write(topic, raw)
+            except BagError as exc:
+                self.errors += 1
+                self.node.get_logger().warning(f'not recorded ({topic}): {exc}')
+        return cb
+
+    def drain(self, then: Callable[[], None]) -> None:
+        """Call ``then`` once no message has arrived for :data:`DRAIN_QUIET` s (or after
+        :data:`DRAIN_MAX` s): messages of the last step may still be on their way to these
+        subscriptions when the collector's own have everything."""
+        self._drain_start = time.monotonic()
+
+        def check() -> None:
+            now = time.monotonic()
+            if now - self.last_receive < DRAIN_QUIET and now - self._drain_start < DRAIN_MAX:
+                return
+            self._drain_timer.cancel()
+            then()
+        self._drain_timer = self.node.create_timer(0.05, check)
+
+    def close(self, *, finished: bool) -> None:
+        """Finalize the bag (idempotent); ``finished``: the run reached its mission end."""
+        if self.writer.closed:
+            return
+        self.writer.set_metadata(layout.META_FINISHED, str(finished).lower())
+        self.writer.close()
+        self.node.get_logger().info(
+            f'bag {self.path}: {sum(self.writer.counts.values())} messages on '
+            f'{len(self.writer.counts)} topics')

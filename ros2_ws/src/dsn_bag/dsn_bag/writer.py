@@ -1,0 +1,99 @@
+"""Write a run's bag: rosbags' rosbag2 ``Writer`` with the MCAP storage plugin.
+
+Messages arrive as CDR bytes (raw subscriptions) and go into the bag unchanged; the log time is
+the simulated time of the step the message header carries (:func:`~dsn_bag.layout.step_time_ns`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+from rosbags.interfaces import Connection
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.typesys import get_typestore, Stores
+
+from dsn_bag import layout
+from dsn_bag.errors import BagError
+from dsn_core.scenario import Scenario
+
+#: Type definitions written into the bag (the Jazzy message definitions, as ros2msg text).
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def run_metadata(sc: Scenario, *, seed: int, bounds: str, namespace: str = '',
+                 finished: bool = False) -> dict[str, str]:
+    """``custom_data`` describing the run (every value a string, as rosbag2 requires)."""
+    src = Path(sc.source) if sc.source else None
+    text = src.read_text(encoding='utf-8') if src is not None and src.is_file() else ''
+    return {layout.META_FORMAT: layout.FORMAT, layout.META_SCENARIO_NAME: sc.name,
+            layout.META_SCENARIO_FILE: str(sc.source or ''), layout.META_SCENARIO_YAML: text,
+            layout.META_SEED: str(seed), layout.META_BOUNDS: bounds, layout.META_DT: repr(sc.dt),
+            layout.META_NAMESPACE: namespace, layout.META_FINISHED: str(finished).lower()}
+
+
+class RunBagWriter:
+    """An open bag with one connection per topic of ``specs``.
+
+    Parameters
+    ----------
+    path
+        The bag directory to create (must not exist).
+    specs
+        The topics (relative names are resolved in ``namespace``).
+    dt
+        The step length (s): a message of step ``t`` is logged at ``t * dt``.
+    metadata
+        ``custom_data`` for ``metadata.yaml`` (see :func:`run_metadata`).
+    """
+
+    def __init__(self, path: Path | str, specs: Iterable[layout.TopicSpec], *, dt: float,
+                 metadata: dict[str, str], namespace: str = '') -> None:
+        self.path = Path(path)
+        self.dt = dt
+        self.metadata = dict(metadata)
+        self.counts: dict[str, int] = {}
+        self.closed = False
+        self._writer = Writer(self.path, version=Writer.VERSION_LATEST,
+                              storage_plugin=StoragePlugin.MCAP)
+        try:
+            self._writer.open()
+        except WriterError as exc:
+            raise BagError(f'{self.path}: {exc}') from None
+        self._conns: dict[str, tuple[Connection, bool]] = {}
+        for spec in specs:
+            name = layout.resolve(spec.name, namespace)
+            conn = self._writer.add_connection(
+                name, spec.msgtype, typestore=TYPESTORE,
+                offered_qos_profiles=[layout.to_bag_qos(spec.qos)])
+            self._conns[name] = (conn, spec.msgtype == layout.CLOCK_TYPE)
+            self.counts[name] = 0
+
+    @property
+    def topics(self) -> list[str]:
+        """The absolute topic names, in connection order."""
+        return list(self._conns)
+
+    def write(self, topic: str, raw: bytes | memoryview) -> int:
+        """Write CDR message ``raw`` of ``topic`` at its step's log time; return the time."""
+        if self.closed:
+            raise BagError(f'{self.path}: the bag is closed')
+        conn, is_clock = self._conns[topic]
+        stamp = (layout.cdr_clock_ns(raw) if is_clock
+                 else layout.step_time_ns(layout.cdr_header_t(raw), self.dt))
+        self._writer.write(conn, stamp, bytes(raw))
+        self.counts[topic] += 1
+        return stamp
+
+    def set_metadata(self, key: str, value: str) -> None:
+        """Set (or replace) one ``custom_data`` entry before :meth:`close`."""
+        self.metadata[key] = value
+
+    def close(self) -> None:
+        """Finalize: MCAP summary section and index, then ``metadata.yaml``. Idempotent."""
+        if self.closed:
+            return
+        self.closed = True
+        for k, v in self.metadata.items():
+            self._writer.set_custom_data(k, v)
+        self._writer.close()
