@@ -12,6 +12,7 @@ from std_msgs.msg import Float64MultiArray
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import (
+    as_message,
     Consensus,
     Control,
     decode_clock,
@@ -103,7 +104,7 @@ def test_clock_round_trip():
 
 
 def _raw(kind: str, data: list[float]) -> Float64MultiArray:
-    msg = Consensus(t=1, rnd=0, sender=1, epoch=1, value=np.zeros(4)).encode()
+    msg = as_message(Consensus(t=1, rnd=0, sender=1, epoch=1, value=np.zeros(4)).encode())
     msg.layout.dim[0].label = 'dsn_nav/' + kind
     msg.layout.dim[0].size = len(data)
     msg.data = array.array('d', data)
@@ -152,3 +153,37 @@ def test_topics_are_relative_except_clock_and_reliable():
     assert len(set(names)) == len(names)
     from rclpy.qos import ReliabilityPolicy
     assert all(q.reliability == ReliabilityPolicy.RELIABLE for q in topics.QOS.values())
+
+
+def test_wire_is_the_cdr_of_the_documented_message():
+    from rclpy.serialization import serialize_message
+    c = Consensus(t=7, rnd=2, sender=3, epoch=1, value=np.array([1.5, -2.0, 3.25, 1e-300]))
+    wire = c.encode()
+    assert isinstance(wire, bytes)
+    msg = as_message(wire)
+    assert msg.layout.dim[0].label == 'dsn_nav/consensus'
+    assert list(msg.data) == [7, 2, 3, 1, 1.5, -2.0, 3.25, 1e-300]
+    # the fast framing is rclpy's own CDR, up to the padding (which serializers need not zero)
+    other = serialize_message(msg)
+    assert len(other) == len(wire)
+    assert Consensus.decode(other, n=4, senders=(3,)).t == 7
+    assert sum(a != b for a, b in zip(other, wire, strict=True)) <= 6
+    fast = Consensus.decode(wire, n=4, senders=(3,))
+    slow = Consensus.decode(msg, n=4, senders=(3,))
+    assert fast.t == slow.t == 7 and fast.rnd == slow.rnd == 2
+    assert np.array_equal(fast.value, slow.value) and np.array_equal(fast.value, c.value)
+
+
+@pytest.mark.parametrize(('wire', 'reason'), [
+    (b'', 'not a serialized'),
+    (b'\x00\x01\x00\x00garbage!', 'not a serialized'),
+    (Estimate(t=1, sender=1, epoch=1, xhat=np.zeros(4)).encode(), 'layout label'),
+    (Consensus(t=1, rnd=0, sender=1, epoch=1, value=np.zeros(3)).encode(),
+     'payload length 3, expected 4'),
+    (Consensus(t=1, rnd=0, sender=1, epoch=1, value=np.array([0, math.inf, 0, 0])).encode(),
+     'non-finite'),
+])
+def test_raw_bytes_are_validated_like_messages(wire, reason):
+    with pytest.raises(DecodeError) as info:
+        Consensus.decode(wire, n=4, senders=(1,))
+    assert reason in str(info.value)

@@ -7,6 +7,13 @@ whose single ``layout.dim[0]`` has ``label`` = the message kind (``dsn_nav/<kind
 ``.msg`` comment; this module is the one place that defines the layout, labels and validation
 (no message compilation is available to the PyPI wheels).
 
+On the wire: ``encode()`` returns the CDR serialization of that ``Float64MultiArray`` (built
+from a fixed per-kind prefix plus the doubles: the same bytes rclpy's serializer writes, up to
+padding), nodes publish those bytes and subscribe with ``raw=True``, and ``decode()`` takes
+either the bytes or a message object. Skipping the Python message objects halves the per-hop
+cost in one process (measured 21 -> 9 us one way; docs/PERFORMANCE.md). Any other tool sees an
+ordinary ``std_msgs/msg/Float64MultiArray``.
+
 Header (every kind): ``[t, l, sender, epoch]``
 
 ``t``       the step the content belongs to (1-based)
@@ -41,11 +48,14 @@ from __future__ import annotations
 import array
 from collections.abc import Collection
 from dataclasses import dataclass
+import functools
 import math
+import struct
 
 from builtin_interfaces.msg import Time
 import numpy as np
 from numpy.typing import NDArray
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -78,58 +88,172 @@ _DIAG_MAY_BE_INF = frozenset(('f', 'h_e', 'h_c', 'hbar_e', 'hbar_c'))
 # Low-level framing
 
 
-def _frame(kind: str, t: int, rnd: int, sender: int, epoch: int,
-           *parts: Array) -> Float64MultiArray:
-    data = array.array('d', (float(t), float(rnd), float(sender), float(epoch)))
-    for p in parts:
-        data.frombytes(np.ascontiguousarray(p, dtype=np.float64).tobytes())
+#: What travels: the CDR serialization of a ``std_msgs/Float64MultiArray`` (what nodes publish
+#: and what raw subscriptions deliver), or the message object itself (tools and tests).
+Wire = bytes | Float64MultiArray
+
+
+def _template(kind: str, size: int) -> Float64MultiArray:
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=LABEL_PREFIX + kind, size=len(data),
-                                          stride=len(data))]
-    msg.data = data
+    msg.layout.dim = [MultiArrayDimension(label=LABEL_PREFIX + kind, size=size, stride=size)]
+    msg.data = array.array('d', bytes(8 * size))
     return msg
 
 
-def _unframe(kind: str, msg: Float64MultiArray, *, length: int | None = None,
+def _align(buf: bytearray, n: int) -> None:
+    # CDR aligns relative to the end of the 4-byte encapsulation header.
+    while (len(buf) - 4) % n:
+        buf.append(0)
+
+
+@functools.lru_cache(maxsize=64)
+def _layout(kind: str) -> tuple[int, int, int, int]:
+    """Byte offsets ``(pad1_start, pad1_end, pad2_start, start)`` of a ``kind`` frame.
+
+    ``[pad1_start, pad1_end)`` pads the label to 4 bytes, ``[pad2_start, start)`` the sequence
+    length to 8 before the doubles. Serializers need not zero padding (rclpy's does not), so
+    frames are compared without it.
+    """
+    buf = bytearray(b'\x00\x01\x00\x00')            # CDR little endian
+    buf += struct.pack('<I', 1)                      # layout.dim: one dimension
+    label = (LABEL_PREFIX + kind).encode('utf-8') + b'\0'
+    buf += struct.pack('<I', len(label)) + label
+    p1 = len(buf)
+    _align(buf, 4)
+    p1e = len(buf)
+    buf += bytes(16)                                 # size, stride, data_offset, data length
+    p2 = len(buf)
+    _align(buf, 8)
+    return p1, p1e, p2, len(buf)
+
+
+@functools.lru_cache(maxsize=512)
+def _prefix(kind: str, size: int) -> bytes:
+    """The CDR bytes of a ``kind`` message of ``size`` doubles that precede the doubles
+    (padding zeroed).
+
+    The label is fixed per kind, so the doubles always start at the same, 8-aligned offset and
+    every field before them (encapsulation, label, ``size``, ``stride``, ``data_offset`` = 0,
+    the sequence length) is the same for every message of that kind and size. Checked once
+    against rclpy's own deserializer.
+    """
+    p1, p1e, p2, start = _layout(kind)
+    buf = bytearray(b'\x00\x01\x00\x00')
+    buf += struct.pack('<I', 1)
+    label = (LABEL_PREFIX + kind).encode('utf-8') + b'\0'
+    buf += struct.pack('<I', len(label)) + label
+    _align(buf, 4)
+    buf += struct.pack('<IIII', size, size, 0, size)
+    _align(buf, 8)
+    head = bytes(buf)
+    back = deserialize_message(head + bytes(8 * size), Float64MultiArray)
+    want = _template(kind, size)
+    if (len(head) != start or back.layout.dim[0].label != want.layout.dim[0].label
+            or back.layout.dim[0].size != size or back.layout.dim[0].stride != size
+            or back.layout.data_offset != 0 or len(back.data) != size):
+        raise AssertionError('unexpected CDR layout of std_msgs/Float64MultiArray')
+    return head
+
+
+def _prefix_len(kind: str) -> int:
+    return _layout(kind)[3]
+
+
+def _frame(kind: str, t: int, rnd: int, sender: int, epoch: int, *parts: Array) -> bytes:
+    """Serialize header + parts as a ``kind`` message: fixed CDR prefix + the doubles."""
+    data = array.array('d', (float(t), float(rnd), float(sender), float(epoch)))
+    for p in parts:
+        data.frombytes(np.ascontiguousarray(p, dtype=np.float64).tobytes())
+    return _prefix(kind, len(data)) + data.tobytes()
+
+
+def as_message(wire: Wire) -> Float64MultiArray:
+    """The ``Float64MultiArray`` of serialized bytes (for tools and tests)."""
+    if isinstance(wire, Float64MultiArray):
+        return wire
+    return deserialize_message(bytes(wire), Float64MultiArray)
+
+
+_HEADER_STRUCT = struct.Struct(f'<{HEADER_LEN}d')
+_PREFIXES: dict[tuple[str, int], bytes] = {}
+
+
+def _unframe_bytes(kind: str, wire: bytes) -> tuple[tuple[float, ...], Array] | None:
+    """Fast path: ``(header, payload)`` of a well-formed ``kind`` frame, None if it is not one.
+
+    Every byte before the doubles but the padding must equal the expected prefix. The payload
+    is a read-only view of the (immutable) bytes: no copy.
+    """
+    p1, p1e, p2, start = _layout(kind)
+    body = len(wire) - start
+    if body < 8 * HEADER_LEN or body % 8:
+        return None
+    key = (kind, body // 8)
+    pre = _PREFIXES.get(key)
+    if pre is None:
+        pre = _PREFIXES[key] = _prefix(kind, body // 8)
+    if wire[:p1] != pre[:p1] or wire[p1e:p2] != pre[p1e:p2]:
+        return None
+    head = _HEADER_STRUCT.unpack_from(wire, start)
+    return head, np.frombuffer(wire, dtype=np.float64, offset=start + 8 * HEADER_LEN)
+
+
+def _unframe(kind: str, msg: Wire, *, length: int | None = None,
              min_length: int | None = None, senders: Collection[int] | None = None,
              finite: bool = True) -> tuple[int, int, int, int, Array]:
     """Check the label and the header; return ``(t, l, sender, epoch, payload)``.
 
+    ``msg`` is serialized CDR (raw subscriptions) or a ``Float64MultiArray``. Well-formed
+    frames take a fast path (one bytes comparison with the expected prefix); anything else is
+    deserialized and checked field by field, so a rejection names what is wrong.
     (Scalar Python on purpose: this runs for every received message.)
     """
-    dims = msg.layout.dim
-    if len(dims) != 1 or dims[0].label != LABEL_PREFIX + kind:
-        got = [d.label for d in dims]
-        raise DecodeError(kind, f'layout label must be [{LABEL_PREFIX + kind!r}], got {got}')
-    raw = msg.data
-    size = len(raw)
-    if dims[0].size != size:
-        raise DecodeError(kind, f'layout size {dims[0].size} != data length {size}')
-    if size < HEADER_LEN:
-        raise DecodeError(kind, f'data length {size} is shorter than the header {HEADER}')
-    plen = size - HEADER_LEN
+    fast = None
+    if isinstance(msg, (bytes, bytearray, memoryview)):
+        wire = msg if isinstance(msg, bytes) else bytes(msg)
+        fast = _unframe_bytes(kind, wire)
+        if fast is None:
+            try:
+                msg = deserialize_message(wire, Float64MultiArray)
+            except Exception:  # noqa: BLE001 - any failure of the CDR decoder
+                raise DecodeError(kind, f'not a serialized std_msgs/Float64MultiArray '
+                                        f'({len(wire)} bytes)') from None
+    if fast is None:
+        assert isinstance(msg, Float64MultiArray)
+        dims = msg.layout.dim
+        if len(dims) != 1 or dims[0].label != LABEL_PREFIX + kind:
+            got = [d.label for d in dims]
+            raise DecodeError(kind, f'layout label must be [{LABEL_PREFIX + kind!r}], '
+                                    f'got {got}')
+        raw = msg.data
+        if dims[0].size != len(raw):
+            raise DecodeError(kind, f'layout size {dims[0].size} != data length {len(raw)}')
+        if len(raw) < HEADER_LEN:
+            raise DecodeError(kind, f'data length {len(raw)} is shorter than the header '
+                                    f'{HEADER}')
+        head = tuple(float(v) for v in raw[:HEADER_LEN])
+        # A copy: the decoded object must not alias the message's buffer.
+        payload = np.array(raw[HEADER_LEN:], dtype=np.float64)
+    else:
+        head, payload = fast
+    plen = payload.shape[0]
     if length is not None and plen != length:
         raise DecodeError(kind, f'payload length {plen}, expected {length}')
     if min_length is not None and plen < min_length:
         raise DecodeError(kind, f'payload length {plen}, expected at least {min_length}')
+    h0, h1, h2, h3 = head
     try:
-        t, rnd, sender, epoch = (int(v) for v in raw[:HEADER_LEN])
+        t, rnd, sender, epoch = int(h0), int(h1), int(h2), int(h3)
     except (OverflowError, ValueError):
-        raise DecodeError(kind, f'header {list(raw[:HEADER_LEN])} must be finite integers') \
-            from None
-    if t != raw[0] or rnd != raw[1] or sender != raw[2] or epoch != raw[3]:
-        raise DecodeError(kind, f'header {list(raw[:HEADER_LEN])} must be integers')
+        raise DecodeError(kind, f'header {list(head)} must be finite integers') from None
+    if t != h0 or rnd != h1 or sender != h2 or epoch != h3:
+        raise DecodeError(kind, f'header {list(head)} must be integers')
     if t < 1:
         raise DecodeError(kind, f'step t = {t} must be >= 1')
     if rnd < 0 or epoch < 0:
         raise DecodeError(kind, f'round l = {rnd} and epoch = {epoch} must be >= 0')
     if senders is not None and sender not in senders:
         raise DecodeError(kind, f'unknown sender {sender}')
-    if isinstance(raw, array.array):
-        # A copy: the decoded object must not alias the message's buffer.
-        payload = np.frombuffer(raw, dtype=np.float64, offset=HEADER_LEN * 8).copy()
-    else:
-        payload = np.array(raw[HEADER_LEN:], dtype=np.float64)
     if finite and not np.isfinite(payload).all():
         raise DecodeError(kind, 'payload contains a non-finite value')
     return t, rnd, sender, epoch, payload
@@ -160,13 +284,13 @@ class Measurement:
     sensor: int
     y: Array
 
-    def encode(self) -> Float64MultiArray:
-        """As a ``Float64MultiArray`` (sender :data:`PLANT`)."""
+    def encode(self) -> bytes:
+        """Serialized (CDR ``Float64MultiArray``; sender :data:`PLANT`)."""
         return _frame('measurement', self.t, 0, PLANT, self.epoch,
                       np.array([float(self.sensor)]), self.y)
 
     @staticmethod
-    def decode(msg: Float64MultiArray, *, sensor: int, rows: int) -> Measurement:
+    def decode(msg: Wire, *, sensor: int, rows: int) -> Measurement:
         """Decode; ``sensor`` is the expected recipient, ``rows`` = ``M_i``."""
         t, _, _, epoch, pl = _unframe('measurement', msg, length=1 + rows, senders=(PLANT,))
         sid = _as_int('measurement', 'sensor', pl[0])
@@ -188,12 +312,12 @@ class Consensus:
     epoch: int
     value: Array
 
-    def encode(self) -> Float64MultiArray:
-        """As a ``Float64MultiArray``."""
+    def encode(self) -> bytes:
+        """Serialized (CDR ``Float64MultiArray``)."""
         return _frame('consensus', self.t, self.rnd, self.sender, self.epoch, self.value)
 
     @staticmethod
-    def decode(msg: Float64MultiArray, *, n: int, senders: Collection[int]) -> Consensus:
+    def decode(msg: Wire, *, n: int, senders: Collection[int]) -> Consensus:
         """Decode; ``n`` = state dimension, ``senders`` = the sensors expected on the topic."""
         t, rnd, sender, epoch, pl = _unframe('consensus', msg, length=n, senders=senders)
         return Consensus(t=t, rnd=rnd, sender=sender, epoch=epoch, value=pl)
@@ -208,12 +332,12 @@ class Estimate:
     epoch: int
     xhat: Array
 
-    def encode(self) -> Float64MultiArray:
-        """As a ``Float64MultiArray``."""
+    def encode(self) -> bytes:
+        """Serialized (CDR ``Float64MultiArray``)."""
         return _frame('estimate', self.t, 0, self.sender, self.epoch, self.xhat)
 
     @staticmethod
-    def decode(msg: Float64MultiArray, *, n: int, senders: Collection[int]) -> Estimate:
+    def decode(msg: Wire, *, n: int, senders: Collection[int]) -> Estimate:
         """Decode; ``n`` = state dimension, ``senders`` = the sensors expected on the topic."""
         t, _, sender, epoch, pl = _unframe('estimate', msg, length=n, senders=senders)
         return Estimate(t=t, sender=sender, epoch=epoch, xhat=pl)
@@ -229,14 +353,14 @@ class TaskMessage:
     recipients: tuple[int, ...]
     xhat: Array
 
-    def encode(self) -> Float64MultiArray:
-        """As a ``Float64MultiArray`` (sender :data:`ROBOT`)."""
+    def encode(self) -> bytes:
+        """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
         head = np.array([float(self.reporting), float(len(self.recipients))]
                         + [float(i) for i in self.recipients])
         return _frame('task', self.t, 0, ROBOT, self.eta, head, self.xhat)
 
     @staticmethod
-    def decode(msg: Float64MultiArray, *, n: int, sensors: Collection[int]) -> TaskMessage:
+    def decode(msg: Wire, *, n: int, sensors: Collection[int]) -> TaskMessage:
         """Decode; ``sensors`` = every known sensor id (recipients and reporting must be)."""
         t, _, _, eta, pl = _unframe('task', msg, min_length=2 + n, senders=(ROBOT,))
         reporting = _as_int('task', 'reporting', pl[0])
@@ -263,13 +387,13 @@ class Control:
     u: Array
     mission_complete: bool
 
-    def encode(self) -> Float64MultiArray:
-        """As a ``Float64MultiArray`` (sender :data:`ROBOT`)."""
+    def encode(self) -> bytes:
+        """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
         return _frame('control', self.t, 0, ROBOT, self.eta_next,
                       np.array([1.0 if self.mission_complete else 0.0]), self.u)
 
     @staticmethod
-    def decode(msg: Float64MultiArray, *, p: int) -> Control:
+    def decode(msg: Wire, *, p: int) -> Control:
         """Decode; ``p`` = input dimension."""
         t, _, _, eta, pl = _unframe('control', msg, length=1 + p, senders=(ROBOT,))
         return Control(t=t, eta_next=eta, u=pl[1:],
@@ -296,15 +420,15 @@ class Diagnostics:
     mission_complete: bool
     r: Array
 
-    def encode(self) -> Float64MultiArray:
-        """As a ``Float64MultiArray`` (sender :data:`ROBOT`)."""
+    def encode(self) -> bytes:
+        """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
         vals = np.array([self.eta_next, self.m, self.f, self.h_e, self.h_c, self.g_e, self.g_c,
                          self.hbar_e, self.hbar_c, self.dwell, 1.0 if self.hit else 0.0,
                          1.0 if self.mission_complete else 0.0], dtype=np.float64)
         return _frame('diagnostics', self.t, 0, ROBOT, self.eta, vals, self.r)
 
     @staticmethod
-    def decode(msg: Float64MultiArray, *, n: int) -> Diagnostics:
+    def decode(msg: Wire, *, n: int) -> Diagnostics:
         """Decode; ``n`` = state dimension."""
         k = 'diagnostics'
         t, _, _, eta, pl = _unframe(k, msg, length=_DIAG_LEN + n, senders=(ROBOT,),
@@ -330,12 +454,12 @@ class GroundTruth:
     t: int
     x: Array
 
-    def encode(self) -> Float64MultiArray:
-        """As a ``Float64MultiArray`` (sender :data:`PLANT`)."""
+    def encode(self) -> bytes:
+        """Serialized (CDR ``Float64MultiArray``; sender :data:`PLANT`)."""
         return _frame('ground_truth', self.t, 0, PLANT, 0, self.x)
 
     @staticmethod
-    def decode(msg: Float64MultiArray, *, n: int) -> GroundTruth:
+    def decode(msg: Wire, *, n: int) -> GroundTruth:
         """Decode; ``n`` = state dimension."""
         t, _, _, _, pl = _unframe('ground_truth', msg, length=n, senders=(PLANT,))
         return GroundTruth(t=t, x=pl)
@@ -349,13 +473,13 @@ class MissionEnd:
     mission_complete: bool
     steps: int
 
-    def encode(self) -> Float64MultiArray:
-        """As a ``Float64MultiArray`` (sender :data:`PLANT`)."""
+    def encode(self) -> bytes:
+        """Serialized (CDR ``Float64MultiArray``; sender :data:`PLANT`)."""
         return _frame('mission_end', self.t, 0, PLANT, 0,
                       np.array([1.0 if self.mission_complete else 0.0, float(self.steps)]))
 
     @staticmethod
-    def decode(msg: Float64MultiArray) -> MissionEnd:
+    def decode(msg: Wire) -> MissionEnd:
         """Decode."""
         k = 'mission_end'
         t, _, _, _, pl = _unframe(k, msg, length=2, senders=(PLANT,))
@@ -369,12 +493,12 @@ class Ready:
 
     sender: int
 
-    def encode(self) -> Float64MultiArray:
-        """As a ``Float64MultiArray``."""
+    def encode(self) -> bytes:
+        """Serialized (CDR ``Float64MultiArray``)."""
         return _frame('ready', 1, 0, self.sender, 0)
 
     @staticmethod
-    def decode(msg: Float64MultiArray, *, senders: Collection[int]) -> Ready:
+    def decode(msg: Wire, *, senders: Collection[int]) -> Ready:
         """Decode; ``senders`` = every node expected at the barrier."""
         _, _, sender, _, _ = _unframe('ready', msg, length=0, senders=senders)
         return Ready(sender=sender)
@@ -386,12 +510,12 @@ class Start:
 
     nodes: int
 
-    def encode(self) -> Float64MultiArray:
-        """As a ``Float64MultiArray`` (sender :data:`ROBOT`)."""
+    def encode(self) -> bytes:
+        """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
         return _frame('start', 1, 0, ROBOT, 0, np.array([float(self.nodes)]))
 
     @staticmethod
-    def decode(msg: Float64MultiArray) -> Start:
+    def decode(msg: Wire) -> Start:
         """Decode."""
         _, _, _, _, pl = _unframe('start', msg, length=1, senders=(ROBOT,))
         return Start(nodes=_as_int('start', 'nodes', pl[0]))

@@ -282,12 +282,14 @@ class LockStepNode(Node):
             self._pub_start = self.create_publisher(Float64MultiArray, topics.START,
                                                     topics.QOS[topics.START])
             self._sub_ready = self.create_subscription(
-                Float64MultiArray, topics.READY, self._on_ready_msg, topics.QOS[topics.READY])
+                Float64MultiArray, topics.READY, self._on_ready_msg, topics.QOS[topics.READY],
+                raw=True)
         else:
             self._pub_ready = self.create_publisher(Float64MultiArray, topics.READY,
                                                     topics.QOS[topics.READY])
             self._sub_start = self.create_subscription(
-                Float64MultiArray, topics.START, self._on_start_msg, topics.QOS[topics.START])
+                Float64MultiArray, topics.START, self._on_start_msg, topics.QOS[topics.START],
+                raw=True)
         self._matched = False
         self._gate = self.create_timer(MATCH_PERIOD, self._check_gate)
 
@@ -315,7 +317,7 @@ class LockStepNode(Node):
         else:
             self._maybe_start()
 
-    def _on_ready_msg(self, msg: Float64MultiArray) -> None:
+    def _on_ready_msg(self, msg: bytes) -> None:
         try:
             r = Ready.decode(msg, senders=self._expect or ())
         except DecodeError as exc:
@@ -331,7 +333,7 @@ class LockStepNode(Node):
         self._pub_start.publish(Start(nodes=len(self._expect) + 1).encode())
         self._go()
 
-    def _on_start_msg(self, msg: Float64MultiArray) -> None:
+    def _on_start_msg(self, msg: bytes) -> None:
         try:
             Start.decode(msg)
         except DecodeError as exc:

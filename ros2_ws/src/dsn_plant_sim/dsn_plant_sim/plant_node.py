@@ -75,7 +75,7 @@ class PlantNode(LockStepNode):
                                              topics.QOS[topics.MISSION_END])
         self.sub_control = self.create_subscription(Float64MultiArray, topics.CONTROL,
                                                     self._on_control,
-                                                    topics.QOS[topics.CONTROL])
+                                                    topics.QOS[topics.CONTROL], raw=True)
         for i, pub in self.pub_meas.items():
             self.require(pub.get_subscription_count, 1, f'measurement subscriber (sensor {i})')
         self.require(self.pub_truth.get_subscription_count, 2,
@@ -91,7 +91,7 @@ class PlantNode(LockStepNode):
             c, self.early = self.early, None
             self._step(c)
 
-    def _on_control(self, msg: Float64MultiArray) -> None:
+    def _on_control(self, msg: bytes) -> None:
         try:
             c = Control.decode(msg, p=self.scenario.p)
         except DecodeError as exc:

@@ -88,7 +88,7 @@ class RecorderNode(LockStepNode):
         def sub(topic: str, callback: Any, qos_kind: str) -> Any:
             self.counts[topic] = 0
             return self.create_subscription(Float64MultiArray, topic, callback,
-                                            topics.QOS[qos_kind])
+                                            topics.QOS[qos_kind], raw=True)
 
         self.subs = [
             sub(topics.GROUND_TRUTH, self._on_truth, topics.GROUND_TRUTH),
@@ -120,7 +120,7 @@ class RecorderNode(LockStepNode):
 
     # -- callbacks --------------------------------------------------------------------
     def _counter(self, topic: str) -> Any:
-        def cb(_msg: Float64MultiArray) -> None:
+        def cb(_msg: bytes) -> None:
             self.counts[topic] += 1
         return cb
 
@@ -128,7 +128,7 @@ class RecorderNode(LockStepNode):
         self.rejected += 1
         self.get_logger().warning(f'rejected a message: {exc}')
 
-    def _on_truth(self, msg: Float64MultiArray) -> None:
+    def _on_truth(self, msg: bytes) -> None:
         self.counts[topics.GROUND_TRUTH] += 1
         try:
             g = GroundTruth.decode(msg, n=self.scenario.n)
@@ -137,7 +137,7 @@ class RecorderNode(LockStepNode):
             return
         self.truth[g.t] = g.x
 
-    def _on_control(self, msg: Float64MultiArray) -> None:
+    def _on_control(self, msg: bytes) -> None:
         self.counts[topics.CONTROL] += 1
         try:
             c = Control.decode(msg, p=self.scenario.p)
@@ -148,7 +148,7 @@ class RecorderNode(LockStepNode):
         if self.first_step_time is None:
             self.first_step_time = time.time()
 
-    def _on_diag(self, msg: Float64MultiArray) -> None:
+    def _on_diag(self, msg: bytes) -> None:
         self.counts[topics.DIAGNOSTICS] += 1
         try:
             d = Diagnostics.decode(msg, n=self.scenario.n)
@@ -161,7 +161,7 @@ class RecorderNode(LockStepNode):
     def _on_estimate_of(self, topic: str) -> Any:
         senders = (int(topic.split('/')[0].split('_')[1]),)
 
-        def cb(msg: Float64MultiArray) -> None:
+        def cb(msg: bytes) -> None:
             self.counts[topic] += 1
             try:
                 e = Estimate.decode(msg, n=self.scenario.n, senders=senders)
@@ -172,7 +172,7 @@ class RecorderNode(LockStepNode):
             self._check_done()
         return cb
 
-    def _on_end(self, msg: Float64MultiArray) -> None:
+    def _on_end(self, msg: bytes) -> None:
         self.counts[topics.MISSION_END] += 1
         try:
             self.end = MissionEnd.decode(msg)

@@ -95,12 +95,12 @@ class SensorNode(LockStepNode):
                                                     topics.QOS[topics.REPORT])
         self.sub_meas = self.create_subscription(
             Float64MultiArray, topics.measurement_topic(i), self._on_measurement,
-            topics.QOS['measurement'])
+            topics.QOS['measurement'], raw=True)
         self.sub_task = self.create_subscription(Float64MultiArray, topics.TASK, self._on_task,
-                                                 topics.QOS[topics.TASK])
+                                                 topics.QOS[topics.TASK], raw=True)
         self.sub_cons = [
             self.create_subscription(Float64MultiArray, topics.consensus_topic(j),
-                                     self._on_consensus, topics.QOS['consensus'])
+                                     self._on_consensus, topics.QOS['consensus'], raw=True)
             for j in self.all_neighbours]
 
         # Start-up gate: every peer of every endpoint (the recorder included) has matched.
@@ -117,7 +117,7 @@ class SensorNode(LockStepNode):
         self.start_gate(i)
 
     # -- callbacks (short: decode, buffer, advance) --------------------------------------
-    def _on_measurement(self, msg: Float64MultiArray) -> None:
+    def _on_measurement(self, msg: bytes) -> None:
         try:
             m = Measurement.decode(msg, sensor=self.sensor_id, rows=self.rows)
         except DecodeError as exc:
@@ -126,7 +126,7 @@ class SensorNode(LockStepNode):
         self.meas[m.t] = m
         self._advance()
 
-    def _on_task(self, msg: Float64MultiArray) -> None:
+    def _on_task(self, msg: bytes) -> None:
         try:
             m = TaskMessage.decode(msg, n=self.scenario.n, sensors=self.known_sensors)
         except DecodeError as exc:
@@ -139,7 +139,7 @@ class SensorNode(LockStepNode):
             self.handovers[m.t] = m
             self._advance()
 
-    def _on_consensus(self, msg: Float64MultiArray) -> None:
+    def _on_consensus(self, msg: bytes) -> None:
         try:
             c = Consensus.decode(msg, n=self.scenario.n, senders=self.all_neighbours)
         except DecodeError as exc:

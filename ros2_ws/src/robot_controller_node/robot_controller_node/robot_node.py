@@ -69,11 +69,12 @@ class RobotNode(LockStepNode):
         self.pub_diag = self.create_publisher(Float64MultiArray, topics.DIAGNOSTICS,
                                               topics.QOS[topics.DIAGNOSTICS])
         self.sub_report = self.create_subscription(Float64MultiArray, topics.REPORT,
-                                                   self._on_report, topics.QOS[topics.REPORT])
+                                                   self._on_report, topics.QOS[topics.REPORT],
+                                                   raw=True)
         # Always subscribed (so the plant can count on it); used by the oracle mode only.
         self.sub_truth = self.create_subscription(Float64MultiArray, topics.GROUND_TRUTH,
                                                   self._on_truth,
-                                                  topics.QOS[topics.GROUND_TRUTH])
+                                                  topics.QOS[topics.GROUND_TRUTH], raw=True)
         self.require(self.pub_task.get_subscription_count, len(recipients), 'task subscribers')
         self.require(self.pub_control.get_subscription_count, 2,
                      'control subscribers (plant, recorder)')
@@ -86,7 +87,7 @@ class RobotNode(LockStepNode):
         ids = sorted({i for t in sc.tasks for i in t.network.members})
         self.start_gate(ROBOT, coordinate=[*ids, PLANT, RECORDER])
 
-    def _on_report(self, msg: Float64MultiArray) -> None:
+    def _on_report(self, msg: bytes) -> None:
         try:
             e = Estimate.decode(msg, n=self.scenario.n, senders=self.reporters)
         except DecodeError as exc:
@@ -101,7 +102,7 @@ class RobotNode(LockStepNode):
         self.reports[e.t] = e
         self._advance()
 
-    def _on_truth(self, msg: Float64MultiArray) -> None:
+    def _on_truth(self, msg: bytes) -> None:
         if self.mode != 'oracle':
             return
         try:
