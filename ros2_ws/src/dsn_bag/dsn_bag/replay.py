@@ -1,0 +1,424 @@
+"""Replay commands on a recorded bag, without the live system: ``info``, ``analyze``, ``verify``.
+
+* :func:`info`: topics, types, message counts, the sim-time span, scenario and seed.
+* :func:`analyze`: ``summary.json`` and ``trajectory.npz`` from the bag alone, assembled with
+  :class:`dsn_core.simulate.Recorder` exactly as the live collector does, so the arrays are the
+  live run's, bit for bit.
+* :func:`verify`: feeds the recorded measurements through the core
+  (:class:`~dsn_core.estimator.SensorEstimator`,
+  :class:`~dsn_core.controller.TaskSwitchController`,
+  the consensus rounds in the order of the lock-step protocol) and checks that every recorded
+  report, control, diagnostics, task message, consensus value, estimate and switching time is
+  reproduced bit for bit; raises :class:`~dsn_bag.errors.VerifyError` naming the first
+  differing message (in step order).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dsn_bag import layout
+from dsn_bag.errors import VerifyError
+from dsn_bag.reader import RunBag, wire
+from dsn_core import rng
+from dsn_core.controller import TaskSwitchController
+from dsn_core.estimator import SensorEstimator
+from dsn_core.scenario import Scenario
+from dsn_core.simulate import Recorder, RunResult, write_run
+from dsn_msgs_py import messages as m
+from dsn_msgs_py import topics
+from dsn_msgs_py.errors import DecodeError
+
+#: Keys of the live summary that depend on the wall clock or the live processes, not on the
+#: recorded messages: ``analyze`` does not reproduce them.
+LIVE_ONLY_KEYS = ('wall_seconds', 'mission_wall_seconds', 'steps_per_second', 'bag',
+                  'bag_message_counts', 'bag_messages_total', 'message_counts_sent',
+                  'messages_sent_total', 'bag_lost')
+#: Keys only ``analyze`` writes.
+ANALYZE_KEYS = ('source_bag',)
+
+
+def _sensor_of(topic: str) -> int:
+    return int(topic.split('/')[0].split('_')[1])
+
+
+def info(path: Path | str) -> dict[str, Any]:
+    """What the bag holds (a JSON-able dict)."""
+    with RunBag(path) as rb:
+        tops = rb.topics()
+        start = int(rb.info['starting_time']['nanoseconds_since_epoch'])
+        dur = int(rb.info['duration']['nanoseconds'])
+        total = sum(t.count for t in tops)
+        dt = rb.scenario.dt
+        return {
+            'bag': str(rb.path),
+            'storage': rb.info.get('storage_identifier'),
+            'rosbag2_version': rb.info.get('version'),
+            'scenario': rb.scenario.name,
+            'scenario_file': rb.scenario.source,
+            'seed': rb.seed,
+            'bounds': rb.bounds,
+            'run_finished': rb.finished,
+            'dt': dt,
+            'sim_time': {'start_s': start * 1e-9 if total else None,
+                         'end_s': (start + dur) * 1e-9 if total else None,
+                         'first_step': round(start * 1e-9 / dt) if total else None,
+                         'last_step': round((start + dur) * 1e-9 / dt) if total else None},
+            'messages': total,
+            'topics': [{'topic': t.name, 'type': t.msgtype, 'count': t.count} for t in tops],
+        }
+
+
+def format_info(rep: dict[str, Any]) -> str:
+    """``info`` as text."""
+    st = rep['sim_time']
+    span = ('empty' if st['start_s'] is None else
+            f"{st['start_s']:.3f} s .. {st['end_s']:.3f} s (steps {st['first_step']}.."
+            f"{st['last_step']}, dt {rep['dt']} s)")
+    lines = [f"bag:       {rep['bag']} ({rep['storage']}, rosbag2 v{rep['rosbag2_version']})",
+             f"scenario:  {rep['scenario']} ({rep['scenario_file']}), seed {rep['seed']}, "
+             f"bounds {rep['bounds']}, run finished: {rep['run_finished']}",
+             f'sim time:  {span}',
+             f"messages:  {rep['messages']} on {len(rep['topics'])} topics"]
+    width = max((len(t['topic']) for t in rep['topics']), default=5)
+    for t in rep['topics']:
+        lines.append(f"  {t['topic']:<{width}}  {t['count']:7d}  {t['type']}")
+    return '\n'.join(lines)
+
+
+# ------------------------------------------------------------------------------------------
+# analyze
+
+
+@dataclass
+class _Parts:
+    """The collector's view of a run: what ``summary.json`` / ``trajectory.npz`` are built of."""
+
+    truth: dict[int, np.ndarray] = field(default_factory=dict)
+    controls: dict[int, m.Control] = field(default_factory=dict)
+    diags: dict[int, m.Diagnostics] = field(default_factory=dict)
+    estimates: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)
+    end: m.MissionEnd | None = None
+    counts: dict[str, int] = field(default_factory=dict)
+    rejected: int = 0
+
+
+def _collect(rb: RunBag) -> _Parts:
+    sc = rb.scenario
+    ids = layout.sensor_ids(sc)
+    est_topics = {topics.estimate_topic(i): i for i in ids}
+    wanted = {topics.GROUND_TRUTH, topics.CONTROL, topics.DIAGNOSTICS, topics.MISSION_END,
+              topics.TASK, *est_topics}
+    parts = _Parts(counts={k: 0 for k in sorted(wanted)})
+    for topic, _, raw in rb.messages(wanted):
+        parts.counts[topic] += 1
+        msg = wire(raw)
+        try:
+            if topic == topics.GROUND_TRUTH:
+                g = m.GroundTruth.decode(msg, n=sc.n)
+                parts.truth[g.t] = g.x
+            elif topic == topics.CONTROL:
+                c = m.Control.decode(msg, p=sc.p)
+                parts.controls[c.t] = c
+            elif topic == topics.DIAGNOSTICS:
+                d = m.Diagnostics.decode(msg, n=sc.n)
+                parts.diags[d.t] = d
+            elif topic == topics.MISSION_END:
+                parts.end = m.MissionEnd.decode(msg)
+            elif topic in est_topics:
+                e = m.Estimate.decode(msg, n=sc.n, senders=(est_topics[topic],))
+                parts.estimates.setdefault(e.t, {})[e.sender] = e.xhat
+        except DecodeError:
+            parts.rejected += 1
+    return parts
+
+
+def _row_complete(sc: Scenario, p: _Parts, t: int) -> bool:
+    d = p.diags.get(t)
+    if d is None or t not in p.truth or t not in p.controls:
+        return False
+    have = p.estimates.get(t, {})
+    return all(i in have for i in sc.task(d.eta).network.members)
+
+
+def analyze(path: Path | str, out: Path | str | None = None) -> RunResult:
+    """The run of the bag as the collector builds it; written to ``out`` when given."""
+    with RunBag(path) as rb:
+        sc = rb.scenario
+        p = _collect(rb)
+        rec = Recorder(sc)
+        rows = 0
+        while _row_complete(sc, p, rows + 1):
+            rows += 1
+        switches = []
+        for t in range(1, rows + 1):
+            d = p.diags[t]
+            rec.add_row(t, p.truth[t], p.estimates[t], p.controls[t].u, d.eta, d.f, d.h_e,
+                        d.h_c, d.g_e, d.g_c, d.hbar_e, d.hbar_c, d.r, d.dwell)
+            if d.eta_next != d.eta or d.mission_complete:
+                switches.append(t)
+        finished = p.end is not None and rows == p.end.t
+        extra = {
+            'transport': 'ros2',
+            'run_finished': finished,
+            'message_counts': dict(sorted(p.counts.items())),
+            'messages_total': int(sum(p.counts.values())),
+            'rejected_messages': p.rejected,
+            'source_bag': str(rb.path),
+        }
+        res = RunResult(scenario=sc, seed=rb.seed, bounds=rb.bounds, arrays=rec.arrays(),
+                        switch_times=switches,
+                        mission_complete=bool(finished and p.end is not None
+                                              and p.end.mission_complete),
+                        extra=extra)
+    if out is not None:
+        if res.steps == 0:
+            raise VerifyError(f'{path}: no complete step recorded: nothing to analyze')
+        write_run(Path(out), res.summary(), res.arrays)
+    return res
+
+
+# ------------------------------------------------------------------------------------------
+# verify
+
+
+@dataclass
+class VerifyReport:
+    """What :func:`verify` checked (``truncated``: the bag ends mid-run; checked up to there)."""
+
+    steps: int
+    switch_times: list[int]
+    checked: dict[str, int]
+    mission_complete: bool
+    truncated: bool
+
+
+def _same(a: Any, b: Any) -> bool:
+    x = np.asarray(a, dtype=np.float64)
+    y = np.asarray(b, dtype=np.float64)
+    return x.shape == y.shape and x.tobytes() == y.tobytes()
+
+
+class _Truncated(Exception):
+    """A message of an unfinished bag is missing: the recording stopped there."""
+
+
+class _Recorded:
+    """Every recorded protocol message, keyed by what identifies it in the protocol."""
+
+    def __init__(self, rb: RunBag) -> None:
+        sc = rb.scenario
+        ids = layout.sensor_ids(sc)
+        known = frozenset(sc.sensors)
+        reporters = sorted({t.network.reporting for t in sc.tasks})
+        self.finished = rb.finished
+        self.meas: dict[tuple[int, int], m.Measurement] = {}
+        self.cons: dict[tuple[int, int, int], m.Consensus] = {}
+        self.est: dict[tuple[int, int], m.Estimate] = {}
+        self.report: dict[int, m.Estimate] = {}
+        self.task: dict[int, m.TaskMessage] = {}
+        self.control: dict[int, m.Control] = {}
+        self.diag: dict[int, m.Diagnostics] = {}
+        self.truth: dict[int, np.ndarray] = {}
+        self.end: m.MissionEnd | None = None
+        self.duplicates: list[str] = []
+        rows = {i: sc.sensors[i].C.shape[0] for i in ids}
+        for topic, _, raw in rb.messages():
+            kind = topic.rsplit('/', 1)[-1]
+            if kind in ('clock', topics.READY, topics.START):
+                continue
+            msg = wire(raw)
+            try:
+                if kind == 'measurement':
+                    i = _sensor_of(topic)
+                    x = m.Measurement.decode(msg, sensor=i, rows=rows[i])
+                    self._put(self.meas, (i, x.t), x, topic)
+                elif kind == 'consensus':
+                    c = m.Consensus.decode(msg, n=sc.n, senders=(_sensor_of(topic),))
+                    self._put(self.cons, (c.sender, c.t, c.rnd), c, topic)
+                elif kind == 'estimate':
+                    e = m.Estimate.decode(msg, n=sc.n, senders=(_sensor_of(topic),))
+                    self._put(self.est, (e.sender, e.t), e, topic)
+                elif kind == topics.REPORT:
+                    e = m.Estimate.decode(msg, n=sc.n, senders=reporters)
+                    self._put(self.report, e.t, e, topic)
+                elif kind == topics.TASK:
+                    k = m.TaskMessage.decode(msg, n=sc.n, sensors=known)
+                    self._put(self.task, k.t, k, topic)
+                elif kind == topics.CONTROL:
+                    c2 = m.Control.decode(msg, p=sc.p)
+                    self._put(self.control, c2.t, c2, topic)
+                elif kind == topics.DIAGNOSTICS:
+                    d = m.Diagnostics.decode(msg, n=sc.n)
+                    self._put(self.diag, d.t, d, topic)
+                elif kind == topics.GROUND_TRUTH:
+                    g = m.GroundTruth.decode(msg, n=sc.n)
+                    self._put(self.truth, g.t, g.x, topic)
+                elif kind == topics.MISSION_END:
+                    self.end = m.MissionEnd.decode(msg)
+            except DecodeError as exc:
+                raise VerifyError(f'{topic}: recorded message does not decode: {exc}') from None
+
+    def _put(self, store: dict[Any, Any], key: Any, value: Any, topic: str) -> None:
+        if key in store:
+            self.duplicates.append(f'{topic} {key}')
+        store[key] = value
+
+    def get(self, store: dict[Any, Any], key: Any, topic: str, t: int) -> Any:
+        """Pop a recorded message; a missing one ends an unfinished bag, else it is an error."""
+        value = store.pop(key, None)
+        if value is None:
+            if not self.finished:
+                raise _Truncated
+            raise VerifyError(f'first difference: {topic} t={t}: not recorded')
+        return value
+
+
+def _fail(topic: str, t: int, what: str, recorded: Any, computed: Any) -> VerifyError:
+    return VerifyError(f'first difference: {topic} t={t}: {what}: recorded {recorded!r}, '
+                       f'computed {computed!r}')
+
+
+def verify(path: Path | str) -> VerifyReport:
+    """Recompute the run from the bag's measurements; raise :class:`VerifyError` at the first
+    recorded message the core does not reproduce bit for bit.
+
+    Inputs taken from the bag: the seed (initial estimates, checked against the recorded
+    ``x_hat_i(1)``), every measurement ``y_i(t)`` and, in ``oracle`` mode, the ground truth.
+    Everything else is computed and compared: report, control, diagnostics, task message (and
+    that there is none where the core does not switch), each consensus value of each round,
+    each estimate, and the switching times.
+    """
+    with RunBag(path) as rb:
+        sc = rb.scenario
+        seed = rb.seed
+        bounds = rb.bounds
+        rec = _Recorded(rb)
+    if rec.duplicates:
+        raise VerifyError(f'duplicate recorded message: {rec.duplicates[0]}')
+    checked = dict.fromkeys(('report', 'control', 'diagnostics', 'task', 'measurement',
+                             'consensus', 'estimate'), 0)
+    robot = TaskSwitchController(sc, bounds=bounds)
+    sensors = {i: SensorEstimator(sc, i, rng.initial_estimate(sc, seed, i))
+               for i in sorted(sc.sensors)}
+    for i in sc.task(1).network.members:
+        topic = topics.estimate_topic(i)
+        e = rec.est.pop((i, 1), None)
+        if e is None:
+            raise VerifyError(f'first difference: {topic} t=1: not recorded')
+        if not _same(e.xhat, sensors[i].xhat):
+            raise _fail(topic, 1, 'x_hat(1) (from the seed)', e.xhat, sensors[i].xhat)
+        checked['estimate'] += 1
+    end_t = rec.end.t if rec.end is not None else None
+    xhat_s = sensors[sc.task(1).network.reporting].xhat
+    steps = 0
+    recorded_switches: list[int] = []
+    truncated = False
+    t = 0
+    try:
+        while True:
+            t += 1
+            if rec.finished and end_t is not None and t > end_t:
+                break
+            rep = rec.get(rec.report, t, topics.REPORT, t)
+            if not _same(rep.xhat, xhat_s):
+                raise _fail(topics.REPORT, t, 'x_hat_s', rep.xhat, xhat_s)
+            checked['report'] += 1
+            x_true = rec.truth.get(t) if bounds == 'oracle' else None
+            if bounds == 'oracle' and x_true is None:
+                rec.get({}, t, topics.GROUND_TRUTH, t)
+            c = rec.get(rec.control, t, topics.CONTROL, t)
+            d = rec.get(rec.diag, t, topics.DIAGNOSTICS, t)
+            dec = robot.step(t, xhat_s, x_true=x_true)
+            steps = t
+            if c.eta_next != dec.eta_next or c.mission_complete != dec.mission_complete \
+                    or not _same(c.u, dec.u):
+                raise _fail(topics.CONTROL, t, '(eta_next, mission_complete, u)',
+                            (c.eta_next, c.mission_complete, c.u.tolist()),
+                            (dec.eta_next, dec.mission_complete, dec.u.tolist()))
+            checked['control'] += 1
+            b = dec.bounds
+            want = (dec.eta, dec.eta_next, dec.m, dec.f, b.h_e, b.h_c, dec.g_e, dec.g_c,
+                    b.hbar_e, b.hbar_c, dec.dwell_count, dec.hit, dec.mission_complete)
+            got = (d.eta, d.eta_next, d.m, d.f, d.h_e, d.h_c, d.g_e, d.g_c, d.hbar_e,
+                   d.hbar_c, d.dwell, d.hit, d.mission_complete)
+            if not _same(np.array(got, dtype=float), np.array(want, dtype=float)) \
+                    or not _same(d.r, dec.r_eval):
+                raise _fail(topics.DIAGNOSTICS, t, '(eta, eta_next, m, f, h_e, h_c, g_e, g_c, '
+                            'hbar_e, hbar_c, dwell, hit, mission_complete)', got, want)
+            checked['diagnostics'] += 1
+            if d.eta_next != d.eta or d.mission_complete:
+                recorded_switches.append(t)
+            k = rec.task.pop(t, None)
+            h = dec.handover
+            if (k is None) != (h is None) or (h is not None and k is not None and (
+                    (k.eta, k.reporting, k.recipients) != (h.eta, h.reporting, h.recipients)
+                    or not _same(k.xhat, h.xhat))):
+                raise _fail(topics.TASK, t, 'hand-over (eta, reporting, recipients, x_hat)',
+                            None if k is None else
+                            (k.eta, k.reporting, k.recipients, k.xhat.tolist()),
+                            None if h is None else
+                            (h.eta, h.reporting, h.recipients, h.xhat.tolist()))
+            if h is not None:
+                checked['task'] += 1
+            if dec.mission_complete or (end_t is not None and t == end_t):
+                break  # the plant ends the run here: no measurements for step t
+            net = sc.task(dec.eta_next).network
+            ys = {}
+            for i in net.members:
+                topic = topics.measurement_topic(i)
+                y = rec.get(rec.meas, (i, t), topic, t)
+                if y.epoch != dec.eta_next:
+                    raise _fail(topic, t, 'epoch', y.epoch, dec.eta_next)
+                ys[i] = y.y
+                checked['measurement'] += 1
+            if h is not None:
+                for i in h.recipients:
+                    sensors[i].receive_handover(h)
+            vals = {i: sensors[i].local_update(t, ys[i]) for i in net.members}
+            for rnd in range(net.L + 1):
+                if rnd > 0:
+                    vals = {i: sensors[i].consensus(vals[i], [(j, vals[j])
+                                                              for j in net.neighbours(i)])
+                            for i in net.members}
+                if rnd == net.L:
+                    break
+                for i in net.members:
+                    if not net.neighbours(i):
+                        continue
+                    topic = topics.consensus_topic(i)
+                    cm = rec.get(rec.cons, (i, t, rnd), topic, t)
+                    if cm.epoch != dec.eta_next or not _same(cm.value, vals[i]):
+                        raise _fail(topic, t, f'round l={rnd} (epoch, value)',
+                                    (cm.epoch, cm.value.tolist()),
+                                    (dec.eta_next, vals[i].tolist()))
+                    checked['consensus'] += 1
+            for i in net.members:
+                sensors[i].finish_step(vals[i])
+            for i in net.members:
+                topic = topics.estimate_topic(i)
+                e = rec.get(rec.est, (i, t + 1), topic, t + 1)
+                if e.epoch != dec.eta_next or not _same(e.xhat, vals[i]):
+                    raise _fail(topic, t + 1, '(epoch, x_hat)', (e.epoch, e.xhat.tolist()),
+                                (dec.eta_next, vals[i].tolist()))
+                checked['estimate'] += 1
+            xhat_s = sensors[net.reporting].xhat
+    except _Truncated:
+        truncated = True
+    if recorded_switches != [s for s in robot.switch_times if s <= steps]:
+        raise VerifyError(f'first difference: switching times: recorded {recorded_switches}, '
+                          f'computed {list(robot.switch_times)}')
+    if rec.finished:
+        stores: list[tuple[str, dict[Any, Any]]] = [
+            (topics.CONTROL, rec.control), (topics.DIAGNOSTICS, rec.diag),
+            (topics.TASK, rec.task), (topics.REPORT, rec.report), ('estimate', rec.est),
+            ('consensus', rec.cons), ('measurement', rec.meas)]
+        extra = [(name, sorted(store)[0]) for name, store in stores if store]
+        if extra:
+            raise VerifyError(f'recorded message(s) the core does not produce: {extra[0]}')
+    return VerifyReport(steps=steps, switch_times=recorded_switches, checked=checked,
+                        mission_complete=robot.done, truncated=truncated)
