@@ -1,8 +1,11 @@
 """``dsn-nav``: the command line of the ROS-free core.
 
-Commands: ``certify``, ``simulate``, ``montecarlo``, ``compare``, ``losssweep``. Bad input (a
-scenario that fails validation, a bad flag, an unwritable output directory) prints one line
-``dsn-nav: error: ...`` and exits with status 2, never a traceback.
+Commands: ``certify``, ``simulate``, ``montecarlo``, ``compare``, ``losssweep`` and ``replay``
+(``info``, ``analyze``, ``verify``, ``play`` on a recorded bag; the only command that needs ROS:
+``dsn_bag`` is imported inside its handler). Bad input (a scenario that fails validation, a bad
+flag, an unwritable output directory, a path that is not a run's bag) prints one line
+``dsn-nav: error: ...`` and exits with status 2, never a traceback; ``replay verify`` exits 1
+naming the first recorded message the core does not reproduce.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from dsn_core.scenario import load_scenario, Scenario
 from dsn_core.sweep import DEFAULT_PROBABILITIES
 
 EXIT_USAGE = 2
+EXIT_MISMATCH = 1
 
 
 class UsageError(Exception):
@@ -141,7 +145,39 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument('--bounds', choices=BOUND_MODES, default='tight')
     w.add_argument('--horizon', type=_positive_int, default=None)
     w.add_argument('--out', type=Path, default=Path('out/losssweep'))
+
+    r = sub.add_parser('replay', help='a recorded run (rosbag2 MCAP bag, scripts/launch.sh '
+                       'DIR/bag): info, analyze, verify, play')
+    rs = r.add_subparsers(dest='replay_command', required=True, parser_class=_Parser)
+    ri = rs.add_parser('info', help='topics, types, counts, sim-time span, scenario and seed')
+    ri.add_argument('bag', type=Path)
+    ri.add_argument('--json', action='store_true', help='print JSON instead of text')
+    ra = rs.add_parser('analyze', help='summary.json and trajectory.npz from the bag alone')
+    ra.add_argument('bag', type=Path)
+    ra.add_argument('--out', type=Path, default=Path('out/analyze'))
+    rv = rs.add_parser('verify', help='recompute every estimate, control and switch from the '
+                       'recorded measurements; exit 1 at the first difference')
+    rv.add_argument('bag', type=Path)
+    rp = rs.add_parser('play', help='republish the bag on the ROS graph with /clock')
+    rp.add_argument('bag', type=Path)
+    rp.add_argument('--rate', type=_positive_float, default=1.0,
+                    help='sim-time speed-up (default 1: real time)')
+    rp.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
+                    help='play only these topics (default: all)')
+    rp.add_argument('--loop', action='store_true', help='start over at the end')
+    rp.add_argument('--wait', type=float, default=5.0, metavar='S',
+                    help='wait up to S seconds for a subscriber on every topic (default 5)')
     return p
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a positive number, got {text!r}') from None
+    if not value > 0 or value == float('inf'):
+        raise argparse.ArgumentTypeError(f'expected a positive number, got {text!r}')
+    return value
 
 
 def _progress(label: str) -> Any:
@@ -341,8 +377,50 @@ def cmd_losssweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    try:
+        from dsn_bag import replay
+        from dsn_bag.errors import BagError, VerifyError
+    except ImportError as exc:  # pragma: no cover - dsn_bag is part of the workspace
+        raise UsageError(f'replay needs the dsn_bag package and ROS: {exc}') from None
+    cmd = args.replay_command
+    try:
+        if cmd == 'info':
+            rep = replay.info(args.bag)
+            print(json.dumps(rep, indent=2) if args.json else replay.format_info(rep))
+        elif cmd == 'analyze':
+            out = _out_dir(args.out)
+            res = replay.analyze(args.bag, out)
+            s = res.summary()
+            print(f"{s['scenario']} seed {s['seed']} bounds {s['bounds']} (from {args.bag}): "
+                  f"{s['steps']} steps, switches at {s['switch_times']}, mission complete: "
+                  f"{s['mission_complete']}, bound violations {s['bound_violations']}")
+            print(f'wrote {out / "summary.json"} and {out / "trajectory.npz"}')
+        elif cmd == 'verify':
+            try:
+                v = replay.verify(args.bag)
+            except VerifyError as exc:
+                print(f'dsn-nav: verify: FAILED: {exc}', file=sys.stderr)
+                return EXIT_MISMATCH
+            n = sum(v.checked.values())
+            print(f'verify: OK: {n} recorded messages checked over {v.steps} steps '
+                  f'({", ".join(f"{k} {c}" for k, c in v.checked.items())}): every report, '
+                  'control, diagnostics, task message, consensus value and estimate is what '
+                  'the core computes from the recorded measurements, bit for bit; switches at '
+                  f'{v.switch_times}' + ('; the bag ends mid-run' if v.truncated else ''))
+        else:
+            from dsn_bag.play import play
+            sent = play(args.bag, rate=args.rate, topics=args.topics, loop=args.loop,
+                        wait=args.wait, log=lambda m: print(f'play: {m}', file=sys.stderr))
+            print(f'play: published {sum(sent.values())} messages on {len(sent)} topics '
+                  f'(/clock: {sent.get("/clock", 0)})')
+    except BagError as exc:
+        raise UsageError(str(exc)) from None
+    return 0
+
+
 COMMANDS = {'certify': cmd_certify, 'simulate': cmd_simulate, 'montecarlo': cmd_montecarlo,
-            'compare': cmd_compare, 'losssweep': cmd_losssweep}
+            'compare': cmd_compare, 'losssweep': cmd_losssweep, 'replay': cmd_replay}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
