@@ -1,0 +1,301 @@
+"""Issue 4: every run recorded to a rosbag2 MCAP bag, and replayed from it.
+
+One seed run of scripts/launch.sh (module fixture) is shared by the round-trip, analyze, verify
+and play tests; one more run is stopped with SIGTERM mid-mission.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+import yaml
+
+from dsn_bag import layout
+from dsn_bag.replay import ANALYZE_KEYS, LIVE_ONLY_KEYS
+from dsn_core.cli import main as cli
+from dsn_core.scenario import load_scenario
+from dsn_core.simulate import load_trajectory
+
+from helpers import MIXED, PAPER, REPO
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+LAUNCH = REPO / 'scripts' / 'launch.sh'
+
+
+def _launch(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(['bash', str(LAUNCH), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def _finish(proc: subprocess.Popen[str], timeout: float) -> tuple[int, str]:
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return proc.returncode, out
+
+
+@pytest.fixture(scope='module')
+def run(tmp_path_factory: pytest.TempPathFactory, ros_domain_id: int) -> Path:
+    """A full seed run (paper.yaml, seed 1, tight bounds), recorded into ``run/bag``."""
+    out = tmp_path_factory.mktemp('bag') / 'run'
+    rc, log = _finish(_launch('--out', str(out), '--timeout', '150', '--domain-id',
+                              str(ros_domain_id)), timeout=200)
+    assert rc == 0, log
+    assert 'none lost' in log, log
+    return out
+
+
+def _expected_topics(sc_path: Path) -> set[str]:
+    return {layout.resolve(s.name, '') for s in layout.topic_specs(load_scenario(sc_path))}
+
+
+@pytest.mark.timeout(240)
+def test_every_sent_message_is_in_the_bag(run):
+    summary = json.loads((run / 'summary.json').read_text())
+    sent = summary['message_counts_sent']
+    got = summary['bag_message_counts']
+    assert set(got) == _expected_topics(PAPER)
+    assert set(sent) == set(got)  # every topic any node publishes is recorded
+    assert sent == got and summary['bag_lost'] == {}
+    assert summary['messages_sent_total'] == summary['bag_messages_total'] > 30000
+    # The collector's own counts agree with the bag's on the topics it subscribes.
+    for topic, n in summary['message_counts'].items():
+        assert got['/' + topic] == n, topic
+
+
+@pytest.mark.timeout(240)
+def test_bag_opens_with_rosbags_anyreader(run):
+    summary = json.loads((run / 'summary.json').read_text())
+    with AnyReader([run / 'bag']) as reader:
+        conns = {c.topic: c for c in reader.connections}
+        assert set(conns) == _expected_topics(PAPER)
+        assert {c.topic: c.msgcount for c in reader.connections} == \
+            summary['bag_message_counts']
+        assert conns['/clock'].msgtype == 'rosgraph_msgs/msg/Clock'
+        assert conns['/control'].msgtype == 'std_msgs/msg/Float64MultiArray'
+        qos = conns['/ready'].ext.offered_qos_profiles[0]
+        assert qos.durability.name == 'TRANSIENT_LOCAL' and qos.history.name == 'KEEP_ALL'
+        assert conns['/sensor_1/consensus'].ext.offered_qos_profiles[0].depth == 64
+        dt = load_scenario(PAPER).dt
+        ts = []
+        for conn, stamp, raw in reader.messages(connections=[conns['/ground_truth']]):
+            msg = reader.deserialize(raw, conn.msgtype)
+            assert msg.layout.dim[0].label == 'dsn_nav/ground_truth'
+            assert stamp == round(msg.data[0] * dt * 1e9)  # log time = header t * dt
+            ts.append(int(msg.data[0]))
+        assert ts == list(range(1, summary['steps'] + 1))
+        assert reader.start_time == round(dt * 1e9)
+    meta = yaml.safe_load((run / 'bag' / 'metadata.yaml').read_text())
+    custom = meta['rosbag2_bagfile_information']['custom_data']
+    assert custom[layout.META_SCENARIO_YAML] == PAPER.read_text()
+    assert custom[layout.META_SEED] == '1' and custom[layout.META_FINISHED] == 'true'
+    assert meta['rosbag2_bagfile_information']['storage_identifier'] == 'mcap'
+
+
+@pytest.mark.timeout(240)
+def test_bag_opens_with_the_mcap_reader_and_ros2_decoder(run):
+    summary = json.loads((run / 'summary.json').read_text())
+    mcaps = list((run / 'bag').glob('*.mcap'))
+    assert len(mcaps) == 1
+    counts: dict[str, int] = {}
+    with open(mcaps[0], 'rb') as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        info = reader.get_summary()  # the summary section: written when the bag was closed
+        assert info is not None and info.statistics.message_count == summary['bag_messages_total']
+        assert {s.encoding for s in info.schemas.values()} == {'ros2msg'}
+        assert {c.message_encoding for c in info.channels.values()} == {'cdr'}
+        for _, channel, message, decoded in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == '/clock':
+                assert decoded.clock.sec * 10**9 + decoded.clock.nanosec == message.log_time
+            elif channel.topic == '/mission_end':
+                assert decoded.layout.dim[0].label == 'dsn_nav/mission_end'
+                assert list(decoded.data[4:]) == [1.0, summary['steps']]
+    assert counts == summary['bag_message_counts']
+
+
+@pytest.mark.timeout(240)
+def test_analyze_reproduces_the_live_summary_and_trajectory(run, tmp_path, capsys):
+    out = tmp_path / 'analyze'
+    assert cli(['replay', 'analyze', str(run / 'bag'), '--out', str(out)]) == 0
+    live = json.loads((run / 'summary.json').read_text())
+    got = json.loads((out / 'summary.json').read_text())
+    assert set(got) - set(ANALYZE_KEYS) == set(live) - set(LIVE_ONLY_KEYS)
+    for k in set(got) - set(ANALYZE_KEYS):
+        assert got[k] == live[k], k
+    a = load_trajectory(out / 'trajectory.npz')
+    b = load_trajectory(run / 'trajectory.npz')
+    assert set(a) == set(b)
+    for k in b:  # byte for byte (NaN of inactive sensors included)
+        assert a[k].dtype == b[k].dtype and a[k].tobytes() == b[k].tobytes(), k
+    assert 'switches at [407, 626, 1033]' in capsys.readouterr().out
+
+
+@pytest.mark.timeout(240)
+def test_info_lists_topics_counts_span_scenario_and_seed(run, capsys):
+    assert cli(['replay', 'info', str(run / 'bag'), '--json']) == 0
+    rep = json.loads(capsys.readouterr().out)
+    summary = json.loads((run / 'summary.json').read_text())
+    assert rep['scenario'] == 'paper' and rep['seed'] == 1 and rep['bounds'] == 'tight'
+    assert rep['messages'] == summary['bag_messages_total']
+    assert {t['topic']: t['count'] for t in rep['topics']} == summary['bag_message_counts']
+    assert rep['sim_time']['first_step'] == 1
+    assert rep['sim_time']['last_step'] == summary['steps']
+    assert cli(['replay', 'info', str(run / 'bag')]) == 0
+    assert 'seed 1' in capsys.readouterr().out
+
+
+def test_replay_bad_bag_path_is_one_line_exit_2(tmp_path, capsys):
+    for bad in (tmp_path / 'missing', tmp_path):
+        assert cli(['replay', 'verify', str(bad)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith('dsn-nav: error:'), err
+
+
+@pytest.mark.timeout(240)
+def test_verify_passes_on_the_clean_bag(run, capsys):
+    assert cli(['replay', 'verify', str(run / 'bag')]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith('verify: OK') and 'switches at [407, 626, 1033]' in out
+
+
+def _copy_with_one_estimate_altered(src: Path, dst: Path, topic: str, t: int) -> None:
+    """Copy bag ``src`` to ``dst`` with the first state component of ``topic``'s estimate of
+    step ``t`` moved by one ulp (everything else, metadata included, unchanged)."""
+    meta = yaml.safe_load((src / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    altered = 0
+    with Reader(src) as rd, Writer(dst, version=Writer.VERSION_LATEST,
+                                   storage_plugin=StoragePlugin.MCAP) as wr:
+        for k, v in meta['custom_data'].items():
+            wr.set_custom_data(k, v)
+        conns = {c.id: wr.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data,
+                                         rihs01=c.digest,
+                                         offered_qos_profiles=c.ext.offered_qos_profiles)
+                 for c in rd.connections}
+        for conn, stamp, raw in rd.messages():
+            if conn.topic == topic and layout.cdr_header_t(raw) == t:
+                buf = bytearray(raw)
+                # The payload is the last n doubles: x_hat[0] is the n-th from the end.
+                off = len(buf) - 8 * load_scenario(PAPER).n
+                x0 = np.frombuffer(bytes(buf[off:off + 8]), '<f8')[0]
+                buf[off:off + 8] = np.nextafter(x0, np.inf).astype('<f8').tobytes()
+                raw = bytes(buf)
+                altered += 1
+            wr.write(conns[conn.id], stamp, raw)
+    assert altered == 1
+
+
+@pytest.mark.timeout(240)
+def test_verify_fails_on_a_bag_with_one_estimate_altered(run, tmp_path, capsys):
+    bad = tmp_path / 'altered'
+    _copy_with_one_estimate_altered(run / 'bag', bad, '/sensor_6/estimate', 500)
+    assert cli(['replay', 'verify', str(bad)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'first difference: sensor_6/estimate t=500' in err[0], err
+
+
+@pytest.mark.timeout(120)
+def test_play_delivers_every_message_in_order(run, ros_context):
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray
+
+    from dsn_bag.reader import RunBag
+    from dsn_bag.recorder import reader_qos
+    from dsn_msgs_py import topics as tp
+    from dsn_msgs_py.runtime import make_executor
+
+    bag = run / 'bag'
+    played = ['/ground_truth', '/control', '/task', '/sensor_5/consensus', '/sensor_5/estimate']
+    want: dict[str, list[bytes]] = {t: [] for t in played}
+    with RunBag(bag) as rb:
+        for topic, _, _, raw in rb.messages_in_file_order():
+            if topic in want:
+                want[topic].append(bytes(raw))
+    got: dict[str, list[bytes]] = {t: [] for t in played}
+    clock: list[int] = []
+    node = Node('play_listener', context=ros_context)
+    ex = make_executor(context=ros_context)
+    proc = None
+    try:
+        for t in played:
+            kind = t.rsplit('/', 1)[-1] if t.startswith('/sensor_') else t[1:]
+            node.create_subscription(Float64MultiArray, t,
+                                     lambda raw, t=t: got[t].append(raw),
+                                     reader_qos(tp.QOS[kind]), raw=True)
+        node.create_subscription(Clock, '/clock', lambda c: clock.append(
+            c.clock.sec * 10**9 + c.clock.nanosec), 10)
+        ex.add_node(node)
+        proc = subprocess.Popen([sys.executable, '-m', 'dsn_core.cli', 'replay', 'play',
+                                 str(bag), '--rate', '20', '--wait', '30', '--topics', *played],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        deadline = time.monotonic() + 90
+        while proc.poll() is None or any(len(got[t]) < len(want[t]) for t in played):
+            assert time.monotonic() < deadline, {t: (len(got[t]), len(want[t])) for t in played}
+            ex.spin_once(timeout_sec=0.1)
+            if proc.poll() is not None and proc.returncode != 0:
+                break
+        out = proc.communicate(timeout=30)[0]
+        assert proc.returncode == 0, out
+        for _ in range(5):
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        ex.remove_node(node)
+        node.destroy_node()
+        ex.shutdown(timeout_sec=1.0)
+    for t in played:
+        assert got[t] == want[t], t  # every message, byte for byte, in the recorded order
+    assert clock == sorted(clock) and len(clock) > 0  # sim time moves forward only
+
+
+@pytest.mark.timeout(120)
+def test_sigterm_mid_mission_leaves_a_finalized_bag(tmp_path, ros_domain_id, capsys):
+    out = tmp_path / 'run'
+    # paper bounds never fire: the run would go on to the horizon.
+    proc = _launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
+                   '--domain-id', str(ros_domain_id))
+    try:
+        deadline = time.monotonic() + 90
+        plant_log = out / 'logs' / 'plant.log'
+        while not plant_log.exists() or 'start of the run' not in plant_log.read_text():
+            assert time.monotonic() < deadline, 'the run never started'
+            assert proc.poll() is None, proc.communicate()[0]
+            time.sleep(0.2)
+        time.sleep(1.5)
+        proc.send_signal(signal.SIGTERM)
+        rc, log = _finish(proc, timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert rc == 143, log
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['run_finished'] is False and summary['steps'] > 0
+    with AnyReader([out / 'bag']) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert set(counts) == _expected_topics(MIXED)
+    assert counts == summary['bag_message_counts']
+    assert counts['/control'] >= summary['steps'] > 0
+    meta = yaml.safe_load((out / 'bag' / 'metadata.yaml').read_text())
+    assert meta['rosbag2_bagfile_information']['custom_data'][layout.META_FINISHED] == 'false'
+    # What was recorded up to the stop is still the core's run, message for message.
+    assert cli(['replay', 'verify', str(out / 'bag')]) == 0
+    assert 'the bag ends mid-run' in capsys.readouterr().out
