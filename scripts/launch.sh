@@ -2,7 +2,7 @@
 # Run the distributed system: every node as its own OS process on a private ROS_DOMAIN_ID.
 #
 #   scripts/launch.sh [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR]
-#                     [--timeout S] [--domain-id N] [--no-record]
+#                     [--timeout S] [--domain-id N] [--no-record] [--no-auth]
 #
 # Starts the recorder, one sensor_node per sensor used by the scenario's tasks, the robot_node
 # and the plant_node (venv console scripts, each with its package's config/*.yaml plus -p
@@ -13,6 +13,9 @@
 # summary.json as message_counts_sent) and, unless --no-record, DIR/bag/: every topic of the
 # run as a rosbag2 bag (MCAP, CDR; finalized at the mission end and on SIGINT/SIGTERM), for
 # `dsn-nav replay info|analyze|verify|play DIR/bag`.
+# Every dsn_nav message is authenticated (HMAC-SHA256 with a fresh per-run key in
+# DIR/.auth_key, mode 0600, handed to the nodes as DSN_AUTH_KEY_FILE and deleted at the end);
+# --no-auth turns that off (docs/RELIABILITY.md, "Bad input and intruders").
 #
 # Exit status: 0 the mission completed; 1 it did not (incomplete at the horizon, timeout, a
 # node died); 2 bad arguments; 130/143 interrupted (SIGINT/SIGTERM: every child is stopped and
@@ -31,10 +34,11 @@ OUT='out/launch'
 TIMEOUT=120
 DOMAIN_ID=''
 RECORD=1
+AUTH=1
 
 log() { printf '[launch] %s\n' "$*"; }
 usage_error() {
-  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record])\n' \
+  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth])\n' \
     "${PROG}" "$1" "${PROG}" >&2
   exit 2
 }
@@ -49,7 +53,8 @@ while (($#)); do
     --timeout) need_value "$@"; TIMEOUT="$2"; shift 2 ;;
     --domain-id) need_value "$@"; DOMAIN_ID="$2"; shift 2 ;;
     --no-record) RECORD=0; shift ;;
-    -h | --help) sed -n '2,20p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    --no-auth) AUTH=0; shift ;;
+    -h | --help) sed -n '2,22p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) usage_error "unknown argument '$1'" ;;
   esac
 done
@@ -78,6 +83,16 @@ rm -rf "${OUT}/bag" "${OUT}/counts"
 export DSN_COUNTS_DIR="${OUT}/counts"
 BAG_DIR=''
 if ((RECORD)); then BAG_DIR="${OUT}/bag"; fi
+# The per-run authentication key: the nodes get the file's path, never the key itself.
+KEY_FILE=''
+if ((AUTH)); then
+  KEY_FILE="${OUT}/.auth_key"
+  rm -f "${KEY_FILE}"
+  (umask 077 && head -c 32 /dev/urandom | od -An -v -tx1 | tr -d ' \n' >"${KEY_FILE}")
+  export DSN_AUTH_KEY_FILE="${KEY_FILE}"
+else
+  unset DSN_AUTH_KEY_FILE
+fi
 
 # Validate the scenario, design it once into a pickle cache the nodes load instead of
 # designing it again (saves ~0.9 s of imports per process), and list the sensors its tasks use.
@@ -160,6 +175,7 @@ stop_children() {
   done
   if [[ -n "${HOLDER_PID}" ]]; then kill "${HOLDER_PID}" 2>/dev/null || true; wait "${HOLDER_PID}" 2>/dev/null || true; fi
   HOLDER_PID=''
+  if [[ -n "${KEY_FILE}" ]]; then rm -f "${KEY_FILE}"; fi
 }
 
 on_signal() {
@@ -191,6 +207,8 @@ start() {
 read -r -a SENSOR_IDS <<<"${SENSORS}"
 log "scenario ${SCENARIO} (sensors: ${SENSORS}), seed ${SEED}, bounds ${BOUNDS}"
 log "ROS_DOMAIN_ID=${ROS_DOMAIN_ID}; executor ${DSN_EXECUTOR:-events}; output ${OUT}"
+if ((AUTH)); then log "authentication: HMAC-SHA256, per-run key ${KEY_FILE} (mode 0600)"
+else log 'authentication: OFF (--no-auth): forged messages cannot be told apart'; fi
 log "starting $((${#SENSOR_IDS[@]} + 3)) node processes (logs in ${OUT}/logs/)"
 common=(-p "scenario:=${SCENARIO}")
 start recorder recorder_node dsn_plant_sim "${common[@]}" -p "seed:=${SEED}" \

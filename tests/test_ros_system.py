@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from ros_system import system
@@ -41,6 +43,22 @@ def test_inprocess_run_equals_simulate_bit_for_bit(ros_context, path, bounds):
     for k, v in ref.summary().items():
         assert summ[k] == v, k
     assert summ['rejected_messages'] == 0
+
+
+@pytest.mark.timeout(120)
+def test_inprocess_run_with_authentication_equals_simulate_bit_for_bit(ros_context, tmp_path):
+    """Every frame sealed and checked (HMAC-SHA256): the same numbers, nothing rejected."""
+    key = tmp_path / 'key'
+    key.write_bytes(os.urandom(32))
+    key.chmod(0o600)
+    ref = simulate(load_scenario(PAPER), load_scenario(PAPER).seed)
+    with system(ros_context, PAPER, auth_key_file=str(key)) as sysm:
+        assert all(n.auth.enabled for n in sysm.nodes)
+        sysm.run(timeout=90)
+        res = sysm.recorder.result()
+    assert res.mission_complete and res.switch_times == ref.switch_times
+    assert_same_run(res.arrays, ref.arrays)
+    assert res.summary()['rejected_messages'] == 0
 
 
 @pytest.mark.timeout(120)

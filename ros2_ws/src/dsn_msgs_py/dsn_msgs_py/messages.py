@@ -49,7 +49,12 @@ import array
 from collections.abc import Collection
 from dataclasses import dataclass
 import functools
+import hashlib
+import hmac
 import math
+import os
+from pathlib import Path
+import stat
 import struct
 
 from builtin_interfaces.msg import Time
@@ -59,7 +64,7 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from dsn_msgs_py.errors import DecodeError
+from dsn_msgs_py.errors import AuthError, DecodeError
 
 Array = NDArray[np.float64]
 
@@ -174,6 +179,209 @@ def as_message(wire: Wire) -> Float64MultiArray:
     return deserialize_message(bytes(wire), Float64MultiArray)
 
 
+# ------------------------------------------------------------------------------------------
+# Authentication (HMAC-SHA256 in the contract layer; the DDS in the wheels has no Security)
+
+#: Label prefix of the second ``layout.dim`` that carries the tag of an authenticated frame.
+TAG_PREFIX = 'hmac-sha256:'
+_TAG_HEX = 64
+#: Environment variable naming the per-run key file (the node parameter ``auth_key_file`` wins).
+AUTH_KEY_ENV = 'DSN_AUTH_KEY_FILE'
+#: Shortest key accepted (bytes).
+MIN_KEY_BYTES = 16
+_DIMS1 = struct.pack('<I', 1)
+_DIMS2 = struct.pack('<I', 2)
+
+
+def _label_of(wire: bytes) -> tuple[str, int] | None:
+    """``(kind, label_end)`` of the first ``layout.dim`` label of a frame, None if unknown."""
+    if len(wire) < 12:
+        return None
+    (n,) = struct.unpack_from('<I', wire, 8)
+    end = 12 + n
+    if n < len(LABEL_PREFIX) + 1 or end > len(wire) or wire[end - 1] != 0:
+        return None
+    label = wire[12:end - 1]
+    if not label.startswith(LABEL_PREFIX.encode()):
+        return None
+    kind = label[len(LABEL_PREFIX):].decode('utf-8', 'replace')
+    return (kind, end) if kind in KINDS else None
+
+
+@functools.lru_cache(maxsize=64)
+def _sealed_layout(kind: str) -> tuple[tuple[tuple[int, int], ...], int, int, int]:
+    """Byte layout of an authenticated ``kind`` frame: ``(compared, tag_start, tag_end,
+    start)``; ``compared`` are the ``[a, b)`` spans that are fixed per kind and size (all but
+    the padding and the tag), ``start`` the offset of the doubles."""
+    buf = bytearray(b'\x00\x01\x00\x00') + _DIMS2
+    label = (LABEL_PREFIX + kind).encode('utf-8') + b'\0'
+    buf += struct.pack('<I', len(label)) + label
+    p1 = len(buf)
+    _align(buf, 4)
+    p1e = len(buf)
+    buf += bytes(8)                                  # dim 0: size, stride
+    tag = (TAG_PREFIX + '0' * _TAG_HEX).encode() + b'\0'
+    buf += struct.pack('<I', len(tag))
+    ts = len(buf) + len(TAG_PREFIX)
+    te = ts + _TAG_HEX
+    buf += tag
+    q1 = len(buf)
+    _align(buf, 4)
+    q1e = len(buf)
+    buf += bytes(16)                                 # dim 1 size, stride; data_offset; length
+    p2 = len(buf)
+    _align(buf, 8)
+    return ((0, p1), (p1e, ts), (te, q1), (q1e, p2)), ts, te, len(buf)
+
+
+@functools.lru_cache(maxsize=512)
+def _sealed_prefix(kind: str, size: int) -> bytes:
+    """The bytes before the doubles of an authenticated frame (tag all zeros), checked once
+    against rclpy's deserializer like :func:`_prefix`."""
+    _, ts, te, start = _sealed_layout(kind)
+    buf = bytearray(b'\x00\x01\x00\x00') + _DIMS2
+    label = (LABEL_PREFIX + kind).encode('utf-8') + b'\0'
+    buf += struct.pack('<I', len(label)) + label
+    _align(buf, 4)
+    buf += struct.pack('<II', size, size)
+    tag = (TAG_PREFIX + '0' * _TAG_HEX).encode() + b'\0'
+    buf += struct.pack('<I', len(tag)) + tag
+    _align(buf, 4)
+    buf += struct.pack('<IIII', 0, 0, 0, size)
+    _align(buf, 8)
+    head = bytes(buf)
+    back = deserialize_message(head + bytes(8 * size), Float64MultiArray)
+    dims = back.layout.dim
+    if (len(head) != start or len(dims) != 2 or dims[0].label != LABEL_PREFIX + kind
+            or dims[0].size != size or dims[1].label != TAG_PREFIX + '0' * _TAG_HEX
+            or dims[1].size != 0 or len(back.data) != size or head[ts:te] != b'0' * _TAG_HEX):
+        raise AssertionError('unexpected CDR layout of an authenticated Float64MultiArray')
+    return head
+
+
+class Auth:
+    """HMAC-SHA256 authentication of frames with a per-run key (``key=None``: off).
+
+    An authenticated frame is still an ordinary ``std_msgs/Float64MultiArray``: a second
+    ``layout.dim`` (size 0) whose label is ``hmac-sha256:<64 hex digits>``, the tag over
+    ``topic NUL label NUL data`` (``data`` = the doubles as sent, header included; ``topic`` =
+    the fully qualified topic name, so a frame cannot be replayed onto another topic). Nodes
+    :meth:`seal` what they publish and :meth:`open` what they receive (dsn_msgs_py.runtime
+    does both for every ``Float64MultiArray`` endpoint); ``open`` returns the plain frame that
+    the ``decode()`` functions take.
+    """
+
+    __slots__ = ('_base', 'key')
+
+    def __init__(self, key: bytes | None = None) -> None:
+        if key is not None and len(key) < MIN_KEY_BYTES:
+            msg = f'authentication key of {len(key)} bytes; at least {MIN_KEY_BYTES} needed'
+            raise AuthError(msg)
+        self.key = key
+        # Keyed once; every tag starts from a copy (saves the key schedule per message).
+        self._base = hmac.new(key, digestmod=hashlib.sha256) if key is not None else None
+
+    @property
+    def enabled(self) -> bool:
+        """Whether frames are sealed and checked."""
+        return self.key is not None
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> Auth:
+        """The key in file ``path`` (raw bytes; must not be readable by group or others)."""
+        p = Path(path)
+        try:
+            mode = p.stat().st_mode
+            key = p.read_bytes()
+        except OSError as exc:
+            msg = f'authentication key file {str(p)!r}: {exc.strerror}'
+            raise AuthError(msg) from None
+        if mode & (stat.S_IRWXG | stat.S_IRWXO):
+            msg = (f'authentication key file {str(p)!r} has mode {stat.S_IMODE(mode):04o}; '
+                   'it must be 0600 (no access for group and others)')
+            raise AuthError(msg)
+        return cls(key.strip())
+
+    @classmethod
+    def from_setting(cls, path: str = '') -> Auth:
+        """``path`` if not empty, else ``$DSN_AUTH_KEY_FILE`` if set, else off."""
+        path = path or os.environ.get(AUTH_KEY_ENV, '')
+        return cls.from_file(path) if path else cls(None)
+
+    def _tag(self, topic: str, label: bytes, data: bytes | memoryview) -> bytes:
+        assert self._base is not None
+        mac = self._base.copy()
+        mac.update(topic.encode('utf-8') + b'\0' + label + b'\0')
+        mac.update(data)
+        return mac.hexdigest().encode('ascii')
+
+    def seal(self, topic: str, wire: bytes) -> bytes:
+        """The authenticated frame of plain frame ``wire`` published on ``topic``."""
+        if self.key is None:
+            return wire
+        lab = _label_of(wire)
+        if lab is None or wire[4:8] != _DIMS1:
+            msg = 'seal() takes a plain dsn_nav frame (the bytes encode() returns)'
+            raise ValueError(msg)
+        kind, end = lab
+        start = _layout(kind)[3]
+        data = wire[start:]
+        size = len(data) // 8
+        pre = _sealed_prefix(kind, size)
+        _, ts, te, _ = _sealed_layout(kind)
+        tag = self._tag(topic, wire[12:end - 1], data)
+        return b''.join((pre[:ts], tag, pre[te:], data))
+
+    def open(self, topic: str, wire: bytes) -> bytes:
+        """Verify authenticated frame ``wire`` received on ``topic``; return the plain frame.
+
+        Raises :class:`DecodeError` (``code`` ``unauthenticated``, ``bad_signature`` or
+        ``malformed``) when it is not a frame sealed with this key for this topic.
+        """
+        if self.key is None:
+            return wire
+        lab = _label_of(wire) if wire[4:8] == _DIMS2 else None
+        if lab is not None:
+            kind, _ = lab
+            spans, ts, te, start = _sealed_layout(kind)
+            body = len(wire) - start
+            if body >= 0 and body % 8 == 0:
+                pre = _sealed_prefix(kind, body // 8)
+                if all(wire[a:b] == pre[a:b] for a, b in spans):
+                    want = self._tag(topic, (LABEL_PREFIX + kind).encode(),
+                                     memoryview(wire)[start:])
+                    if not hmac.compare_digest(wire[ts:te], want):
+                        raise DecodeError(kind, f'authentication tag does not verify on {topic}',
+                                          code='bad_signature')
+                    return _prefix(kind, body // 8) + wire[start:]
+        return self._open_slow(topic, wire)
+
+    def _open_slow(self, topic: str, wire: bytes) -> bytes:
+        """Anything but a well-formed sealed frame: deserialize to name the reason."""
+        kind = lab[0] if (lab := _label_of(wire)) is not None else '?'
+        try:
+            msg = deserialize_message(bytes(wire), Float64MultiArray)
+        except Exception:  # noqa: BLE001 - any failure of the CDR decoder
+            raise DecodeError(kind, f'not a serialized std_msgs/Float64MultiArray '
+                                    f'({len(wire)} bytes)', code='malformed') from None
+        dims = msg.layout.dim
+        if not dims or not dims[-1].label.startswith(TAG_PREFIX):
+            raise DecodeError(kind, 'no authentication tag', code='unauthenticated')
+        if len(dims) != 2 or not dims[0].label.startswith(LABEL_PREFIX):
+            raise DecodeError(kind, f'layout labels {[d.label for d in dims]}',
+                              code='malformed')
+        kind = dims[0].label[len(LABEL_PREFIX):]
+        data = array.array('d', msg.data).tobytes()
+        want = self._tag(topic, dims[0].label.encode(), data)
+        if not hmac.compare_digest(dims[1].label[len(TAG_PREFIX):].encode(), want):
+            raise DecodeError(kind, f'authentication tag does not verify on {topic}',
+                              code='bad_signature')
+        if kind not in KINDS:
+            raise DecodeError(kind, 'unknown message kind', code='malformed')
+        # Signed by a key holder, serialized differently (e.g. padding): re-frame it plainly.
+        return _prefix(kind, len(msg.data)) + data
+
+
 _HEADER_STRUCT = struct.Struct(f'<{HEADER_LEN}d')
 _PREFIXES: dict[tuple[str, int], bytes] = {}
 
@@ -217,20 +425,21 @@ def _unframe(kind: str, msg: Wire, *, length: int | None = None,
                 msg = deserialize_message(wire, Float64MultiArray)
             except Exception:  # noqa: BLE001 - any failure of the CDR decoder
                 raise DecodeError(kind, f'not a serialized std_msgs/Float64MultiArray '
-                                        f'({len(wire)} bytes)') from None
+                                        f'({len(wire)} bytes)', code='malformed') from None
     if fast is None:
         assert isinstance(msg, Float64MultiArray)
         dims = msg.layout.dim
         if len(dims) != 1 or dims[0].label != LABEL_PREFIX + kind:
             got = [d.label for d in dims]
             raise DecodeError(kind, f'layout label must be [{LABEL_PREFIX + kind!r}], '
-                                    f'got {got}')
+                                    f'got {got}', code='malformed')
         raw = msg.data
         if dims[0].size != len(raw):
-            raise DecodeError(kind, f'layout size {dims[0].size} != data length {len(raw)}')
+            raise DecodeError(kind, f'layout size {dims[0].size} != data length {len(raw)}',
+                              code='malformed')
         if len(raw) < HEADER_LEN:
             raise DecodeError(kind, f'data length {len(raw)} is shorter than the header '
-                                    f'{HEADER}')
+                                    f'{HEADER}', code='length')
         head = tuple(float(v) for v in raw[:HEADER_LEN])
         # A copy: the decoded object must not alias the message's buffer.
         payload = np.array(raw[HEADER_LEN:], dtype=np.float64)
@@ -238,24 +447,27 @@ def _unframe(kind: str, msg: Wire, *, length: int | None = None,
         head, payload = fast
     plen = payload.shape[0]
     if length is not None and plen != length:
-        raise DecodeError(kind, f'payload length {plen}, expected {length}')
+        raise DecodeError(kind, f'payload length {plen}, expected {length}', code='length')
     if min_length is not None and plen < min_length:
-        raise DecodeError(kind, f'payload length {plen}, expected at least {min_length}')
+        raise DecodeError(kind, f'payload length {plen}, expected at least {min_length}',
+                          code='length')
     h0, h1, h2, h3 = head
     try:
         t, rnd, sender, epoch = int(h0), int(h1), int(h2), int(h3)
     except (OverflowError, ValueError):
-        raise DecodeError(kind, f'header {list(head)} must be finite integers') from None
+        raise DecodeError(kind, f'header {list(head)} must be finite integers',
+                          code='header') from None
     if t != h0 or rnd != h1 or sender != h2 or epoch != h3:
-        raise DecodeError(kind, f'header {list(head)} must be integers')
+        raise DecodeError(kind, f'header {list(head)} must be integers', code='header')
     if t < 1:
-        raise DecodeError(kind, f'step t = {t} must be >= 1')
+        raise DecodeError(kind, f'step t = {t} must be >= 1', code='header')
     if rnd < 0 or epoch < 0:
-        raise DecodeError(kind, f'round l = {rnd} and epoch = {epoch} must be >= 0')
+        raise DecodeError(kind, f'round l = {rnd} and epoch = {epoch} must be >= 0',
+                          code='header')
     if senders is not None and sender not in senders:
-        raise DecodeError(kind, f'unknown sender {sender}')
+        raise DecodeError(kind, f'unknown sender {sender}', code='sender')
     if finite and not np.isfinite(payload).all():
-        raise DecodeError(kind, 'payload contains a non-finite value')
+        raise DecodeError(kind, 'payload contains a non-finite value', code='non_finite')
     return t, rnd, sender, epoch, payload
 
 
@@ -435,10 +647,10 @@ class Diagnostics:
                                     finite=False)
         for name, v in zip(DIAG_FIELDS, pl[:_DIAG_LEN], strict=True):
             if math.isnan(v) or (math.isinf(v) and name not in _DIAG_MAY_BE_INF):
-                raise DecodeError(k, f'{name} = {float(v)!r} is not allowed')
+                raise DecodeError(k, f'{name} = {float(v)!r} is not allowed', code='non_finite')
         r = pl[_DIAG_LEN:]
         if not np.all(np.isfinite(r)):
-            raise DecodeError(k, 'reference r contains a non-finite value')
+            raise DecodeError(k, 'reference r contains a non-finite value', code='non_finite')
         return Diagnostics(t=t, eta=eta, eta_next=_as_int(k, 'eta_next', pl[0]),
                            m=_as_int(k, 'm', pl[1]), f=float(pl[2]), h_e=float(pl[3]),
                            h_c=float(pl[4]), g_e=float(pl[5]), g_c=float(pl[6]),

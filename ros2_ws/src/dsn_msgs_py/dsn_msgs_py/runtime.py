@@ -19,6 +19,7 @@ import pickle
 import time
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -36,8 +37,8 @@ from std_msgs.msg import Float64MultiArray
 
 from dsn_core.scenario import load_scenario, Scenario
 from dsn_msgs_py import topics
-from dsn_msgs_py.errors import DecodeError
-from dsn_msgs_py.messages import Ready, Start
+from dsn_msgs_py.errors import AuthError, DecodeError, REASONS
+from dsn_msgs_py.messages import Auth, AUTH_KEY_ENV, Ready, Start
 
 #: Environment variable naming a directory: at shutdown every node process writes the number
 #: of messages it published per topic to ``<dir>/<node name>.json`` (scripts/launch.sh sets it;
@@ -52,6 +53,9 @@ EXECUTORS = ('events', 'single')
 SPIN_TIMEOUT = 0.25
 #: Period (s) of the start-up check that every endpoint of a node has matched its peers.
 MATCH_PERIOD = 0.01
+#: Shortest interval (s) between two rejection reports of a node (reports go out only when a
+#: count changed, so a clean run sends none).
+REJECTIONS_PERIOD = 0.5
 
 #: The seed scenario, found next to the workspace in a source checkout.
 _REPO_SCENARIOS = Path(__file__).resolve().parents[4] / 'scenarios'
@@ -117,7 +121,8 @@ def write_sent_counts(node: LockStepNode, directory: str | Path | None = None) -
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix('.tmp')
     tmp.write_text(json.dumps({'node': node.get_fully_qualified_name(),
-                               'sent': dict(sorted(node.sent.items()))}, indent=2) + '\n',
+                               'sent': dict(sorted(node.sent.items())),
+                               'rejected': node.rejections.as_dict()}, indent=2) + '\n',
                    encoding='utf-8')
     tmp.replace(out)
     return out
@@ -173,6 +178,52 @@ def cached_scenario(path: str) -> Scenario:
     return load_scenario(path)
 
 
+class Rejections:
+    """Rejected messages of one node, counted by reason class (:data:`~.errors.REASONS`).
+
+    The first rejection of each reason is logged (with the message's details); later ones are
+    only counted, so a flood of bad input cannot flood the log. ``changed`` tells the node that
+    a report is due (:meth:`LockStepNode.report_rejections`).
+    """
+
+    def __init__(self, logger: Any) -> None:
+        self.counts: dict[str, int] = {}
+        self.changed = False
+        self._logger = logger
+
+    def count(self, exc: DecodeError) -> None:
+        """Count (and, the first time for its reason, log) the rejection ``exc``."""
+        n = self.counts.get(exc.code, 0)
+        self.counts[exc.code] = n + 1
+        self.changed = True
+        if n == 0:
+            self._logger.warning(f'rejected a message ({exc.code}): {exc}; further rejections '
+                                 f'for this reason are counted, not logged')
+
+    @property
+    def total(self) -> int:
+        """Messages rejected so far."""
+        return sum(self.counts.values())
+
+    def as_dict(self) -> dict[str, int]:
+        """The counts, in the order of :data:`REASONS` (unknown codes last)."""
+        order = {r: k for k, r in enumerate(REASONS)}
+        return dict(sorted(self.counts.items(), key=lambda kv: (order.get(kv[0], 99), kv[0])))
+
+
+def rejections_message(node: Node, counts: dict[str, int]) -> DiagnosticArray:
+    """The ``diagnostic_msgs/DiagnosticArray`` reporting ``node``'s rejection counts."""
+    total = sum(counts.values())
+    status = DiagnosticStatus(
+        level=DiagnosticStatus.WARN if total else DiagnosticStatus.OK,
+        name=node.get_fully_qualified_name(), hardware_id='dsn_nav',
+        message=f'{total} messages rejected',
+        values=[KeyValue(key=k, value=str(v)) for k, v in counts.items()])
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = node.get_clock().now().to_msg()
+    return msg
+
+
 def matched(pub_counts: Iterable[tuple[int, int]]) -> bool:
     """Whether every ``(matched, required)`` pair has ``matched >= required``."""
     return all(have >= need for have, need in pub_counts)
@@ -194,6 +245,20 @@ class LockStepNode(Node):
         super().__init__(name, **kwargs)  # type: ignore[arg-type]
         self._validators: dict[str, Callable[[object], str | None]] = {}
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        #: Rejected messages by reason (reported on ``rejections``, written at shutdown).
+        self.rejections = Rejections(self.get_logger())
+        self._rejections_timer = None
+        self._pub_rejections = None
+        key_file = str(self.param(
+            'auth_key_file', '', 'file holding the per-run HMAC-SHA256 key (mode 0600); '
+            f'empty = ${AUTH_KEY_ENV} if set, else no authentication',
+            validate=_key_file_problem))
+        #: Frames published are sealed and frames received checked with this (off: no key).
+        self.auth = Auth.from_setting(key_file)
+        self.get_logger().info('authentication: HMAC-SHA256 on every dsn_nav frame'
+                               if self.auth.enabled else 'authentication: off')
+        self._pub_rejections = super().create_publisher(DiagnosticArray, topics.REJECTIONS,
+                                                        topics.QOS[topics.REJECTIONS])
         self._endpoints: list[tuple[Callable[[], int], int, str]] = []
         self._gate = None
         self._matched = False
@@ -217,8 +282,29 @@ class LockStepNode(Node):
     def close(self) -> None:
         """Called by :func:`run` before the node is destroyed (override)."""
 
+    @property
+    def rejected(self) -> int:
+        """Messages this node rejected (all reasons)."""
+        return self.rejections.total
+
+    def reject(self, exc: DecodeError) -> None:
+        """Drop a message: count it by reason, log the first of each reason, report."""
+        self.rejections.count(exc)
+        if self._rejections_timer is None:
+            # Created on the first rejection only: a clean run never wakes up for reports.
+            self.report_rejections()
+            self._rejections_timer = self.create_timer(REJECTIONS_PERIOD,
+                                                       self.report_rejections)
+
+    def report_rejections(self) -> None:
+        """Publish the counts on ``rejections`` if they changed since the last report."""
+        if self.rejections.changed and self._pub_rejections is not None:
+            self.rejections.changed = False
+            self._pub_rejections.publish(rejections_message(self, self.rejections.as_dict()))
+
     def create_publisher(self, *args: Any, **kwargs: Any) -> Publisher:
-        """``Node.create_publisher``, counting what the publisher sends in :attr:`sent`."""
+        """``Node.create_publisher``, counting what the publisher sends in :attr:`sent` and
+        sealing serialized dsn_nav frames when authentication is on."""
         pub = super().create_publisher(*args, **kwargs)
         topic = pub.topic_name
         if topic.startswith(_UNCOUNTED):
@@ -226,12 +312,35 @@ class LockStepNode(Node):
         self.sent.setdefault(topic, 0)
         publish = pub.publish
         sent = self.sent
+        auth = self.auth
+        seal = auth.enabled and pub.msg_type is Float64MultiArray
 
         def counted(msg: Any) -> None:
-            publish(msg)
+            publish(auth.seal(topic, msg) if seal and isinstance(msg, bytes) else msg)
             sent[topic] += 1
         pub.publish = counted  # type: ignore[method-assign]
         return pub
+
+    def create_subscription(self, msg_type: Any, topic: str, callback: Callable[..., Any],
+                            *args: Any, **kwargs: Any) -> Any:
+        """``Node.create_subscription``; with authentication on, a raw ``Float64MultiArray``
+        subscription hands ``callback`` only frames whose tag verifies (as plain frames, what
+        ``decode()`` takes) and counts the others as rejected."""
+        if not (self.auth.enabled and msg_type is Float64MultiArray and kwargs.get('raw')):
+            return super().create_subscription(msg_type, topic, callback, *args, **kwargs)
+        holder: list[Any] = []
+        auth = self.auth
+
+        def checked(msg: bytes) -> None:
+            try:
+                plain = auth.open(holder[0], msg)
+            except DecodeError as exc:
+                self.reject(exc)
+                return
+            callback(plain)
+        sub = super().create_subscription(msg_type, topic, checked, *args, **kwargs)
+        holder.append(sub.topic_name)
+        return sub
 
     # -- parameters ---------------------------------------------------------------------
     def param(self, name: str, default: object, description: str, *,
@@ -321,7 +430,7 @@ class LockStepNode(Node):
         try:
             r = Ready.decode(msg, senders=self._expect or ())
         except DecodeError as exc:
-            self.get_logger().warning(f'rejected a message: {exc}')
+            self.reject(exc)
             return
         self._heard.add(r.sender)
         self._maybe_start()
@@ -337,7 +446,7 @@ class LockStepNode(Node):
         try:
             Start.decode(msg)
         except DecodeError as exc:
-            self.get_logger().warning(f'rejected a message: {exc}')
+            self.reject(exc)
             return
         if self._matched:
             self._go()
@@ -354,6 +463,16 @@ class LockStepNode(Node):
 
     def on_ready(self) -> None:
         """Called once, when the run starts (every node has matched all its endpoints)."""
+
+
+def _key_file_problem(value: object) -> str | None:
+    if not value:
+        return None
+    try:
+        Auth.from_file(str(value))
+    except AuthError as exc:
+        return str(exc)
+    return None
 
 
 def choice(options: Iterable[str]) -> Callable[[object], str | None]:

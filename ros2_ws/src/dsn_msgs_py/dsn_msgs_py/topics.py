@@ -30,6 +30,9 @@ CLOCK = '/clock'
 READY = 'ready'
 #: ... and the robot, having heard from every node, releases step 1.
 START = 'start'
+#: Every node's rejected-message counts by reason (diagnostic_msgs/DiagnosticArray), published
+#: only when they change (not the robot's ``diagnostics``: one type per topic).
+REJECTIONS = 'rejections'
 
 
 def measurement_topic(sensor_id: int) -> str:
@@ -88,6 +91,9 @@ QOS = {
     CLOCK: CLOCK_QOS,
     READY: BARRIER_QOS,
     START: BARRIER_QOS,
+    REJECTIONS: QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE),
     'measurement': STEP_QOS,
     'consensus': STEP_QOS,
     'estimate': SINK_QOS,

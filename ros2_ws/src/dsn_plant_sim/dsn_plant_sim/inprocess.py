@@ -71,8 +71,12 @@ class System:
 @contextlib.contextmanager
 def system(context: Context, scenario: Path | str, *, seed: int = -1, bounds: str = 'tight',
            count_consensus: bool = False, executor: str = 'events', horizon: int = 0,
-           namespace: str = '') -> Iterator[System]:
-    """Create every node of ``scenario`` in ``context``; destroy them (reverse order) after."""
+           namespace: str = '', auth_key_file: str = '') -> Iterator[System]:
+    """Create every node of ``scenario`` in ``context``; destroy them (reverse order) after.
+
+    ``auth_key_file``: every node seals and checks its frames with the key in this file
+    (empty: ``$DSN_AUTH_KEY_FILE`` if set, else no authentication).
+    """
     path = str(scenario)
     sc = cached_scenario(path)
     ids = sorted({i for t in sc.tasks for i in t.network.members})
@@ -80,18 +84,20 @@ def system(context: Context, scenario: Path | str, *, seed: int = -1, bounds: st
     ex = make_executor(executor, context=context)
     try:
         kw: dict[str, Any] = {'context': context, 'namespace': namespace}
+        key = {'auth_key_file': auth_key_file}
         rec = RecorderNode(parameter_overrides=params(scenario=path, seed=seed, bounds=bounds,
-                                                      count_consensus=count_consensus), **kw)
+                                                      count_consensus=count_consensus, **key),
+                           **kw)
         created.append(rec)
         plant = PlantNode(parameter_overrides=params(scenario=path, seed=seed,
-                                                      horizon=horizon), **kw)
+                                                      horizon=horizon, **key), **kw)
         created.append(plant)
-        robot = RobotNode(parameter_overrides=params(scenario=path, bounds=bounds), **kw)
+        robot = RobotNode(parameter_overrides=params(scenario=path, bounds=bounds, **key), **kw)
         created.append(robot)
         sensors = {}
         for i in ids:
             sensors[i] = SensorNode(node_name=f'sensor_{i}', parameter_overrides=params(
-                scenario=path, sensor_id=i, seed=seed), **kw)
+                scenario=path, sensor_id=i, seed=seed, **key), **kw)
             created.append(sensors[i])
         for n in created:
             ex.add_node(n)

@@ -60,7 +60,6 @@ class PlantNode(LockStepNode):
         self.v = {i: rng.measurement_noise(sc, self.seed, i, self.horizon) for i in self.ids}
         self.x = np.array(sc.x1, dtype=float)
         self.t = 1
-        self.rejected = 0
         self.mission_over = False
         self.early: Control | None = None
 
@@ -94,9 +93,20 @@ class PlantNode(LockStepNode):
     def _on_control(self, msg: bytes) -> None:
         try:
             c = Control.decode(msg, p=self.scenario.p)
+            # Lock-step: control(t + 1) needs the measurements of t + 1, which come from here.
+            if self.mission_over or c.t < self.t:
+                raise DecodeError('control', f'step {c.t} is done (at step {self.t})',
+                                  code='stale')
+            if c.t > self.t:
+                raise DecodeError('control', f'step {c.t} while at step {self.t}',
+                                  code='future')
+            if not 1 <= c.eta_next <= len(self.scenario.tasks):
+                raise DecodeError('control', f'eta_next {c.eta_next} is not a task',
+                                  code='content')
+            if self.early is not None:
+                raise DecodeError('control', f'step {c.t} already received', code='duplicate')
         except DecodeError as exc:
-            self.rejected += 1
-            self.get_logger().warning(f'rejected a message: {exc}')
+            self.reject(exc)
             return
         if not self.ready:
             # The robot can be ready first: wait until every sensor's measurement topic (and
@@ -106,10 +116,6 @@ class PlantNode(LockStepNode):
         self._step(c)
 
     def _step(self, c: Control) -> None:
-        if self.mission_over or c.t != self.t:
-            self.rejected += 1
-            self.get_logger().warning(f'rejected control for step {c.t} at step {self.t}')
-            return
         sc = self.scenario
         t = self.t
         k = t - 1

@@ -18,6 +18,7 @@ from pathlib import Path
 import time
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from std_msgs.msg import Float64MultiArray
 
@@ -79,7 +80,8 @@ class RecorderNode(LockStepNode):
         self.estimates: dict[int, dict[int, np.ndarray]] = {}
         self.end: MissionEnd | None = None
         self.counts: dict[str, int] = {}
-        self.rejected = 0
+        #: The last rejection counts each node reported on ``rejections`` (by node name).
+        self.node_rejections: dict[str, dict[str, int]] = {}
         self.first_step_time: float | None = None
         self.end_time: float | None = None
         self.written = False
@@ -97,6 +99,9 @@ class RecorderNode(LockStepNode):
             sub(topics.MISSION_END, self._on_end, topics.MISSION_END),
             sub(topics.TASK, self._counter(topics.TASK), topics.TASK),
         ]
+        self.sub_rejections = self.create_subscription(
+            DiagnosticArray, topics.REJECTIONS, self._on_rejections,
+            topics.QOS[topics.REJECTIONS])
         essential = list(self.subs[:4])
         for i in self.ids:
             name = topics.estimate_topic(i)
@@ -125,8 +130,21 @@ class RecorderNode(LockStepNode):
         return cb
 
     def _reject(self, exc: DecodeError) -> None:
-        self.rejected += 1
-        self.get_logger().warning(f'rejected a message: {exc}')
+        self.reject(exc)
+
+    def _keep_first(self, kind: str, t: int, buffer: dict[int, Any]) -> bool:
+        # A sink: the first message of a step is kept, a second copy is refused.
+        if t in buffer:
+            self._reject(DecodeError(kind, f'step {t} already received', code='duplicate'))
+            return False
+        return True
+
+    def _on_rejections(self, msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            try:
+                self.node_rejections[st.name] = {kv.key: int(kv.value) for kv in st.values}
+            except ValueError:
+                continue
 
     def _on_truth(self, msg: bytes) -> None:
         self.counts[topics.GROUND_TRUTH] += 1
@@ -135,7 +153,8 @@ class RecorderNode(LockStepNode):
         except DecodeError as exc:
             self._reject(exc)
             return
-        self.truth[g.t] = g.x
+        if self._keep_first('ground_truth', g.t, self.truth):
+            self.truth[g.t] = g.x
 
     def _on_control(self, msg: bytes) -> None:
         self.counts[topics.CONTROL] += 1
@@ -143,6 +162,8 @@ class RecorderNode(LockStepNode):
             c = Control.decode(msg, p=self.scenario.p)
         except DecodeError as exc:
             self._reject(exc)
+            return
+        if not self._keep_first('control', c.t, self.controls):
             return
         self.controls[c.t] = c
         if self.first_step_time is None:
@@ -154,6 +175,8 @@ class RecorderNode(LockStepNode):
             d = Diagnostics.decode(msg, n=self.scenario.n)
         except DecodeError as exc:
             self._reject(exc)
+            return
+        if not self._keep_first('diagnostics', d.t, self.diags):
             return
         self.diags[d.t] = d
         self._check_done()
@@ -168,7 +191,8 @@ class RecorderNode(LockStepNode):
             except DecodeError as exc:
                 self._reject(exc)
                 return
-            self.estimates.setdefault(e.t, {})[e.sender] = e.xhat
+            if self._keep_first('estimate', e.sender, self.estimates.setdefault(e.t, {})):
+                self.estimates[e.t][e.sender] = e.xhat
             self._check_done()
         return cb
 
@@ -239,6 +263,8 @@ class RecorderNode(LockStepNode):
             'message_counts': dict(sorted(self.counts.items())),
             'messages_total': int(sum(self.counts.values())),
             'rejected_messages': self.rejected,
+            'rejections': {**self.node_rejections,
+                           self.get_fully_qualified_name(): self.rejections.as_dict()},
         }
         if self.bag is not None:
             extra['bag'] = str(self.bag.path)

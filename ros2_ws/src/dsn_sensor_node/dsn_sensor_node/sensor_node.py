@@ -15,7 +15,10 @@ Per step ``t`` (lock-step; see docs/PROTOCOL.md) the node
 A task message that removes the sensor from the network makes it idle (no traffic) once it has
 finished the previous step; a later task message naming it as a member wakes it up. Messages
 that arrive early (a neighbour one round ahead, ``M`` before the measurement) are buffered by
-``(t, l, sender)``.
+``(t, l, sender)``. Every message is checked against the protocol before it is buffered:
+a step (or round) already done is ``stale``, a second copy ``duplicate``, a step further ahead
+than the protocol lets a writer run ``future``; each is dropped and counted (see
+:class:`~dsn_msgs_py.runtime.Rejections`).
 """
 
 from __future__ import annotations
@@ -81,7 +84,11 @@ class SensorNode(LockStepNode):
         self.meas: dict[int, Measurement] = {}
         self.handovers: dict[int, TaskMessage] = {}
         self.cons: dict[tuple[int, int], dict[int, Consensus]] = {}
-        self.rejected = 0
+        # How far ahead of this sensor a legitimate message can be, in steps: a neighbour is
+        # at most one step ahead (it needs my values of every round), the plant and the robot
+        # one more; a sensor further away is bounded by its graph distance (< number of
+        # sensors). Anything beyond is refused as `future`, so buffers stay bounded.
+        self.window = len(sc.sensors) + 2
 
         self.pub_cons = None
         if self.all_neighbours:
@@ -116,10 +123,14 @@ class SensorNode(LockStepNode):
             self.require(sub.get_publisher_count, 1, f'consensus publisher of sensor {j}')
         self.start_gate(i)
 
-    # -- callbacks (short: decode, buffer, advance) --------------------------------------
+    # -- callbacks (short: decode, check against the protocol, buffer, advance) -----------
     def _on_measurement(self, msg: bytes) -> None:
         try:
             m = Measurement.decode(msg, sensor=self.sensor_id, rows=self.rows)
+            self._check_step('measurement', m.t, self.meas)
+            if self.neighbours_in.get(m.epoch) is None:
+                raise DecodeError('measurement', f'epoch {m.epoch}: sensor {self.sensor_id} is '
+                                                 'not a member of that task', code='unexpected')
         except DecodeError as exc:
             self._reject(exc)
             return
@@ -129,11 +140,12 @@ class SensorNode(LockStepNode):
     def _on_task(self, msg: bytes) -> None:
         try:
             m = TaskMessage.decode(msg, n=self.scenario.n, sensors=self.known_sensors)
+            if m.eta > len(self.scenario.tasks):
+                raise DecodeError('task', f'eta {m.eta} > number of tasks', code='content')
+            if self.sensor_id in m.recipients:
+                self._check_step('task', m.t, self.handovers)
         except DecodeError as exc:
             self._reject(exc)
-            return
-        if m.eta > len(self.scenario.tasks):
-            self._reject(DecodeError('task', f'eta {m.eta} > number of tasks'))
             return
         if self.sensor_id in m.recipients:
             self.handovers[m.t] = m
@@ -142,21 +154,55 @@ class SensorNode(LockStepNode):
     def _on_consensus(self, msg: bytes) -> None:
         try:
             c = Consensus.decode(msg, n=self.scenario.n, senders=self.all_neighbours)
+            if not 1 <= c.epoch <= len(self.scenario.tasks):
+                raise DecodeError('consensus', f'epoch {c.epoch} is not a task',
+                                  code='unexpected')
         except DecodeError as exc:
             self._reject(exc)
             return
         # Keep it only if the sender is my neighbour in the network of its epoch (a sensor
-        # that left the network, or that is not yet in it, drops it).
+        # that left the network, or that is not yet in it, drops it: protocol traffic, not a
+        # rejection).
         nb = self.neighbours_in.get(c.epoch)
-        if nb is None or c.sender not in nb or c.t < self.t:
+        if nb is None or c.sender not in nb:
             return
-        self.cons.setdefault((c.t, c.rnd), {})[c.sender] = c
+        try:
+            if c.rnd >= self.scenario.task(c.epoch).network.L:
+                raise DecodeError('consensus', f'round {c.rnd} >= L of task {c.epoch}',
+                                  code='unexpected')
+            if c.t < self.t or (c.t == self.t and self.round is not None
+                                and c.rnd < self.round - 1):
+                raise DecodeError('consensus', f'(t={c.t}, l={c.rnd}) from sensor {c.sender} '
+                                  f'is done (at t={self.t}, round {self.round})', code='stale')
+            if self.est.active and c.t > self.t + self.window:
+                raise DecodeError('consensus', f't={c.t} is more than {self.window} steps '
+                                  f'ahead of step {self.t}', code='future')
+            got = self.cons.setdefault((c.t, c.rnd), {})
+            if c.sender in got:
+                raise DecodeError('consensus', f'(t={c.t}, l={c.rnd}) from sensor {c.sender} '
+                                  'already received', code='duplicate')
+        except DecodeError as exc:
+            self._reject(exc)
+            return
+        got[c.sender] = c
         if self.round is not None:
             self._advance()
 
+    def _check_step(self, kind: str, t: int, buffer: dict[int, object]) -> None:
+        """Raise unless step ``t`` is one this sensor can still use and has not buffered."""
+        if t in buffer:
+            raise DecodeError(kind, f'step {t} already received', code='duplicate')
+        if self.est.active:
+            if t < self.t or (t == self.t and self.round is not None):
+                raise DecodeError(kind, f'step {t} is done (at step {self.t})', code='stale')
+            if t > self.t + self.window:
+                raise DecodeError(kind, f'step {t} is more than {self.window} steps ahead of '
+                                  f'step {self.t}', code='future')
+        elif t < self.t:  # idle: any later step may wake it (the robot may be far ahead)
+            raise DecodeError(kind, f'step {t} is before step {self.t}', code='stale')
+
     def _reject(self, exc: DecodeError) -> None:
-        self.rejected += 1
-        self.get_logger().warning(f'rejected a message: {exc}')
+        self.reject(exc)
 
     def on_ready(self) -> None:
         """Publish ``x_hat_i(1)`` (and report it, if reporting) once everything has matched."""

@@ -60,7 +60,6 @@ class RobotNode(LockStepNode):
         self.t = 1
         self.reports: dict[int, Estimate] = {}
         self.truth: dict[int, GroundTruth] = {}
-        self.rejected = 0
 
         self.pub_task = self.create_publisher(Float64MultiArray, topics.TASK,
                                               topics.QOS[topics.TASK])
@@ -90,14 +89,16 @@ class RobotNode(LockStepNode):
     def _on_report(self, msg: bytes) -> None:
         try:
             e = Estimate.decode(msg, n=self.scenario.n, senders=self.reporters)
+            want = self.scenario.task(self.controller.eta).network.reporting
+            # Lock-step: report(t + 1) cannot exist before control(t) is out, so the only
+            # report this step can use is the one of step t, from the task's reporting sensor.
+            self._check_step('report', e.t, self.reports, ahead=0)
+            if e.sender != want or e.epoch != self.controller.eta:
+                raise DecodeError('report', f'(t={e.t}, sender={e.sender}, epoch={e.epoch}) '
+                                  f'but step {self.t} expects sensor {want} in task '
+                                  f'{self.controller.eta}', code='unexpected')
         except DecodeError as exc:
             self._reject(exc)
-            return
-        want = self.scenario.task(self.controller.eta).network.reporting
-        if e.t != self.t or e.sender != want or e.epoch != self.controller.eta:
-            self._reject(DecodeError('report', f'(t={e.t}, sender={e.sender}, epoch={e.epoch})'
-                                     f' but step {self.t} expects sensor {want} in task '
-                                     f'{self.controller.eta}'))
             return
         self.reports[e.t] = e
         self._advance()
@@ -107,15 +108,26 @@ class RobotNode(LockStepNode):
             return
         try:
             g = GroundTruth.decode(msg, n=self.scenario.n)
+            # x(t + 1) may arrive while step t waits for its report: one step ahead at most.
+            self._check_step('ground_truth', g.t, self.truth, ahead=1)
         except DecodeError as exc:
             self._reject(exc)
             return
         self.truth[g.t] = g
         self._advance()
 
+    def _check_step(self, kind: str, t: int, buffer: dict[int, object], *, ahead: int) -> None:
+        """Raise unless step ``t`` is between the current step and ``ahead`` steps later and
+        not buffered yet."""
+        if t < self.t or self.controller.done:
+            raise DecodeError(kind, f'step {t} is done (at step {self.t})', code='stale')
+        if t in buffer:
+            raise DecodeError(kind, f'step {t} already received', code='duplicate')
+        if t > self.t + ahead:
+            raise DecodeError(kind, f'step {t} while at step {self.t}', code='future')
+
     def _reject(self, exc: DecodeError) -> None:
-        self.rejected += 1
-        self.get_logger().warning(f'rejected a message: {exc}')
+        self.reject(exc)
 
     def on_ready(self) -> None:
         """Nothing to send first: step 1 starts with the reporting sensor's report."""
