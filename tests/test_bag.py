@@ -70,8 +70,10 @@ def test_every_sent_message_is_in_the_bag(run):
     sent = summary['message_counts_sent']
     got = summary['bag_message_counts']
     assert set(got) == _expected_topics(PAPER)
-    assert set(sent) == set(got)  # every topic any node publishes is recorded
-    assert sent == got and summary['bag_lost'] == {}
+    assert set(sent) <= set(got)  # every topic any node publishes is recorded ...
+    # ... and every message (a topic may have no publisher, e.g. rejections in a clean run).
+    assert {k: n for k, n in sent.items() if n} == {k: n for k, n in got.items() if n}
+    assert summary['bag_lost'] == {}
     assert summary['messages_sent_total'] == summary['bag_messages_total'] > 30000
     # The collector's own counts agree with the bag's on the topics it subscribes.
     for topic, n in summary['message_counts'].items():

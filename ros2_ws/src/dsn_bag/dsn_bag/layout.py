@@ -21,12 +21,16 @@ The run is described by ``metadata.yaml``'s ``custom_data`` (also in the MCAP's 
 metadata record): :data:`META_SCENARIO_YAML` (the scenario file's text), :data:`META_SEED`,
 :data:`META_BOUNDS`, ... so a bag is self-describing.
 
-This module imports no rclpy (only the topic names and QoS of :mod:`dsn_msgs_py.topics`).
+Messages of other types (``rejections``: ``diagnostic_msgs/DiagnosticArray``) carry no step
+header; they are logged at the latest log time written before them.
+
+This module needs only ``rclpy.qos`` (the QoS profiles of :mod:`dsn_msgs_py.topics`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import importlib
 import struct
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -45,6 +49,7 @@ from dsn_msgs_py import topics
 
 FLOAT64_MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 
 #: ``custom_data`` keys of ``metadata.yaml``.
 META_FORMAT = 'dsn_nav.format'
@@ -86,6 +91,10 @@ def topic_specs(sc: Scenario) -> list[TopicSpec]:
              topics.DIAGNOSTICS, topics.GROUND_TRUTH, topics.MISSION_END]
     out = [TopicSpec(topics.CLOCK, 'clock', CLOCK_TYPE, topics.QOS[topics.CLOCK])]
     out += [TopicSpec(name, name, FLOAT64_MULTI_ARRAY, topics.QOS[name]) for name in fixed]
+    rejections = getattr(topics, 'REJECTIONS', None)
+    if rejections is not None:
+        # Every node's rejected-message counts (published only when they change).
+        out.append(TopicSpec(rejections, rejections, DIAGNOSTIC_ARRAY, topics.QOS[rejections]))
     for i in sensor_ids(sc):
         out.append(TopicSpec(topics.measurement_topic(i), 'measurement', FLOAT64_MULTI_ARRAY,
                              topics.QOS['measurement']))
@@ -130,6 +139,12 @@ def to_bag_qos(q: QoSProfile) -> Qos:
                reliability=_RELIABILITY[q.reliability], durability=_DURABILITY[q.durability],
                deadline=zero, lifespan=zero, liveliness=QosLiveliness.AUTOMATIC,
                liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)
+
+
+def message_class(msgtype: str) -> type:
+    """The rclpy message class of ``pkg/msg/Name`` (imported on demand)."""
+    pkg, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
 def step_time_ns(t: int, dt: float) -> int:

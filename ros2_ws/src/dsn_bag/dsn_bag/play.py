@@ -25,7 +25,6 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import QosDurability, QosReliability
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64MultiArray
 
 from dsn_bag import layout
 from dsn_bag.errors import BagError
@@ -110,11 +109,10 @@ def play(path: Path | str, *, rate: float = 1.0, topics: Collection[str] | None 
 
 def layout_type(msgtype: str) -> type:
     """The rclpy message class of a recorded type."""
-    if msgtype == layout.CLOCK_TYPE:
-        return Clock
-    if msgtype == layout.FLOAT64_MULTI_ARRAY:
-        return Float64MultiArray
-    raise BagError(f'cannot play type {msgtype}')
+    try:
+        return layout.message_class(msgtype)
+    except (ImportError, AttributeError, ValueError):
+        raise BagError(f'cannot play type {msgtype}: no such message class') from None
 
 
 def _play_once(rb: RunBag, pubs: dict[str, object], clock_pub: object, rate: float,

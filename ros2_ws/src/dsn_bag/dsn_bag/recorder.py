@@ -19,8 +19,6 @@ from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
-from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64MultiArray
 
 from dsn_bag import layout
 from dsn_bag.errors import BagError
@@ -64,9 +62,12 @@ class BagRecorder:
         reporters = {t.network.reporting for t in scenario.tasks}
         # How many publishers each topic must have matched before the run may start.
         need = {topics.READY: len(ids) + 2, topics.REPORT: len(reporters)}
+        rejections = getattr(topics, 'REJECTIONS', None)
+        if rejections is not None:
+            need[rejections] = 0  # optional: a node may create this publisher late
         self.subs = []
         for spec in specs:
-            msg_type = Clock if spec.msgtype == layout.CLOCK_TYPE else Float64MultiArray
+            msg_type = layout.message_class(spec.msgtype)
             sub = node.create_subscription(msg_type, spec.name,
                                            self._writer_of(layout.resolve(spec.name, ns)),
                                            reader_qos(spec.qos), raw=True)

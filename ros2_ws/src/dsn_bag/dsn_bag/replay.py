@@ -229,7 +229,7 @@ class _Recorded:
         rows = {i: sc.sensors[i].C.shape[0] for i in ids}
         for topic, _, raw in rb.messages():
             kind = topic.rsplit('/', 1)[-1]
-            if kind in ('clock', topics.READY, topics.START):
+            if kind in ('clock', 'rejections', topics.READY, topics.START):
                 continue
             msg = wire(raw)
             try:

@@ -60,13 +60,15 @@ class RunBagWriter:
             self._writer.open()
         except WriterError as exc:
             raise BagError(f'{self.path}: {exc}') from None
-        self._conns: dict[str, tuple[Connection, bool]] = {}
+        #: Latest log time written (ns): the log time of messages without a step header.
+        self.last_stamp = 0
+        self._conns: dict[str, tuple[Connection, str]] = {}
         for spec in specs:
             name = layout.resolve(spec.name, namespace)
             conn = self._writer.add_connection(
                 name, spec.msgtype, typestore=TYPESTORE,
                 offered_qos_profiles=[layout.to_bag_qos(spec.qos)])
-            self._conns[name] = (conn, spec.msgtype == layout.CLOCK_TYPE)
+            self._conns[name] = (conn, spec.msgtype)
             self.counts[name] = 0
 
     @property
@@ -78,9 +80,14 @@ class RunBagWriter:
         """Write CDR message ``raw`` of ``topic`` at its step's log time; return the time."""
         if self.closed:
             raise BagError(f'{self.path}: the bag is closed')
-        conn, is_clock = self._conns[topic]
-        stamp = (layout.cdr_clock_ns(raw) if is_clock
-                 else layout.step_time_ns(layout.cdr_header_t(raw), self.dt))
+        conn, msgtype = self._conns[topic]
+        if msgtype == layout.FLOAT64_MULTI_ARRAY:
+            stamp = layout.step_time_ns(layout.cdr_header_t(raw), self.dt)
+        elif msgtype == layout.CLOCK_TYPE:
+            stamp = layout.cdr_clock_ns(raw)
+        else:
+            stamp = self.last_stamp
+        self.last_stamp = max(self.last_stamp, stamp)
         self._writer.write(conn, stamp, bytes(raw))
         self.counts[topic] += 1
         return stamp
