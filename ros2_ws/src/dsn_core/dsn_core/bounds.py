@@ -20,7 +20,8 @@ from numpy.typing import NDArray
 
 from dsn_core import design
 from dsn_core.design import norm2
-from dsn_core.scenario import Scenario
+from dsn_core.errors import DsnCoreError
+from dsn_core.scenario import Network, Scenario
 
 Array = NDArray[np.float64]
 BOUND_MODES = ('tight', 'paper', 'oracle')
@@ -60,7 +61,8 @@ class SwitchInfo:
 # tight: SPEC 5.2
 
 
-def error_system(scenario: Scenario, eta: int) -> dict[str, Array]:
+def error_system(scenario: Scenario, eta: int,
+                 network: Network | None = None) -> dict[str, Array]:
     """The error system ``z(m+1) = Psi z(m) + J_v V(m) + J_w w(m)`` of task ``eta``.
 
     ``z = [e_{i_1}; ...; e_{i_N}; c]`` with ``e_i = x_hat_i - x`` (members ascending) and
@@ -73,8 +75,7 @@ def error_system(scenario: Scenario, eta: int) -> dict[str, Array]:
     ``J_c`` (``[0; I_n]``) and ``v_cols`` (column offsets of each sensor's block of ``J_v``).
     """
     sc = scenario
-    task = sc.task(eta)
-    net = task.network
+    net = sc.task(eta).network if network is None else network
     n, N = sc.n, net.size
     A, B, K = sc.A, sc.B, sc.K
     BK = B @ K
@@ -152,22 +153,27 @@ def _batched_norm(X: Array) -> Array:
     return np.linalg.norm(X, 2, axis=(-2, -1))
 
 
-def tight_coefficients(scenario: Scenario, eta: int, *,
-                       max_steps: int | None = None) -> TightCoefficients:
+def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = None,
+                       network: Network | None = None,
+                       independent: bool | None = None) -> TightCoefficients:
     """Compute the coefficient sequences of task ``eta`` (offline, once per task).
 
     For task 1 the initial errors are independent (``J_E`` = E columns, ``eps0 = sqrt(N) q_x``);
     for a later task all members start from the handed-over estimate
     (``J_E = [1_N (x) I_n; 0]``, ``eps0`` = the previous task's bound on ``||e_s||``).
+    ``network`` replaces the task's network (a re-designed survivor network, see
+    :mod:`dsn_core.faults`); ``independent`` overrides the choice of ``J_E`` (a reconfiguration
+    within a task starts from independent errors: every survivor keeps its own estimate).
     """
     sc = scenario
-    sysm = error_system(sc, eta)
+    sysm = error_system(sc, eta, network)
     Psi = sysm['Psi']
-    J_E = sysm['J_E_indep'] if eta == 1 else sysm['J_E_same']
+    indep = (eta == 1) if independent is None else independent
+    J_E = sysm['J_E_indep'] if indep else sysm['J_E_same']
     J_c, J_w, J_v = sysm['J_c'], sysm['J_w'], sysm['J_v']
     cols = sysm['v_cols'].astype(int)
     task = sc.task(eta)
-    net = task.network
+    net = task.network if network is None else network
     n, N = sc.n, net.size
     D = task.D
     s = net.index(net.reporting)
@@ -244,18 +250,36 @@ class TightBounds:
             tight_coefficients(scenario, k + 1) for k in range(len(scenario.tasks))]
         N1 = scenario.task(1).network.size
         self.eta = 1
+        self.current = self.coef[0]
+        self.m0 = 0
         self.eps0 = math.sqrt(N1) * scenario.q_x
         self.c0 = scenario.q_r
 
-    def start_task(self, eta: int, info: SwitchInfo) -> None:
-        """Restart the chain for task ``eta`` from the bounds at the switch."""
+    def start_task(self, eta: int, info: SwitchInfo, network: Network | None = None) -> None:
+        """Restart the chain for task ``eta`` from the bounds at the switch (``network``: the
+        task's network re-designed for its survivors, if some members are dead)."""
         self.eta = eta
+        if network is None or network is self.scenario.task(eta).network:
+            self.current = self.coef[eta - 1]
+        else:
+            self.current = tight_coefficients(self.scenario, eta, network=network,
+                                              independent=False)
+        self.m0 = 0
         self.eps0 = info.bounds.e_s
         self.c0 = info.bounds.hbar_c + info.r_jump
 
+    def reconfigure(self, network: Network, m: int, now: Bounds) -> None:
+        """Switch to a survivor ``network`` within the task at local step ``m``: the chain
+        restarts from the bounds in force (independent errors, ``eps0 = sqrt(N') hbar_e``)."""
+        self.current = tight_coefficients(self.scenario, self.eta, network=network,
+                                          independent=True)
+        self.m0 = m
+        self.eps0 = math.sqrt(network.size) * now.hbar_e
+        self.c0 = now.hbar_c
+
     def at(self, m: int) -> Bounds:
         """Bounds at local step ``m`` of the current task."""
-        return self.coef[self.eta - 1].bounds(m, self.eps0, self.c0)
+        return self.current.bounds(m - self.m0, self.eps0, self.c0)
 
 
 # ------------------------------------------------------------------------------------------
@@ -388,8 +412,11 @@ class PaperBounds:
         self._hc: list[float] = []
         self._acc = 0.0
 
-    def start_task(self, eta: int, info: SwitchInfo) -> None:
+    def start_task(self, eta: int, info: SwitchInfo, network: Network | None = None) -> None:
         """Restart for task ``eta`` with ``hbar_e(t_{eta-1})``, ``hbar_c(t_{eta-1})``, r_hat."""
+        if network is not None and network is not self.scenario.task(eta).network:
+            raise DsnCoreError('crash reconfiguration is implemented for the tight and oracle '
+                               'bound modes only')
         self.eta = eta
         self._first = False
         self._he0 = info.bounds.hbar_e
@@ -398,6 +425,11 @@ class PaperBounds:
         self._he = []
         self._hc = []
         self._acc = 0.0
+
+    def reconfigure(self, network: Network, m: int, now: Bounds) -> None:
+        """Not available in this mode (Theorem 1 has no survivor-network version here)."""
+        raise DsnCoreError('crash reconfiguration is implemented for the tight and oracle '
+                           'bound modes only')
 
     def _extend(self, m: int) -> None:
         pp = self.params[self.eta - 1]

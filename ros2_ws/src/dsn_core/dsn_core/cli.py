@@ -23,6 +23,7 @@ import numpy as np
 
 from dsn_core.bounds import BOUND_MODES
 from dsn_core.errors import DsnCoreError
+from dsn_core.faults import Fault
 from dsn_core.loss import bounds_note, LossModel, NOT_CERTIFIED_NOTE
 from dsn_core.scenario import load_scenario, Scenario
 from dsn_core.sweep import DEFAULT_PROBABILITIES
@@ -80,6 +81,20 @@ def _probabilities(text: str) -> list[float]:
     return [_probability(t) for t in parts]
 
 
+def _fault(text: str) -> Fault:
+    t, sep, sensor = text.partition(':')
+    try:
+        if not sep:
+            raise ValueError
+        f = Fault(t=int(t), sensor=int(sensor))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected T:SENSOR (two integers), got {text!r}') \
+            from None
+    if f.t < 1:
+        raise argparse.ArgumentTypeError(f'step must be >= 1, got {text!r}')
+    return f
+
+
 def _out_dir(path: Path) -> Path:
     if path.exists() and not path.is_dir():
         raise UsageError(f'--out {path}: exists and is not a directory')
@@ -107,6 +122,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--horizon', type=_positive_int, default=None,
                    help='maximum steps (default: the scenario horizon)')
     s.add_argument('--out', type=Path, default=Path('out/simulate'))
+    s.add_argument('--fault', type=_fault, action='append', default=[], metavar='T:SENSOR',
+                   help='sensor SENSOR is found dead at step T (repeatable); the robot '
+                   're-designs the network for the survivors or stops the mission')
     s.add_argument('--loss', type=_probability, default=None, metavar='P',
                    help='drop each consensus link per round with probability P (Metropolis '
                    'weights; loss seed = --seed); the tight bound is not certified under loss')
@@ -216,7 +234,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     seed = sc.seed if args.seed is None else args.seed
     t0 = time.perf_counter()
     loss = None if args.loss is None else LossModel(args.loss, seed)
-    res = simulate(sc, seed, bounds=args.bounds, horizon=args.horizon, loss=loss)
+    unknown = sorted({f.sensor for f in args.fault} - set(sc.sensors))
+    if unknown:
+        raise UsageError(f'--fault: unknown sensor id(s) {unknown} (the scenario has '
+                         f'{sorted(sc.sensors)})')
+    res = simulate(sc, seed, bounds=args.bounds, horizon=args.horizon, loss=loss,
+                   faults=args.fault)
     res.extra['wall_seconds'] = time.perf_counter() - t0
     res.extra.setdefault('loss_probability', 0.0)
     res.extra.setdefault('consensus_weights', 'alpha')
@@ -227,6 +250,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
           f"steps, switches at {s['switch_times']}, bound violations {s['bound_violations']}")
     if loss is not None and loss.probability > 0:
         print(f'warning: message loss p = {loss.probability:g}: {NOT_CERTIFIED_NOTE}')
+    if s.get('stop_reason'):
+        print(f"mission stopped: {s['stop_reason']}")
     print(f'wrote {out / "summary.json"} and {out / "trajectory.npz"}')
     return 0
 

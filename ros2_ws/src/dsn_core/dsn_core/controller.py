@@ -8,6 +8,7 @@ bounds of the chosen mode, counts the dwell, decides a switch (returning the han
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass
 import math
 
@@ -16,8 +17,9 @@ from numpy.typing import NDArray
 
 from dsn_core.bounds import BOUND_MODES, Bounds, make_tracker, SwitchInfo
 from dsn_core.errors import DsnCoreError
-from dsn_core.estimator import feedback_control, HandOver
-from dsn_core.scenario import Scenario
+from dsn_core.estimator import feedback_control, HandOver, Reconfiguration
+from dsn_core.faults import survivor_network
+from dsn_core.scenario import Network, Scenario
 
 Array = NDArray[np.float64]
 
@@ -59,6 +61,7 @@ class Decision:
     hit: bool
     handover: HandOver | None
     mission_complete: bool
+    members: tuple[int, ...] = ()
 
 
 class TaskSwitchController:
@@ -76,6 +79,34 @@ class TaskSwitchController:
         self.count = 0
         self.done = False
         self.switch_times: list[int] = []
+        #: The network in force (the task's, or its re-design for the survivors) and the
+        #: sensors known to be dead.
+        self.network: Network = scenario.task(1).network
+        self.dead: set[int] = set()
+
+    def reconfigure(self, t: int, dead: Collection[int]) -> Reconfiguration | None:
+        """Sensors ``dead`` were found dead at step ``t`` (before the decision of ``t``).
+
+        If any of them belongs to the network in force, the network is re-designed for the
+        survivors, the bound chain restarts from the bounds in force, and the announcement
+        for the survivors is returned (they redo step ``t``; the new reporting sensor's
+        ``x_hat(t)`` is what :meth:`step` must then be given). Dead sensors of a future network
+        are remembered and left out at its switch.
+
+        Raises
+        ------
+        ReconfigurationError
+            When the survivors cannot carry on: the mission must stop with this reason.
+        """
+        new = set(dead) - self.dead
+        self.dead |= new
+        if not new & set(self.network.members):
+            return None
+        net = survivor_network(self.scenario, self.scenario.task(self.eta).network, self.dead)
+        m = t - self.t_start
+        self.tracker.reconfigure(net, m, self.tracker.at(m))
+        self.network = net
+        return Reconfiguration(eta=self.eta, t=t, members=net.members, reporting=net.reporting)
 
     def step(self, t: int, xhat_s: Array, *, x_true: Array | None = None) -> Decision:
         """Run Algorithm 1 at step ``t`` (1-based) with the received ``x_hat_s(t)``.
@@ -104,6 +135,7 @@ class TaskSwitchController:
         handover: HandOver | None = None
         complete = False
         r_eval = r
+        members_eval = self.network.members
         if self.count >= task.dwell:
             self.switch_times.append(t)
             if self.eta == len(sc.tasks):
@@ -111,12 +143,16 @@ class TaskSwitchController:
                 self.done = True
             else:
                 new = sc.task(self.eta + 1)
-                recipients = tuple(sorted(set(task.network.members) | set(new.network.members)))
+                net = survivor_network(sc, new.network, self.dead)
+                recipients = tuple(sorted((set(self.network.members) | set(net.members))
+                                          - self.dead))
                 handover = HandOver(eta=self.eta + 1, t=t, xhat=np.array(xhat_s, dtype=float),
-                                    reporting=new.network.reporting, recipients=recipients)
+                                    reporting=net.reporting, recipients=recipients,
+                                    members=None if net is new.network else net.members)
                 r_new, u_new = new.reference.at(0)
                 jump = float(np.linalg.norm(r_new - r))
-                self.tracker.start_task(self.eta + 1, SwitchInfo(bd, jump))
+                self.tracker.start_task(self.eta + 1, SwitchInfo(bd, jump), net)
+                self.network = net
                 self.eta += 1
                 self.t_start = t
                 self.count = 0
@@ -124,7 +160,8 @@ class TaskSwitchController:
         u = feedback_control(sc.K, xhat_s, r, u_r)
         return Decision(t=t, eta=eta, eta_next=self.eta, m=m, u=u, f=f, g_e=g_e, g_c=g_c,
                         bounds=bd, r_eval=r_eval, dwell_count=count, hit=hit,
-                        handover=handover, mission_complete=complete)
+                        handover=handover, mission_complete=complete,
+                        members=members_eval)
 
 
 def finite(x: float) -> float | None:

@@ -57,3 +57,8 @@ class LossModelError(DsnCoreError, ValueError):
         self.problem = problem
         msg = f'{field}: {problem}'
         super().__init__(msg)
+
+
+class ReconfigurationError(DsnCoreError):
+    """The survivors of a crash cannot carry on (not connected, not collectively detectable,
+    nobody left): the mission must stop, with this reason."""

@@ -20,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dsn_core.scenario import Scenario
+from dsn_core.faults import survivor_network
+from dsn_core.scenario import Network, Scenario
 
 Array = NDArray[np.float64]
 
@@ -57,7 +58,9 @@ def consensus_round(own: Array, neighbours: Sequence[tuple[int, Array]], alpha: 
 class HandOver:
     """The robot's task message ``M_eta = {eta, x_hat_{s_{eta-1}}(t), s_eta}`` sent at step ``t``.
 
-    ``recipients`` is ``V_{eta-1} | V_eta`` in ascending order.
+    ``recipients`` is ``V_{eta-1} | V_eta`` in ascending order (live sensors only).
+    ``members`` is ``V_eta`` when some of the task network's sensors are dead (the survivors;
+    the network is re-designed for them, :mod:`dsn_core.faults`), ``None`` otherwise.
     """
 
     eta: int
@@ -65,6 +68,18 @@ class HandOver:
     xhat: Array
     reporting: int
     recipients: tuple[int, ...]
+    members: tuple[int, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Reconfiguration:
+    """The robot's announcement at step ``t``: task ``eta`` goes on with ``members`` only
+    (``reporting`` reports); sent to the survivors, who redo step ``t``."""
+
+    eta: int
+    t: int
+    members: tuple[int, ...]
+    reporting: int
 
 
 class SensorEstimator:
@@ -89,18 +104,34 @@ class SensorEstimator:
         self.t_start = 1
         self.active = sensor_id in scenario.task(1).network.members
         self.xhat = np.array(xhat1, dtype=float)
+        #: The task's network re-designed for its survivors, when some members died.
+        self.override: Network | None = None
+
+    def _survivors(self, eta: int, members: tuple[int, ...] | None) -> Network | None:
+        task_net = self.scenario.task(eta).network
+        if members is None or members == task_net.members:
+            return None
+        dead = set(task_net.members) - set(members)
+        return survivor_network(self.scenario, task_net, dead)
 
     def receive_handover(self, msg: HandOver) -> None:
         """Apply task message ``M_eta`` received at step ``msg.t`` (before the update)."""
-        net = self.scenario.task(msg.eta).network
-        if self.id in net.members:
-            self.eta = msg.eta
+        members = self.scenario.task(msg.eta).network.members if msg.members is None \
+            else msg.members
+        self.eta = msg.eta
+        if self.id in members:
             self.t_start = msg.t
             self.active = True
             self.xhat = np.array(msg.xhat, dtype=float)
+            self.override = self._survivors(msg.eta, msg.members)
         else:
-            self.eta = msg.eta
             self.active = False
+            self.override = None
+
+    def apply_reconfiguration(self, msg: Reconfiguration) -> None:
+        """Go on in task ``msg.eta`` with the survivor network (the estimate is kept)."""
+        self.override = self._survivors(msg.eta, msg.members)
+        self.active = self.id in msg.members
 
     def reference_at(self, t: int) -> tuple[Array, Array]:
         """``r(t), u_r(t)`` of the task in force (held after its end)."""
@@ -109,7 +140,7 @@ class SensorEstimator:
     def local_update(self, t: int, y: Array) -> Array:
         """Predicted control and innovation step at ``t``; returns ``x_bar_{i,0}``."""
         sc = self.scenario
-        net = sc.task(self.eta).network
+        net = self.net
         r, u_r = self.reference_at(t)
         u_hat = feedback_control(sc.K, self.xhat, r, u_r)
         return local_update(sc.A, sc.B, net.gains[self.id], sc.sensors[self.id].C, self.xhat,
@@ -117,28 +148,33 @@ class SensorEstimator:
 
     def consensus(self, own: Array, neighbours: Sequence[tuple[int, Array]]) -> Array:
         """One consensus round with the task's ``alpha``."""
-        return consensus_round(own, neighbours, self.scenario.task(self.eta).network.alpha)
+        return consensus_round(own, neighbours, self.net.alpha)
 
     def finish_step(self, xbar_L: Array) -> None:
         """``x_hat_i(t+1) = x_bar_{i,L}``."""
         self.xhat = xbar_L
 
     @property
+    def net(self) -> Network:
+        """The network in force: the task's, or its survivor re-design."""
+        return self.override if self.override is not None else self.scenario.task(self.eta).network
+
+    @property
     def network(self) -> tuple[int, ...]:
-        """Members of the network of the task in force."""
-        return self.scenario.task(self.eta).network.members
+        """Members of the network in force."""
+        return self.net.members
 
     @property
     def neighbours(self) -> tuple[int, ...]:
-        """Neighbours in the network of the task in force, ascending."""
-        return self.scenario.task(self.eta).network.neighbours(self.id)
+        """Neighbours in the network in force, ascending."""
+        return self.net.neighbours(self.id)
 
     @property
     def rounds(self) -> int:
-        """``L`` of the task in force."""
-        return self.scenario.task(self.eta).network.L
+        """``L`` of the network in force."""
+        return self.net.L
 
     @property
     def is_reporting(self) -> bool:
         """Whether this sensor sends ``x_hat_i(t+1)`` to the robot."""
-        return self.active and self.scenario.task(self.eta).network.reporting == self.id
+        return self.active and self.net.reporting == self.id

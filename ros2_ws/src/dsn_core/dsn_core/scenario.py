@@ -439,27 +439,16 @@ def _network(rd: _Reader, value: Any, where: str, A: Array,
         raise rd.fail(f'{where}.reporting', f'reporting sensor {reporting} is not a member of '
                                             f'{list(members)}')
     L = rd.integer(m['L'], f'{where}.L', minimum=1 if len(members) > 1 else 0)
-    Lap = design.laplacian(members, edges)
-    spec = design.graph_spectrum(Lap)
-    if len(members) > 1 and spec.lambda_2 <= 1e-9:
-        raise rd.fail(f'{where}.edges', f'graph over {list(members)} is not connected')
+    alpha: float | None = None
     if 'alpha' in m and m['alpha'] != 'auto':
         alpha = rd.number(m['alpha'], f'{where}.alpha')
-    else:
-        alpha = spec.default_alpha if len(members) > 1 else 0.0
-    if len(members) > 1 and not 0.0 < alpha < 2.0 / spec.lambda_max:
-        raise rd.fail(f'{where}.alpha', f'must lie in (0, 2/lambda_max) = (0, '
-                                        f'{2.0 / spec.lambda_max:.6g}), got {alpha:.6g}')
-    C_stack = np.vstack([sensors[i].C for i in members])
     n = A.shape[0]
-    obs_poles: tuple[float, ...] | None = None
     if ('observer_poles' in m) == ('observer_gains' in m):
         raise rd.fail(where, 'give exactly one of "observer_poles" or "observer_gains"')
+    obs_poles: tuple[float, ...] | None = None
+    gains: dict[int, Array] | None = None
     if 'observer_poles' in m:
         obs_poles = rd.poles(m['observer_poles'], f'{where}.observer_poles', n)
-        G = design.place_observer(A, C_stack, obs_poles, field=f'{where}.observer_poles')
-        per = design.split_observer_gain(G, [sensors[i].C.shape[0] for i in members])
-        gains = dict(zip(members, per, strict=True))
     else:
         og = m['observer_gains']
         if not isinstance(og, Mapping):
@@ -474,18 +463,57 @@ def _network(rd: _Reader, value: Any, where: str, A: Array,
                 raise rd.fail(f'{where}.observer_gains', f'missing the gain of sensor {i}')
             gains[i] = rd.array(by_id[str(i)], f'{where}.observer_gains.{i}', ndim=2,
                                 shape=(n, sensors[i].C.shape[0]))
+    return build_network(name=name, members=members, edges=edges, reporting=reporting, L=L,
+                         alpha=alpha, A=A, sensors=sensors, poles=obs_poles, gains=gains,
+                         where=where, source=rd.source)
+
+
+def build_network(*, name: str, members: Sequence[int], edges: Sequence[tuple[int, int]],
+                  reporting: int, L: int, alpha: float | None, A: Array,
+                  sensors: Mapping[int, Sensor], poles: Sequence[float] | None = None,
+                  gains: Mapping[int, Array] | None = None, where: str = 'network',
+                  source: str | None = None) -> Network:
+    """Design and validate a network: Laplacian, connectivity, ``alpha`` (``None`` = the default
+    ``2 / (lambda_2 + lambda_max)``), observer gains placed on ``poles`` (or the given
+    ``gains``), collective detectability and ``A - G C`` Schur.
+
+    Used by the loader and to re-design a network for the survivors of a crash
+    (:func:`dsn_core.faults.survivor_network`). ``members`` must be ascending, ``edges`` pairs
+    ``(a, b)`` with ``a < b`` among them. Raises :class:`ScenarioError` naming ``where``.
+    """
+    def fail(field: str, problem: str) -> ScenarioError:
+        return ScenarioError(field, problem, source=source)
+
+    members = tuple(members)
+    Lap = design.laplacian(members, edges)
+    spec = design.graph_spectrum(Lap)
+    if len(members) > 1 and spec.lambda_2 <= 1e-9:
+        raise fail(f'{where}.edges', f'graph over {list(members)} is not connected')
+    if alpha is None:
+        alpha = spec.default_alpha if len(members) > 1 else 0.0
+    if len(members) > 1 and not 0.0 < alpha < 2.0 / spec.lambda_max:
+        raise fail(f'{where}.alpha', f'must lie in (0, 2/lambda_max) = (0, '
+                                     f'{2.0 / spec.lambda_max:.6g}), got {alpha:.6g}')
+    C_stack = np.vstack([sensors[i].C for i in members])
+    obs_poles = tuple(poles) if poles is not None else None
+    if obs_poles is not None:
+        G = design.place_observer(A, C_stack, obs_poles, field=f'{where}.observer_poles')
+        per = design.split_observer_gain(G, [sensors[i].C.shape[0] for i in members])
+        gains = dict(zip(members, per, strict=True))
+    else:
+        assert gains is not None
         if not design.is_detectable(A, C_stack):
             raise DesignError(f'{where}.observer_gains', '(A, C) is not collectively '
-                              'detectable over the network', source=rd.source)
+                              'detectable over the network', source=source)
     G = design.stack_observer_gain([gains[i] for i in members])
     F = A - G @ C_stack
     if not design.is_schur(F):
-        raise rd.fail(where, f'A - G C is not Schur stable (spectral radius '
-                             f'{design.spectral_radius(F):.6g})')
+        raise fail(where, f'A - G C is not Schur stable (spectral radius '
+                          f'{design.spectral_radius(F):.6g})')
     return Network(name=name, members=members, edges=tuple(edges), reporting=reporting, L=L,
                    alpha=float(alpha), laplacian=Lap, spectrum=spec,
                    lambda_c=spec.contraction(alpha) if len(members) > 1 else 0.0,
-                   gains=gains, observer_poles_requested=obs_poles,
+                   gains=dict(gains), observer_poles_requested=obs_poles,
                    observer_poles_achieved=np.asarray(np.linalg.eigvals(F), dtype=complex))
 
 

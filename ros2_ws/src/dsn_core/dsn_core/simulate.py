@@ -17,6 +17,7 @@ Arrays in a :class:`RunResult` are indexed by ``k = t - 1``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 import json
 from pathlib import Path
@@ -27,7 +28,9 @@ from numpy.typing import NDArray
 
 from dsn_core import rng
 from dsn_core.controller import Decision, TaskSwitchController
+from dsn_core.errors import ReconfigurationError
 from dsn_core.estimator import measure, SensorEstimator
+from dsn_core.faults import Fault
 from dsn_core.loss import bounds_note, LossModel, metropolis_round, used_degrees, used_links
 from dsn_core.scenario import Scenario
 
@@ -124,19 +127,22 @@ class Recorder:
         """Record step ``dec.t`` with true state ``x`` and the active sensors' ``x_hat(t)``."""
         b = dec.bounds
         self.add_row(dec.t, x, xhat, dec.u, dec.eta, dec.f, b.h_e, b.h_c, dec.g_e, dec.g_c,
-                     b.hbar_e, b.hbar_c, dec.r_eval, dec.dwell_count)
+                     b.hbar_e, b.hbar_c, dec.r_eval, dec.dwell_count,
+                     members=dec.members or None)
 
     def add_row(self, t: int, x: Array, xhat: dict[int, Array], u: Array, eta: int, f: float,
                 h_e: float, h_c: float, g_e: float, g_c: float, hbar_e: float, hbar_c: float,
-                r: Array, dwell: int) -> None:
+                r: Array, dwell: int, *, members: Sequence[int] | None = None) -> None:
         """Record step ``t`` from its parts (what the ROS recorder receives as messages).
 
-        ``xhat`` maps sensor id to ``x_hat_i(t)`` and must hold every member of task ``eta``'s
-        network (other entries are ignored; the trajectory has NaN for them).
+        ``xhat`` maps sensor id to ``x_hat_i(t)`` and must hold every member of the network in
+        force (``members``; default: task ``eta``'s network) — other entries are ignored, the
+        trajectory has NaN for them.
         """
         sc = self.scenario
         n = sc.n
-        members = sc.task(eta).network.members
+        if members is None:
+            members = sc.task(eta).network.members
         X = np.full((len(self.ids), n), np.nan)
         for k, i in enumerate(self.ids):
             if i in members:
@@ -177,7 +183,7 @@ class Recorder:
 
 def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
              horizon: int | None = None, noise: rng.NoiseTrace | None = None,
-             loss: LossModel | None = None) -> RunResult:
+             loss: LossModel | None = None, faults: Sequence[Fault] = ()) -> RunResult:
     """Run the method once, node function by node function (the reference loop).
 
     Parameters
@@ -197,6 +203,13 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
         step ``t`` runs :func:`~dsn_core.loss.metropolis_round` over the links used. ``None``
         (default): lossless rounds with ``alpha``, unchanged. The tight bound is not certified
         under loss; the summary then says so (``bounds_note``) and violations are counted.
+    faults
+        Crash faults (:mod:`dsn_core.faults`): sensor ``f.sensor`` is found dead at step
+        ``f.t``, before the robot's decision. The robot re-designs the network in force for the
+        survivors (:meth:`~dsn_core.controller.TaskSwitchController.reconfigure`), the
+        survivors redo step ``t`` from their last estimates, and the new reporting sensor's
+        ``x_hat(t)`` is used; a dead member of a later network is left out at its switch. When
+        the survivors cannot carry on, the run stops and ``stop_reason`` says why.
     """
     sc = scenario
     H = sc.horizon if horizon is None else horizon
@@ -207,14 +220,26 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
     x = np.array(sc.x1, dtype=float)
     xhat_s = sensors[sc.task(1).network.reporting].xhat
     complete = False
+    stop_reason: str | None = None
     for k in range(H):
         t = k + 1
-        dec = robot.step(t, xhat_s, x_true=x)
+        dead_now = sorted({f.sensor for f in faults if f.t == t})
+        try:
+            if dead_now:
+                rc = robot.reconfigure(t, dead_now)
+                if rc is not None:
+                    for i in rc.members:
+                        sensors[i].apply_reconfiguration(rc)
+                    xhat_s = sensors[rc.reporting].xhat
+            dec = robot.step(t, xhat_s, x_true=x)
+        except ReconfigurationError as exc:
+            stop_reason = f'step {t}: {exc}'
+            break
         rec.add(dec, x, {i: s.xhat for i, s in sensors.items()})
         if dec.mission_complete:
             complete = True
             break
-        net = sc.task(dec.eta_next).network
+        net = robot.network
         ys = {i: measure(sc.sensors[i].C, x, nz.v[i][k]) for i in net.members}
         if dec.handover is not None:
             for i in dec.handover.recipients:
@@ -238,9 +263,13 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
             sensors[i].finish_step(vals[i])
         xhat_s = sensors[net.reporting].xhat
         x = plant_step(sc, x, dec.u, nz.w[k])
-    extra = {} if loss is None else {
+    extra: dict[str, Any] = {} if loss is None else {
         'loss_probability': loss.probability, 'loss_seed': loss.seed,
         'consensus_weights': 'metropolis', 'bounds_note': bounds_note(bounds, loss)}
+    if faults:
+        extra['faults'] = [{'t': f.t, 'sensor': f.sensor} for f in faults]
+        extra['dead_sensors'] = sorted(robot.dead)
+        extra['stop_reason'] = stop_reason
     return RunResult(scenario=sc, seed=seed, bounds=bounds, arrays=rec.arrays(),
                      switch_times=list(robot.switch_times), mission_complete=complete,
                      extra=extra)

@@ -1,0 +1,69 @@
+"""Crash faults: re-designing a network for its surviving members (issue 6, ROS-free part).
+
+When sensors of the network in force die, the robot announces the surviving member set (and a
+new reporting sensor if the old one died); every survivor re-designs the same network for that
+set with :func:`survivor_network` (a deterministic computation, so all of them get bit-identical
+gains), and the step is redone from the survivors' last completed estimates with consensus over
+the surviving graph. The certified bound chain restarts from the bounds in force, as at a switch
+of network within the task (:meth:`dsn_core.bounds.TightBounds.reconfigure`).
+
+Rules (documented choices):
+
+* the surviving graph is the subgraph induced by the survivors (edges among them);
+* ``alpha = 2 / (lambda_2 + lambda_max)`` of the surviving graph (the original ``alpha`` may lie
+  outside ``(0, 2 / lambda_max)`` of the new graph), ``L`` unchanged;
+* observer gains are placed on the network's requested poles (for a network given by explicit
+  gains, on the poles those gains achieved);
+* the reporting sensor stays if it survived, otherwise the lowest surviving id reports.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection
+from dataclasses import dataclass
+
+import numpy as np
+
+from dsn_core.errors import ReconfigurationError, ScenarioError
+from dsn_core.scenario import build_network, Network, Scenario
+
+
+@dataclass(frozen=True)
+class Fault:
+    """Sensor ``sensor`` is found dead at step ``t`` (1-based), before the robot's decision."""
+
+    t: int
+    sensor: int
+
+
+def survivor_network(scenario: Scenario, network: Network, dead: Collection[int]) -> Network:
+    """``network`` re-designed for its members not in ``dead``.
+
+    Raises
+    ------
+    ReconfigurationError
+        When nobody survives, the survivors are not connected, or they are not collectively
+        detectable (the reason is in the message).
+    """
+    dead_set = set(dead)
+    members = tuple(i for i in network.members if i not in dead_set)
+    gone = sorted(dead_set & set(network.members))
+    if not gone:
+        return network
+    if not members:
+        msg = f'network {network.name}: every member is dead ({gone})'
+        raise ReconfigurationError(msg)
+    edges = tuple(e for e in network.edges if e[0] in members and e[1] in members)
+    reporting = network.reporting if network.reporting in members else members[0]
+    poles = network.observer_poles_requested
+    if poles is None:
+        poles = tuple(float(p) for p in np.sort(network.observer_poles_achieved.real))
+    name = f"{network.name}-without-{'-'.join(str(i) for i in gone)}"
+    try:
+        return build_network(name=name, members=members, edges=edges, reporting=reporting,
+                             L=network.L, alpha=None, A=scenario.A, sensors=scenario.sensors,
+                             poles=poles, where=name)
+    except ScenarioError as exc:
+        msg = (f'network {network.name} cannot go on without sensor(s) {gone}: '
+               f'{exc.problem}')
+        raise ReconfigurationError(msg) from None

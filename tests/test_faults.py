@@ -1,0 +1,115 @@
+"""Crash faults in the ROS-free core: survivor networks, reconfiguration, stopping cleanly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dsn_core.errors import DsnCoreError, ReconfigurationError
+from dsn_core.faults import Fault, survivor_network
+from dsn_core.scenario import load_scenario, scenario_from_dict
+from dsn_core.simulate import simulate
+
+from helpers import PAPER, raw
+
+
+@pytest.fixture(scope='module')
+def paper():
+    return load_scenario(PAPER)
+
+
+def test_survivor_network_is_redesigned_on_the_requested_poles(paper):
+    net = paper.task(1).network
+    sub = survivor_network(paper, net, {2})
+    assert sub.members == (1, 3, 4)
+    assert sub.edges == ((3, 4), (1, 4))
+    assert sub.reporting == 4 and sub.L == net.L
+    assert 0 < sub.alpha < 2 / sub.spectrum.lambda_max
+    np.testing.assert_allclose(np.sort(sub.observer_poles_achieved.real),
+                               np.sort(net.observer_poles_requested), atol=1e-8)
+    assert survivor_network(paper, net, {7, 8}) is net          # nobody of this network died
+    again = survivor_network(paper, net, {2})
+    for i in sub.members:                                       # deterministic: bit-identical
+        np.testing.assert_array_equal(again.gains[i], sub.gains[i])
+
+
+def test_dead_reporting_sensor_is_replaced_by_the_lowest_survivor(paper):
+    assert survivor_network(paper, paper.task(1).network, {4}).reporting == 1
+
+
+def test_survivors_that_are_not_connected_or_not_detectable_are_refused(paper):
+    with pytest.raises(ReconfigurationError, match='not connected'):
+        survivor_network(paper, paper.task(1).network, {1, 3})
+    d = raw(PAPER)
+    d['networks'][0]['edges'] = [[1, 2], [1, 3], [1, 4], [2, 3], [2, 4], [3, 4]]   # K4
+    sc = scenario_from_dict(d)
+    with pytest.raises(ReconfigurationError, match='detectable'):
+        survivor_network(sc, sc.task(1).network, {2, 4})       # 1 and 3 both measure p_x
+    with pytest.raises(ReconfigurationError, match='every member is dead'):
+        survivor_network(paper, paper.task(1).network, {1, 2, 3, 4})
+
+
+@pytest.mark.parametrize('dead', [2, 4], ids=['non-reporting', 'reporting'])
+def test_mission_goes_on_without_a_sensor_of_the_active_network(paper, dead):
+    res = simulate(paper, 3, faults=[Fault(t=150, sensor=dead)])
+    a = res.arrays
+    ids = list(a['sensor_ids'])
+    assert res.mission_complete and res.extra['stop_reason'] is None
+    assert res.violations() == {'estimation': 0, 'tracking': 0}
+    assert np.isnan(a['xhat'][149:, ids.index(dead)]).all()     # gone from t = 150 on
+    assert not np.isnan(a['xhat'][148, ids.index(dead)]).any()
+    clean = simulate(paper, 3)
+    np.testing.assert_array_equal(a['x'][:150], clean.arrays['x'][:150])
+    assert abs(res.switch_times[0] - clean.switch_times[0]) <= 10
+
+
+def test_a_dead_sensor_of_a_future_network_is_left_out_at_its_switch(paper):
+    res = simulate(paper, 3, faults=[Fault(t=20, sensor=6)])
+    a = res.arrays
+    ids = list(a['sensor_ids'])
+    assert res.mission_complete and res.violations() == {'estimation': 0, 'tracking': 0}
+    assert np.isnan(a['xhat'][:, ids.index(6)]).all()
+    t1 = res.switch_times[0]
+    after = {ids[q] for q in range(len(ids)) if not np.isnan(a['xhat'][t1, q, 0])}
+    assert after == {5, 7, 8}
+
+
+def test_survivors_that_cannot_go_on_stop_the_mission_with_the_reason(paper):
+    res = simulate(paper, 3, faults=[Fault(t=100, sensor=1), Fault(t=100, sensor=3)])
+    assert not res.mission_complete
+    assert res.steps == 99
+    assert 'step 100' in res.extra['stop_reason']
+    assert 'not connected' in res.extra['stop_reason']
+    assert res.summary()['stop_reason'] == res.extra['stop_reason']
+    late = simulate(paper, 3, faults=[Fault(t=30, sensor=5), Fault(t=30, sensor=7)])
+    assert not late.mission_complete and len(late.switch_times) == 1
+    assert f'step {late.switch_times[0]}' in late.extra['stop_reason']
+
+
+def test_reconfigured_bounds_hold_over_many_runs(paper):
+    for seed in range(10, 30):
+        k = 2 + seed % 3
+        res = simulate(paper, seed, faults=[Fault(t=5 + 10 * (seed % 7), sensor=k)])
+        assert res.mission_complete
+        assert res.violations() == {'estimation': 0, 'tracking': 0}, seed
+
+
+def test_paper_bounds_do_not_support_reconfiguration(paper):
+    with pytest.raises(DsnCoreError, match='tight and oracle'):
+        simulate(paper, 1, bounds='paper', horizon=50, faults=[Fault(t=10, sensor=2)])
+
+
+def test_cli_simulate_with_faults(tmp_path, capsys):
+    import json
+
+    from dsn_core.cli import main
+    out = tmp_path / 'f'
+    assert main(['simulate', str(PAPER), '--fault', '100:1', '--fault', '100:3',
+                 '--out', str(out)]) == 0
+    s = json.loads((out / 'summary.json').read_text())
+    assert not s['mission_complete'] and 'not connected' in s['stop_reason']
+    assert 'mission stopped' in capsys.readouterr().out
+    assert main(['simulate', str(PAPER), '--fault', '100']) == 2
+    assert 'T:SENSOR' in capsys.readouterr().err
+    assert main(['simulate', str(PAPER), '--fault', '100:99']) == 2
+    assert 'unknown sensor' in capsys.readouterr().err
