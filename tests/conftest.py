@@ -26,6 +26,8 @@ import pytest
 if TYPE_CHECKING:
     from rclpy.context import Context
 
+    from dsn_core.scenario import Scenario
+
 
 _DOMAIN_STACK = pytest.StashKey[contextlib.ExitStack]()
 _DOMAIN_ID = pytest.StashKey[int | None]()
@@ -81,3 +83,21 @@ def ros_context(ros_domain_id: int) -> Iterator[Context]:
         yield context
     finally:
         rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture(scope='session')
+def paper() -> Scenario:
+    """The seed scenario (``scenarios/paper.yaml``), loaded once (a Scenario is immutable)."""
+    from dsn_core.scenario import load_scenario
+
+    from helpers import PAPER
+    return load_scenario(PAPER)
+
+
+@pytest.fixture(scope='session')
+def mixed() -> Scenario:
+    """The second shipped scenario (``scenarios/mixed.yaml``), loaded once."""
+    from dsn_core.scenario import load_scenario
+
+    from helpers import MIXED
+    return load_scenario(MIXED)

@@ -20,17 +20,7 @@ from dsn_core.montecarlo import run_montecarlo
 from dsn_core.scenario import load_scenario, scenario_from_dict
 from dsn_core.simulate import simulate
 
-from helpers import assert_close, MIXED, PAPER, raw, variant
-
-
-@pytest.fixture(scope='module')
-def paper():
-    return load_scenario(PAPER)
-
-
-@pytest.fixture(scope='module')
-def mixed():
-    return load_scenario(MIXED)
+from helpers import assert_close, PAPER, raw, variant
 
 
 @pytest.mark.parametrize('which,bounds,horizon', [

@@ -7,15 +7,10 @@ import pytest
 
 from dsn_core.errors import DsnCoreError, ReconfigurationError
 from dsn_core.faults import Fault, survivor_network
-from dsn_core.scenario import load_scenario, scenario_from_dict
+from dsn_core.scenario import scenario_from_dict
 from dsn_core.simulate import simulate
 
 from helpers import PAPER, raw
-
-
-@pytest.fixture(scope='module')
-def paper():
-    return load_scenario(PAPER)
 
 
 def test_survivor_network_is_redesigned_on_the_requested_poles(paper):

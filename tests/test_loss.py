@@ -27,23 +27,12 @@ from dsn_core.loss import (
     used_neighbours,
 )
 from dsn_core.montecarlo import run_montecarlo
-from dsn_core.scenario import load_scenario
 from dsn_core.simulate import simulate
 from dsn_core.sweep import loss_sweep
 
-from helpers import assert_close, MIXED, PAPER
+from helpers import assert_close, MIXED
 
 M64 = 2 ** 64 - 1
-
-
-@pytest.fixture(scope='module')
-def paper():
-    return load_scenario(PAPER)
-
-
-@pytest.fixture(scope='module')
-def mixed():
-    return load_scenario(MIXED)
 
 
 def _reference_uniform(seed: int, t: int, rnd: int, a: int, b: int) -> float:
