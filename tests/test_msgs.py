@@ -122,6 +122,8 @@ def _raw(kind: str, data: list[float]) -> Float64MultiArray:
      lambda m: Consensus.decode(m, n=4, senders=(1,)), 'must be integers'),
     (_raw('consensus', [math.inf, 0, 1, 1, 0, 0, 0, 0]),
      lambda m: Consensus.decode(m, n=4, senders=(1,)), 'finite integers'),
+    (_raw('consensus', [1e308, 0, 1, 1, 0, 0, 0, 0]),
+     lambda m: Consensus.decode(m, n=4, senders=(1,)), 'beyond'),
     (_raw('consensus', [0, 0, 1, 1, 0, 0, 0, 0]),
      lambda m: Consensus.decode(m, n=4, senders=(1,)), 'must be >= 1'),
     (_raw('estimate', [1, 0, 1, 1, 0, 0, 0, 0]),

@@ -77,6 +77,8 @@ ROBOT = -1
 PLANT = -2
 #: Sender id of the recorder.
 RECORDER = -3
+#: Largest magnitude of a header field (1e308 is an integer-valued double, but no step).
+MAX_HEADER = 2**31 - 1
 
 LABEL_PREFIX = 'dsn_nav/'
 KINDS = ('measurement', 'consensus', 'estimate', 'task', 'control', 'diagnostics',
@@ -459,6 +461,9 @@ def _unframe(kind: str, msg: Wire, *, length: int | None = None,
                           code='header') from None
     if t != h0 or rnd != h1 or sender != h2 or epoch != h3:
         raise DecodeError(kind, f'header {list(head)} must be integers', code='header')
+    if max(abs(t), abs(rnd), abs(sender), abs(epoch)) > MAX_HEADER:
+        raise DecodeError(kind, f'header {list(head)} has a field beyond +-{MAX_HEADER}',
+                          code='header')
     if t < 1:
         raise DecodeError(kind, f'step t = {t} must be >= 1', code='header')
     if rnd < 0 or epoch < 0:

@@ -257,8 +257,8 @@ class LockStepNode(Node):
         self.auth = Auth.from_setting(key_file)
         self.get_logger().info('authentication: HMAC-SHA256 on every dsn_nav frame'
                                if self.auth.enabled else 'authentication: off')
-        self._pub_rejections = super().create_publisher(DiagnosticArray, topics.REJECTIONS,
-                                                        topics.QOS[topics.REJECTIONS])
+        self._pub_rejections = self.create_publisher(DiagnosticArray, topics.REJECTIONS,
+                                                     topics.QOS[topics.REJECTIONS])
         self._endpoints: list[tuple[Callable[[], int], int, str]] = []
         self._gate = None
         self._matched = False

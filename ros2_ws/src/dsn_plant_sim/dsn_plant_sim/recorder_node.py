@@ -199,10 +199,13 @@ class RecorderNode(LockStepNode):
     def _on_end(self, msg: bytes) -> None:
         self.counts[topics.MISSION_END] += 1
         try:
-            self.end = MissionEnd.decode(msg)
+            end = MissionEnd.decode(msg)
+            if self.end is not None:
+                raise DecodeError('mission_end', 'already received', code='duplicate')
         except DecodeError as exc:
             self._reject(exc)
             return
+        self.end = end
         self.end_time = time.time()
         self._check_done()
 
