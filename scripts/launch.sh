@@ -81,8 +81,8 @@ rm -f "${OUT}/summary.json" "${OUT}/trajectory.npz" "${OUT}/nodes.json" "${OUT}"
 # A new bag every run (the writer never overwrites) and fresh per-node sent counts.
 rm -rf "${OUT}/bag" "${OUT}/counts"
 export DSN_COUNTS_DIR="${OUT}/counts"
-BAG_DIR=''
-if ((RECORD)); then BAG_DIR="${OUT}/bag"; fi
+BAG_ARGS=()
+if ((RECORD)); then BAG_ARGS=(-p "bag_dir:=${OUT}/bag"); fi
 # The per-run authentication key: the nodes get the file's path, never the key itself.
 KEY_FILE=''
 if ((AUTH)); then
@@ -213,7 +213,7 @@ log "starting $((${#SENSOR_IDS[@]} + 3)) node processes (logs in ${OUT}/logs/)"
 common=(-p "scenario:=${SCENARIO}")
 start recorder recorder_node dsn_plant_sim "${common[@]}" -p "seed:=${SEED}" \
   -p "bounds:=${BOUNDS}" -p "out_dir:=${OUT}" -p "wall_clock_origin:=${T0}" \
-  -p "count_consensus:=${DSN_COUNT_CONSENSUS:-false}" -p "bag_dir:=${BAG_DIR}"
+  -p "count_consensus:=${DSN_COUNT_CONSENSUS:-false}" "${BAG_ARGS[@]}"
 for i in "${SENSOR_IDS[@]}"; do
   start "sensor_${i}" sensor_node dsn_sensor_node "${common[@]}" -p "sensor_id:=${i}" \
     -p "seed:=${SEED}"

@@ -128,7 +128,7 @@ def test_bag_opens_with_the_mcap_reader_and_ros2_decoder(run):
             elif channel.topic == '/mission_end':
                 assert decoded.layout.dim[0].label == 'dsn_nav/mission_end'
                 assert list(decoded.data[4:]) == [1.0, summary['steps']]
-    assert counts == summary['bag_message_counts']
+    assert counts == {k: n for k, n in summary['bag_message_counts'].items() if n}
 
 
 @pytest.mark.timeout(240)

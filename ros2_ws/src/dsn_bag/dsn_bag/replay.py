@@ -37,7 +37,9 @@ from dsn_msgs_py.errors import DecodeError
 #: recorded messages: ``analyze`` does not reproduce them.
 LIVE_ONLY_KEYS = ('wall_seconds', 'mission_wall_seconds', 'steps_per_second', 'bag',
                   'bag_message_counts', 'bag_messages_total', 'message_counts_sent',
-                  'messages_sent_total', 'bag_lost')
+                  'messages_sent_total', 'bag_lost',
+                  # what every node rejected, reported by the live nodes (issue 5)
+                  'rejections')
 #: Keys only ``analyze`` writes.
 ANALYZE_KEYS = ('source_bag',)
 
