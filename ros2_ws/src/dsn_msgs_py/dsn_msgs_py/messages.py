@@ -46,7 +46,7 @@ naming the reason.
 from __future__ import annotations
 
 import array
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 import functools
 import hashlib
@@ -192,6 +192,9 @@ AUTH_KEY_ENV = 'DSN_AUTH_KEY_FILE'
 #: Shortest key accepted (bytes).
 MIN_KEY_BYTES = 16
 _DIMS1 = struct.pack('<I', 1)
+#: Leading bytes that identify a frame's kind and size for the per-topic caches (encapsulation,
+#: dimension count, the label and, for every kind, part of the sizes after it).
+_KEY_BYTES = 40
 _DIMS2 = struct.pack('<I', 2)
 
 
@@ -259,6 +262,10 @@ def _sealed_prefix(kind: str, size: int) -> bytes:
             or dims[1].size != 0 or len(back.data) != size or head[ts:te] != b'0' * _TAG_HEX):
         raise AssertionError('unexpected CDR layout of an authenticated Float64MultiArray')
     return head
+
+
+def _identity(wire: bytes) -> bytes:
+    return wire
 
 
 class Auth:
@@ -357,6 +364,71 @@ class Auth:
                                           code='bad_signature')
                     return _prefix(kind, body // 8) + wire[start:]
         return self._open_slow(topic, wire)
+
+    def sealer(self, topic: str) -> Callable[[bytes], bytes]:
+        """:meth:`seal` for one topic, with the per-kind constants cached (the publisher
+        side of every node; about half the cost of calling :meth:`seal`)."""
+        if self._base is None:
+            return _identity
+        base = self._base
+        head = topic.encode('utf-8') + b'\0'
+        cache: dict[bytes, tuple[bytes, bytes, bytes, int]] = {}
+
+        def seal(wire: bytes) -> bytes:
+            c = cache.get(wire[:_KEY_BYTES])
+            if c is None:
+                sealed = self.seal(topic, wire)  # validates the frame, fills the caches
+                lab = _label_of(wire)
+                assert lab is not None
+                kind, end = lab
+                _, ts, te, _ = _sealed_layout(kind)
+                start = _layout(kind)[3]
+                pre = _sealed_prefix(kind, (len(wire) - start) // 8)
+                cache[wire[:_KEY_BYTES]] = (head + wire[12:end - 1] + b'\0', pre[:ts], pre[te:],
+                                            start)
+                return sealed
+            msg_head, pre_a, pre_b, start = c
+            data = memoryview(wire)[start:]
+            mac = base.copy()
+            mac.update(msg_head)
+            mac.update(data)
+            return b''.join((pre_a, mac.hexdigest().encode('ascii'), pre_b, data))
+        return seal
+
+    def opener(self, topic: str) -> Callable[[bytes], bytes]:
+        """:meth:`open` for one topic, with the per-kind constants cached (the subscription
+        side of every node)."""
+        if self._base is None:
+            return _identity
+        base = self._base
+        head = topic.encode('utf-8') + b'\0'
+        cache: dict[bytes, tuple[tuple[tuple[int, int], ...], bytes, bytes, int, int, int,
+                                 bytes]] = {}
+
+        def open_(wire: bytes) -> bytes:
+            c = cache.get(wire[:_KEY_BYTES])
+            if c is None or len(wire) != c[5]:
+                plain = self.open(topic, wire)  # validates, raises with the reason
+                lab = _label_of(wire)
+                assert lab is not None
+                kind = lab[0]
+                spans, ts, te, start = _sealed_layout(kind)
+                pre = _sealed_prefix(kind, (len(wire) - start) // 8)
+                cache[wire[:_KEY_BYTES]] = (spans, pre, head + (LABEL_PREFIX + kind).encode()
+                                            + b'\0', ts, te, len(wire),
+                                            plain[:_layout(kind)[3]])
+                return plain
+            spans, pre, msg_head, ts, te, _, plain_pre = c
+            if not all(wire[a:b] == pre[a:b] for a, b in spans):
+                return self.open(topic, wire)
+            start = len(pre)
+            mac = base.copy()
+            mac.update(msg_head)
+            mac.update(memoryview(wire)[start:])
+            if not hmac.compare_digest(wire[ts:te], mac.hexdigest().encode('ascii')):
+                return self.open(topic, wire)  # raises bad_signature
+            return plain_pre + wire[start:]
+        return open_
 
     def _open_slow(self, topic: str, wire: bytes) -> bytes:
         """Anything but a well-formed sealed frame: deserialize to name the reason."""

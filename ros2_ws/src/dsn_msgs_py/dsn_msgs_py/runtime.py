@@ -312,11 +312,10 @@ class LockStepNode(Node):
         self.sent.setdefault(topic, 0)
         publish = pub.publish
         sent = self.sent
-        auth = self.auth
-        seal = auth.enabled and pub.msg_type is Float64MultiArray
+        seal = self.auth.sealer(topic) if pub.msg_type is Float64MultiArray else None
 
         def counted(msg: Any) -> None:
-            publish(auth.seal(topic, msg) if seal and isinstance(msg, bytes) else msg)
+            publish(seal(msg) if seal is not None and isinstance(msg, bytes) else msg)
             sent[topic] += 1
         pub.publish = counted  # type: ignore[method-assign]
         return pub
@@ -328,18 +327,17 @@ class LockStepNode(Node):
         ``decode()`` takes) and counts the others as rejected."""
         if not (self.auth.enabled and msg_type is Float64MultiArray and kwargs.get('raw')):
             return super().create_subscription(msg_type, topic, callback, *args, **kwargs)
-        holder: list[Any] = []
-        auth = self.auth
+        holder: list[Callable[[bytes], bytes]] = []
 
         def checked(msg: bytes) -> None:
             try:
-                plain = auth.open(holder[0], msg)
+                plain = holder[0](msg)
             except DecodeError as exc:
                 self.reject(exc)
                 return
             callback(plain)
         sub = super().create_subscription(msg_type, topic, checked, *args, **kwargs)
-        holder.append(sub.topic_name)
+        holder.append(self.auth.opener(sub.topic_name))
         return sub
 
     # -- parameters ---------------------------------------------------------------------

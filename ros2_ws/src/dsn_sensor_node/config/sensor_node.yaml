@@ -16,3 +16,10 @@
     # the stream `initial/<sensor_id>`). -1 = the scenario file's `seed`.
     # Unit: none. Range: -1..2147483647. Default: -1.
     seed: -1
+
+    # auth_key_file: file holding the run's HMAC-SHA256 key (mode 0600, at least 16 bytes):
+    # every dsn_nav frame this node publishes is sealed with it and every frame it receives
+    # must verify. Empty = the file named by $DSN_AUTH_KEY_FILE if set, else no
+    # authentication. scripts/launch.sh creates a fresh key per run (--no-auth: none).
+    # The key itself never goes on a command line. Unit: none. Default: "".
+    auth_key_file: ""
