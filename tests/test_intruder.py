@@ -171,6 +171,30 @@ def test_nodes_drop_stale_duplicate_and_future_messages(ros_context):
         robot.destroy_node()
 
 
+@pytest.mark.timeout(60)
+def test_a_forged_start_cannot_start_a_node(ros_context, tmp_path):
+    from dsn_sensor_node.sensor_node import SensorNode
+    key = tmp_path / 'key'
+    key.write_bytes(KEY)
+    key.chmod(0o600)
+    node = SensorNode(context=ros_context, parameter_overrides=params(
+        scenario=str(PAPER), sensor_id=1, auth_key_file=str(key)))
+    try:
+        assert node.auth.enabled
+        start = node._sub_start.callback  # the authenticating wrapper around _on_start_msg
+        topic = node._sub_start.topic_name
+        start(Start(nodes=15).encode())
+        start(Auth(b'x' * 32).seal(topic, Start(nodes=15).encode()))
+        start(Auth(KEY).seal('/elsewhere', Start(nodes=15).encode()))
+        assert not node.ready
+        assert node.rejections.as_dict() == {'unauthenticated': 1, 'bad_signature': 2}
+        node._matched = True  # as if every endpoint had matched: a genuine start now starts
+        start(Auth(KEY).seal(topic, Start(nodes=15).encode()))
+        assert node.ready
+    finally:
+        node.destroy_node()
+
+
 def _intruder(*args: str) -> subprocess.Popen[str]:
     env = dict(os.environ)
     env.pop('DSN_AUTH_KEY_FILE', None)
@@ -233,6 +257,7 @@ def test_intruder_cannot_change_an_authenticated_multiprocess_run(tmp_path, ros_
     assert not {'length', 'non_finite', 'header', 'sender', 'content'} & set(total)
     assert '/recorder' in summary['rejections']
     assert 'authentication: HMAC-SHA256' in log
+    assert not (out / '.auth_key').exists()  # the per-run key is gone with the run
 
 
 @pytest.mark.ros
