@@ -52,9 +52,12 @@ log "in-process run of ${SCENARIO} (executor ${DSN_EXECUTOR:-events})"
 INPROC="$("${PY}" scripts/bench_ros.py inprocess "${SCENARIO}" | tail -n1)"
 log "  ${INPROC}"
 
-log "multi-process run: scripts/launch.sh --scenario ${SCENARIO} --out ${OUT}/launch"
+# --no-record: the benchmark measures the protocol; recording the bag (launch.sh's default)
+# adds one more delivery of every message (see README, Recording and replay).
+log "multi-process run: scripts/launch.sh --scenario ${SCENARIO} --out ${OUT}/launch --no-record"
 t0="$(date +%s.%N)"
-bash scripts/launch.sh --scenario "${SCENARIO}" --out "${OUT}/launch" --timeout 300 | sed 's/^/[bench]   /'
+bash scripts/launch.sh --scenario "${SCENARIO}" --out "${OUT}/launch" --timeout 300 --no-record |
+  sed 's/^/[bench]   /'
 t1="$(date +%s.%N)"
 LAUNCH_TOTAL="$(awk -v a="${t0}" -v b="${t1}" 'BEGIN { printf "%.2f", b - a }')"
 
