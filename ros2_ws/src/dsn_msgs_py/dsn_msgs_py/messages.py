@@ -402,8 +402,7 @@ class Auth:
             return _identity
         base = self._base
         head = topic.encode('utf-8') + b'\0'
-        cache: dict[bytes, tuple[tuple[tuple[int, int], ...], bytes, bytes, int, int, int,
-                                 bytes]] = {}
+        cache: dict[bytes, tuple[bytes, bytes, bytes, int, int, int, bytes]] = {}
 
         def open_(wire: bytes) -> bytes:
             c = cache.get(wire[:_KEY_BYTES])
@@ -412,16 +411,18 @@ class Auth:
                 lab = _label_of(wire)
                 assert lab is not None
                 kind = lab[0]
-                spans, ts, te, start = _sealed_layout(kind)
+                _, ts, te, start = _sealed_layout(kind)
                 pre = _sealed_prefix(kind, (len(wire) - start) // 8)
-                cache[wire[:_KEY_BYTES]] = (spans, pre, head + (LABEL_PREFIX + kind).encode()
-                                            + b'\0', ts, te, len(wire),
+                cache[wire[:_KEY_BYTES]] = (pre[:ts], pre[te:], head + (LABEL_PREFIX + kind)
+                                            .encode() + b'\0', ts, te, len(wire),
                                             plain[:_layout(kind)[3]])
                 return plain
-            spans, pre, msg_head, ts, te, _, plain_pre = c
-            if not all(wire[a:b] == pre[a:b] for a, b in spans):
+            pre_a, pre_b, msg_head, ts, te, _, plain_pre = c
+            start = te + len(pre_b)
+            # Our own frames have zero padding: two comparisons (padding included); anything
+            # else takes the general path (which skips the padding, names the reason).
+            if wire[:ts] != pre_a or wire[te:start] != pre_b:
                 return self.open(topic, wire)
-            start = len(pre)
             mac = base.copy()
             mac.update(msg_head)
             mac.update(memoryview(wire)[start:])
