@@ -92,7 +92,8 @@ def test_bag_opens_with_rosbags_anyreader(run):
         assert conns['/control'].msgtype == 'std_msgs/msg/Float64MultiArray'
         qos = conns['/ready'].ext.offered_qos_profiles[0]
         assert qos.durability.name == 'TRANSIENT_LOCAL' and qos.history.name == 'KEEP_ALL'
-        assert conns['/sensor_1/consensus'].ext.offered_qos_profiles[0].depth == 64
+        cons = conns['/sensor_1/consensus'].ext.offered_qos_profiles[0]
+        assert cons.history.name == 'KEEP_ALL' and cons.reliability.name == 'RELIABLE'
         dt = load_scenario(PAPER).dt
         ts = []
         for conn, stamp, raw in reader.messages(connections=[conns['/ground_truth']]):

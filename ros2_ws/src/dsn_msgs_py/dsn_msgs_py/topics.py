@@ -50,14 +50,17 @@ def estimate_topic(sensor_id: int) -> str:
     return f'sensor_{sensor_id}/estimate'
 
 
-#: Depth of the reliable keep-last history. Lock-step bounds how far a writer can run ahead of
-#: a reader: a sensor is at most one consensus round ahead of a neighbour, the plant and the
-#: robot one step ahead of anyone. The recorder is a pure sink that may lag: its topics use
-#: KEEP_ALL (``SINK_QOS``) so a slow recorder throttles the writer instead of losing samples.
+#: Depth hint of the reliable histories. Lock-step bounds how far a writer can run ahead of a
+#: lock-step reader: a sensor is at most one consensus round ahead of a neighbour, the plant
+#: and the robot one step ahead of anyone. The recorder is a pure sink that may lag, and it
+#: records *every* topic into the run's bag (dsn_bag): so every topic is KEEP_ALL, and a slow
+#: recorder throttles the writers instead of losing samples. (Measured: with keep-last 64 on
+#: the lock-step topics and keep-last 1 on /clock, a recorder slowed down by a loaded machine
+#: lost ~100 consensus messages per sensor and 33 clock samples of a seed run.)
 DEPTH = 64
 
-#: Lock-step traffic (measurement, consensus, report, task, control): reliable, volatile.
-STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+#: Lock-step traffic (measurement, consensus, report, task): reliable, volatile, keep all.
+STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 
@@ -67,8 +70,9 @@ SINK_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 
-#: ``/clock``: reliable keep-last 1 is enough for time (nobody needs old samples).
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+#: ``/clock``: reliable, keep all (time itself needs only the last sample, but the bag records
+#: every one; a keep-last-1 writer dropped samples a lagging recorder had not acknowledged).
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 
@@ -91,7 +95,7 @@ QOS = {
     CLOCK: CLOCK_QOS,
     READY: BARRIER_QOS,
     START: BARRIER_QOS,
-    REJECTIONS: QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+    REJECTIONS: QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=DEPTH,
                            reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE),
     'measurement': STEP_QOS,
