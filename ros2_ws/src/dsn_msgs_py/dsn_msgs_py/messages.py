@@ -38,9 +38,17 @@ Payloads (``n`` = state dimension, ``p`` = input dimension, ``M_i`` = rows of ``
 ``start``         ``[nodes]``: the robot heard ``ready`` from every node; step 1 may begin
 ================  ==========================================================================
 
-Decoding validates the label, the length, finiteness, integrality of the integer fields and the
-sender against the set of known senders, and raises :class:`~dsn_msgs_py.errors.DecodeError`
-naming the reason.
+Decoding validates the label, the length, finiteness, integrality and range (at most
+:data:`MAX_HEADER` in magnitude) of the integer fields and the sender against the set of known
+senders, and raises :class:`~dsn_msgs_py.errors.DecodeError` naming the reason and its class
+(``code``). Whether a step, round or epoch is the one expected is the nodes' business (they
+own the protocol).
+
+Authentication (:class:`Auth`): with a per-run key, every frame carries a second
+``layout.dim`` (size 0) labelled ``hmac-sha256:<64 hex>``, the HMAC-SHA256 of
+``topic NUL label NUL data``; :meth:`Auth.seal` / :meth:`Auth.open` (and the per-topic
+:meth:`Auth.sealer` / :meth:`Auth.opener` that the nodes use) add and check it. The DDS of the
+PyPI wheels is built without DDS Security, hence this layer (docs/RELIABILITY.md).
 """
 
 from __future__ import annotations
