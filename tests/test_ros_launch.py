@@ -86,11 +86,14 @@ def test_launch_sigterm_stops_every_node_and_writes_what_it_has(tmp_path, ros_do
     try:
         deadline = time.monotonic() + 90
         plant_log = out / 'logs' / 'plant.log'
-        while not plant_log.exists() or 'matched' not in plant_log.read_text():
-            assert time.monotonic() < deadline, 'the plant never matched its peers'
+        # Wait for the run itself to start (every node matched and released by the barrier;
+        # under load that can take several seconds after the plant matched), then let some
+        # steps run (the paper bounds never end the mission).
+        while not plant_log.exists() or 'start of the run' not in plant_log.read_text():
+            assert time.monotonic() < deadline, 'the run never started'
             assert proc.poll() is None, proc.communicate()[0]
             time.sleep(0.2)
-        time.sleep(1.5)  # let some steps run (the paper bounds never end the mission)
+        time.sleep(1.0)
         nodes = json.loads((out / 'nodes.json').read_text())
         proc.send_signal(signal.SIGTERM)
         rc, log = _finish(proc, timeout=60)
