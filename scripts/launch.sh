@@ -306,6 +306,16 @@ if 'bag' in s:
     print(f"[launch] bag {s['bag']}: {s['bag_messages_total']} messages of "
           f"{s['messages_sent_total']} sent"
           + (', none lost' if not lost else f', MISSING per topic: {lost}'))
+try:
+    from dsn_core.figures import run_figures
+    from dsn_core.scenario import load_scenario
+    from dsn_core.simulate import load_trajectory
+    made = run_figures(load_scenario(s['scenario_file']),
+                       load_trajectory(Path(sys.argv[1]) / 'trajectory.npz'), Path(sys.argv[1]),
+                       title=f"{s['scenario']} seed {s['seed']} ({s['bounds']}, ROS)")
+    print(f"[launch] figures: {', '.join(p.name for p in made)}")
+except Exception as exc:  # noqa: BLE001 - figures are a convenience; the run files are written
+    print(f'[launch] could not draw the figures: {exc}')
 PYEOF
 else
   log "no summary.json was written (see ${OUT}/logs/)"

@@ -147,6 +147,11 @@ def test_analyze_reproduces_the_live_summary_and_trajectory(run, tmp_path, capsy
     for k in b:  # byte for byte (NaN of inactive sensors included)
         assert a[k].dtype == b[k].dtype and a[k].tobytes() == b[k].tobytes(), k
     assert 'switches at [407, 626, 1033]' in capsys.readouterr().out
+    for name in ('errors.png', 'trajectory.png', 'trigger.png'):   # the live run's figures too
+        assert (run / name).read_bytes()[:8] == (out / name).read_bytes()[:8] == PNG, name
+
+
+PNG = b'\x89PNG\r\n\x1a\n'
 
 
 @pytest.mark.timeout(240)

@@ -54,6 +54,8 @@ def test_simulate_writes_summary_and_trajectory(tmp_path: Path, capsys):
     for k in ref:
         np.testing.assert_array_equal(traj[k], ref[k])
     assert traj['t'][0] == 1 and traj['t'][-1] == s['steps'] == s['switch_times'][-1]
+    for name in ('errors.png', 'trajectory.png', 'trigger.png'):
+        assert (out / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
 
 
 def test_montecarlo_writes_metrics_and_figures(tmp_path: Path, capsys):

@@ -51,13 +51,14 @@ def _assert_gone(nodes: dict[str, int]) -> None:
 
 
 @pytest.mark.timeout(240)
-@pytest.mark.parametrize(('path', 'seed', 'bounds'), [(PAPER, 1, 'tight'), (MIXED, 3, 'oracle')],
-                         ids=['paper-tight', 'mixed-oracle'])
+@pytest.mark.parametrize(('path', 'seed', 'bounds', 'flags'), [
+    (PAPER, 1, 'tight', ()), (MIXED, 3, 'oracle', ('--no-auth', '--no-record'))],
+    ids=['paper-tight', 'mixed-oracle-no-auth-no-record'])
 def test_launch_runs_every_node_as_a_process_and_equals_simulate(tmp_path, ros_domain_id, path,
-                                                                 seed, bounds):
+                                                                 seed, bounds, flags):
     out = tmp_path / 'run'
     proc = _launch('--scenario', str(path), '--seed', str(seed), '--bounds', bounds, '--out',
-                   str(out), '--timeout', '180', '--domain-id', str(ros_domain_id))
+                   str(out), '--timeout', '180', '--domain-id', str(ros_domain_id), *flags)
     rc, log = _finish(proc, timeout=220)
     assert rc == 0, log
     sc = load_scenario(path)
@@ -75,6 +76,12 @@ def test_launch_runs_every_node_as_a_process_and_equals_simulate(tmp_path, ros_d
     assert summary['message_counts']['control'] == ref.steps
     assert_same_run(load_trajectory(out / 'trajectory.npz'), ref.arrays)
     assert 'mission complete' in log
+    robot_log = (out / 'logs' / 'robot.log').read_text()
+    if '--no-auth' in flags:
+        assert 'authentication: off' in robot_log
+    else:
+        assert 'authentication: HMAC-SHA256' in robot_log
+    assert (out / 'bag').exists() == ('--no-record' not in flags)
 
 
 @pytest.mark.timeout(120)

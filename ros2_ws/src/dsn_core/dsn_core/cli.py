@@ -252,7 +252,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(f'warning: message loss p = {loss.probability:g}: {NOT_CERTIFIED_NOTE}')
     if s.get('stop_reason'):
         print(f"mission stopped: {s['stop_reason']}")
-    print(f'wrote {out / "summary.json"} and {out / "trajectory.npz"}')
+    from dsn_core.figures import run_figures
+    made = run_figures(sc, res.arrays, out, title=f'{sc.name} seed {seed} ({args.bounds})')
+    print(f'wrote {out / "summary.json"}, {out / "trajectory.npz"} and '
+          + ', '.join(p.name for p in made))
     return 0
 
 
@@ -420,7 +423,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
             print(f"{s['scenario']} seed {s['seed']} bounds {s['bounds']} (from {args.bag}): "
                   f"{s['steps']} steps, switches at {s['switch_times']}, mission complete: "
                   f"{s['mission_complete']}, bound violations {s['bound_violations']}")
-            print(f'wrote {out / "summary.json"} and {out / "trajectory.npz"}')
+            from dsn_core.figures import run_figures
+            made = run_figures(res.scenario, res.arrays, out,
+                               title=f"{s['scenario']} seed {s['seed']} ({s['bounds']})")
+            print(f'wrote {out / "summary.json"}, {out / "trajectory.npz"} and '
+                  + ', '.join(p.name for p in made))
         elif cmd == 'verify':
             try:
                 v = replay.verify(args.bag)

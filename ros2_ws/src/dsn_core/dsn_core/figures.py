@@ -161,3 +161,69 @@ def fig_loss_sweep(result: Mapping[str, Any], path: Path) -> Path:
                  'links used\nthe tight bound assumes no loss: NOT certified for p > 0 '
                  '(right: how often it was exceeded)', fontsize=10)
     return _save(fig, path)
+
+
+def run_figures(scenario: Scenario, arrays: Mapping[str, Array], out: Path, *,
+                title: str = '') -> list[Path]:
+    """Figures of one run from its ``trajectory.npz`` arrays (``dsn-nav simulate``,
+    ``scripts/launch.sh`` and ``dsn-nav replay analyze`` all call this, so a replayed run draws
+    the very same pictures as the live one).
+
+    Writes ``errors.png`` (the errors against their certified bounds), ``trajectory.png``
+    (positions, references, target sets) and ``trigger.png`` (``f(t)`` against ``R_eta``) into
+    ``out`` and returns their paths.
+    """
+    t = np.asarray(arrays['t'])
+    made: list[Path] = []
+    if t.size == 0:
+        return made
+    eta = np.asarray(arrays['eta'])
+    switches = [int(t[k]) for k in range(t.size - 1) if eta[k + 1] != eta[k]]
+    label = title or scenario.name
+
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    ax[0].semilogy(t, arrays['est_error'], lw=1, label=r'max$_i\,\|\hat x_i - x\|$')
+    ax[0].semilogy(t, arrays['hbar_e'], lw=1, ls='--', label=r'bound $\bar h_e$')
+    ax[1].semilogy(t, arrays['track_error'], lw=1, label=r'$\|x - r\|$')
+    ax[1].semilogy(t, arrays['hbar_c'], lw=1, ls='--', label=r'bound $\bar h_c$')
+    for a in ax:
+        for s in switches:
+            a.axvline(s, color='C3', ls=':', lw=1)
+        a.grid(True, which='both', alpha=0.3)
+        a.legend(loc='best')
+    ax[1].set_xlabel('t (steps)')
+    ax[0].set_title(f'{label}: errors and their bounds (dotted: switches)')
+    made.append(_save(fig, out / 'errors.png'))
+
+    D = scenario.task(1).D
+    if D.shape[0] == 2:
+        fig, axt = plt.subplots(figsize=(7, 7))
+        for task in scenario.tasks:
+            rp = task.reference.r @ task.D.T
+            axt.plot(rp[:, 0], rp[:, 1], '--', lw=1, color='gray')
+            axt.add_patch(plt.Circle(tuple(task.center), task.radius, fill=False, color='C2'))
+            axt.annotate(f'task {task.index}', tuple(task.center), ha='center')
+        p = np.asarray(arrays['x']) @ D.T
+        axt.plot(p[:, 0], p[:, 1], lw=1, color='C0', label='robot')
+        for k, s in enumerate(switches + ([int(t[-1])] if len(switches) < len(
+                scenario.tasks) and eta[-1] == len(scenario.tasks) else [])):
+            q = p[s - int(t[0])]
+            axt.plot(q[0], q[1], 'o', color='C3', ms=5, label='switches' if k == 0 else None)
+        axt.set_aspect('equal')
+        axt.grid(True, alpha=0.3)
+        axt.legend(loc='best')
+        axt.set_title(f'{label}: trajectory and target sets')
+        made.append(_save(fig, out / 'trajectory.png'))
+
+    fig, axf = plt.subplots(figsize=(8, 4))
+    axf.semilogy(t, arrays['f'], lw=1, label='f(t)')
+    radius = np.array([scenario.task(int(e)).radius for e in eta])
+    axf.semilogy(t, radius, color='C2', lw=1, label=r'$R_\eta$')
+    for s in switches:
+        axf.axvline(s, color='C3', ls=':', lw=1)
+    axf.set_xlabel('t (steps)')
+    axf.grid(True, which='both', alpha=0.3)
+    axf.legend(loc='best')
+    axf.set_title(f'{label}: event trigger (dotted: switches)')
+    made.append(_save(fig, out / 'trigger.png'))
+    return made
