@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import copy
+import os
 from pathlib import Path
+import signal
+import subprocess
 from typing import Any
 
 import numpy as np
@@ -15,6 +18,7 @@ REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / 'scenarios'
 PAPER = SCENARIOS / 'paper.yaml'
 MIXED = SCENARIOS / 'mixed.yaml'
+LAUNCH = REPO / 'scripts' / 'launch.sh'
 
 
 def raw(path: Path = PAPER) -> dict[str, Any]:
@@ -40,3 +44,23 @@ def assert_close(a: Any, b: Any, rtol: float = 1e-9) -> None:
     scale = max(1.0, float(np.max(np.abs(a[ok])))) if ok.any() else 1.0
     err = float(np.max(np.abs(a[ok] - b[ok]))) if ok.any() else 0.0
     assert err <= rtol * scale, (err, scale)
+
+
+def launch(*args: str) -> subprocess.Popen[str]:
+    """Start ``scripts/launch.sh ARGS`` in its own session (output captured, text)."""
+    return subprocess.Popen(['bash', str(LAUNCH), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[int, str]:
+    """Wait for ``proc``; kill its whole session if it outlives ``timeout``.
+
+    Returns the exit status and the captured output.
+    """
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return proc.returncode, out

@@ -28,32 +28,16 @@ from dsn_core.cli import main as cli
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory
 
-from helpers import MIXED, PAPER, REPO
+from helpers import finish, launch, MIXED, PAPER
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
-LAUNCH = REPO / 'scripts' / 'launch.sh'
-
-
-def _launch(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(['bash', str(LAUNCH), *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
-
-
-def _finish(proc: subprocess.Popen[str], timeout: float) -> tuple[int, str]:
-    try:
-        out, _ = proc.communicate(timeout=timeout)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    return proc.returncode, out
 
 
 @pytest.fixture(scope='module')
 def run(tmp_path_factory: pytest.TempPathFactory, ros_domain_id: int) -> Path:
     """A full seed run (paper.yaml, seed 1, tight bounds), recorded into ``run/bag``."""
     out = tmp_path_factory.mktemp('bag') / 'run'
-    rc, log = _finish(_launch('--out', str(out), '--timeout', '150', '--domain-id',
+    rc, log = finish(launch('--out', str(out), '--timeout', '150', '--domain-id',
                               str(ros_domain_id)), timeout=200)
     assert rc == 0, log
     assert 'none lost' in log, log
@@ -278,7 +262,7 @@ def test_play_delivers_every_message_in_order(run, ros_context):
 def test_sigterm_mid_mission_leaves_a_finalized_bag(tmp_path, ros_domain_id, capsys):
     out = tmp_path / 'run'
     # paper bounds never fire: the run would go on to the horizon.
-    proc = _launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
+    proc = launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
                    '--domain-id', str(ros_domain_id))
     try:
         deadline = time.monotonic() + 90
@@ -289,7 +273,7 @@ def test_sigterm_mid_mission_leaves_a_finalized_bag(tmp_path, ros_domain_id, cap
             time.sleep(0.2)
         time.sleep(1.5)
         proc.send_signal(signal.SIGTERM)
-        rc, log = _finish(proc, timeout=60)
+        rc, log = finish(proc, timeout=60)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)

@@ -8,7 +8,6 @@ import json
 import logging
 import os
 from pathlib import Path
-import signal
 import subprocess
 import sys
 
@@ -37,7 +36,7 @@ from dsn_msgs_py.messages import (
 )
 from dsn_msgs_py.runtime import Rejections
 
-from helpers import PAPER, REPO
+from helpers import finish, launch, PAPER
 
 X = np.array([1.0 / 3.0, -2.5e-17, 1e300, -0.0])
 KEY = b'0123456789abcdef0123456789abcdef'
@@ -203,16 +202,6 @@ def _intruder(*args: str) -> subprocess.Popen[str]:
                             env=env, start_new_session=True)
 
 
-def _finish(proc: subprocess.Popen[str], timeout: float) -> tuple[int, str]:
-    try:
-        out, _ = proc.communicate(timeout=timeout)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    return proc.returncode, out
-
-
 def _totals(counts_dir: Path) -> tuple[Counter[str], dict[str, dict[str, int]]]:
     per_node = {f.stem: json.loads(f.read_text())['rejected']
                 for f in sorted(counts_dir.glob('*.json'))}
@@ -229,14 +218,11 @@ def test_intruder_cannot_change_an_authenticated_multiprocess_run(tmp_path, ros_
     """launch.sh (auth on) on the seed scenario while a separate process publishes garbage,
     forged and replayed frames on every topic: the run is bit for bit the clean one."""
     out = tmp_path / 'run'
-    run = subprocess.Popen(['bash', str(REPO / 'scripts' / 'launch.sh'), '--out', str(out),
-                            '--timeout', '150', '--domain-id', str(ros_domain_id)],
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                           start_new_session=True)
+    run = launch('--out', str(out), '--timeout', '150', '--domain-id', str(ros_domain_id))
     intr = _intruder('--scenario', str(PAPER), '--out', str(tmp_path / 'intruder.json'),
                      '--wait', '120', '--duration', '60')
-    rc_i, log_i = _finish(intr, timeout=180)
-    rc, log = _finish(run, timeout=180)
+    rc_i, log_i = finish(intr, timeout=180)
+    rc, log = finish(run, timeout=180)
     assert rc == 0, log
     assert rc_i == 0, log_i
     sent = json.loads((tmp_path / 'intruder.json').read_text())
@@ -277,7 +263,7 @@ def test_garbage_cannot_change_an_unauthenticated_inprocess_run(ros_context):
             for n in sysm.nodes:
                 total.update(n.rejections.counts)
     finally:
-        rc_i, log_i = _finish(intr, timeout=30)
+        rc_i, log_i = finish(intr, timeout=30)
     assert rc_i == 0, log_i
     assert res.mission_complete and res.switch_times == ref.switch_times
     assert_same_run(res.arrays, ref.arrays)

@@ -189,3 +189,37 @@ def test_raw_bytes_are_validated_like_messages(wire, reason):
     with pytest.raises(DecodeError) as info:
         Consensus.decode(wire, n=4, senders=(1,))
     assert reason in str(info.value)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(30)
+def test_rescue_dispatches_messages_no_executor_delivered(ros_context):
+    """The guard in ``spin_until``: a message waiting in a subscription whose event never ran
+    (here: the node is in no executor at all) is taken and handed to the callback once."""
+    import time
+
+    import rclpy
+
+    from dsn_msgs_py.runtime import rescue
+    node = rclpy.create_node('rescue_test', context=ros_context)
+    try:
+        got = []
+        qos = topics.QOS['consensus']
+        sub = node.create_subscription(Float64MultiArray, 'rescue_topic', got.append, qos,
+                                       raw=True)
+        pub = node.create_publisher(Float64MultiArray, 'rescue_topic', qos)
+        deadline = time.monotonic() + 10
+        while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        wire = Consensus(t=3, rnd=1, sender=2, epoch=1, value=np.arange(4.0)).encode()
+        pub.publish(wire)
+        n = 0
+        while n == 0:
+            assert time.monotonic() < deadline, 'the message never arrived'
+            time.sleep(0.01)
+            n = rescue([node])
+        assert n == 1 and got == [wire]
+        assert rescue([node]) == 0                  # nothing twice
+    finally:
+        node.destroy_node()

@@ -15,25 +15,9 @@ from test_ros_system import assert_same_run
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
 
-from helpers import MIXED, PAPER, REPO
+from helpers import finish, LAUNCH, launch, MIXED, PAPER
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
-LAUNCH = REPO / 'scripts' / 'launch.sh'
-
-
-def _launch(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(['bash', str(LAUNCH), *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
-
-
-def _finish(proc: subprocess.Popen[str], timeout: float) -> tuple[int, str]:
-    try:
-        out, _ = proc.communicate(timeout=timeout)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    return proc.returncode, out
 
 
 def _assert_gone(nodes: dict[str, int]) -> None:
@@ -57,9 +41,9 @@ def _assert_gone(nodes: dict[str, int]) -> None:
 def test_launch_runs_every_node_as_a_process_and_equals_simulate(tmp_path, ros_domain_id, path,
                                                                  seed, bounds, flags):
     out = tmp_path / 'run'
-    proc = _launch('--scenario', str(path), '--seed', str(seed), '--bounds', bounds, '--out',
+    proc = launch('--scenario', str(path), '--seed', str(seed), '--bounds', bounds, '--out',
                    str(out), '--timeout', '180', '--domain-id', str(ros_domain_id), *flags)
-    rc, log = _finish(proc, timeout=220)
+    rc, log = finish(proc, timeout=220)
     assert rc == 0, log
     sc = load_scenario(path)
     nodes = json.loads((out / 'nodes.json').read_text())
@@ -88,7 +72,7 @@ def test_launch_runs_every_node_as_a_process_and_equals_simulate(tmp_path, ros_d
 def test_launch_sigterm_stops_every_node_and_writes_what_it_has(tmp_path, ros_domain_id):
     out = tmp_path / 'run'
     # paper bounds never fire: the run would go on to the horizon (3000 steps).
-    proc = _launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
+    proc = launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
                    '--domain-id', str(ros_domain_id))
     try:
         deadline = time.monotonic() + 90
@@ -103,7 +87,7 @@ def test_launch_sigterm_stops_every_node_and_writes_what_it_has(tmp_path, ros_do
         time.sleep(1.0)
         nodes = json.loads((out / 'nodes.json').read_text())
         proc.send_signal(signal.SIGTERM)
-        rc, log = _finish(proc, timeout=60)
+        rc, log = finish(proc, timeout=60)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -134,7 +118,7 @@ def test_launch_bad_arguments_give_one_line_and_exit_2(args):
 @pytest.mark.timeout(120)
 def test_launch_reports_a_dead_node_and_stops_the_rest(tmp_path, ros_domain_id):
     out = tmp_path / 'run'
-    proc = _launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
+    proc = launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
                    '--domain-id', str(ros_domain_id))
     try:
         deadline = time.monotonic() + 90
@@ -145,7 +129,7 @@ def test_launch_reports_a_dead_node_and_stops_the_rest(tmp_path, ros_domain_id):
             time.sleep(0.2)
         nodes = json.loads((out / 'nodes.json').read_text())
         os.kill(nodes['sensor_3'], signal.SIGKILL)
-        rc, log = _finish(proc, timeout=60)
+        rc, log = finish(proc, timeout=60)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -160,7 +144,7 @@ def test_launch_reports_a_dead_node_and_stops_the_rest(tmp_path, ros_domain_id):
 def test_launch_timeout_fails_with_a_reason_and_still_writes_a_summary(tmp_path, ros_domain_id):
     out = tmp_path / 'run'
     # paper bounds never fire: the mission would run 2000 steps, far beyond 8 s.
-    rc, log = _finish(_launch('--scenario', str(MIXED), '--bounds', 'paper', '--out', str(out),
+    rc, log = finish(launch('--scenario', str(MIXED), '--bounds', 'paper', '--out', str(out),
                               '--timeout', '8', '--domain-id', str(ros_domain_id)), timeout=90)
     assert rc == 1, log
     assert 'FAILED: timeout: the mission did not end within 8 s' in log

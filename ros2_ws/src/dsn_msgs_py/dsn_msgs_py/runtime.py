@@ -27,6 +27,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 import rclpy
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -84,7 +85,42 @@ def spin_until(executor: EventsExecutor | SingleThreadedExecutor, future: Future
         if deadline is not None and time.monotonic() >= deadline:
             break
         executor.spin_until_future_complete(future, timeout_sec=SPIN_TIMEOUT)
+        if not future.done() and rclpy.ok(context=context):
+            rescue(executor.get_nodes())
     return future.done()
+
+
+def rescue(nodes: Iterable[Node]) -> int:
+    """Take and dispatch every message already waiting in the nodes' subscriptions.
+
+    Guard against a lost "new message" event: under load a multi-process run stalled a few
+    times (out of many) with a sensor's measurement delivered (the bag has it) but its callback
+    never run, and in a lock-step protocol nothing else would arrive to wake that subscription.
+    Called between two bounded spins (every ``SPIN_TIMEOUT``, same thread, so never concurrently
+    with a callback); normally there is nothing to take. The lock-step nodes buffer by
+    ``(t, l, sender)``, so when a message is handled cannot change a result. Returns the number
+    of messages dispatched (and logs once per node when it is not zero).
+    """
+    total = 0
+    for node in nodes:
+        got = 0
+        for sub in list(node.subscriptions):
+            try:
+                with sub.handle:
+                    while True:
+                        info = sub.handle.take_message(sub.msg_type, sub.raw)
+                        if info is None:
+                            break
+                        sub.callback(info[0])
+                        got += 1
+            except InvalidHandle:
+                continue
+        if got and not getattr(node, '_rescue_logged', False):
+            node.get_logger().warning(f'dispatched {got} message(s) the executor had not '
+                                      'delivered (lost event); reported once')
+            node._rescue_logged = True  # type: ignore[attr-defined]
+        total += got
+    return total
 
 
 def run(node_factory: Callable[[], LockStepNode], args: list[str] | None = None) -> None:
