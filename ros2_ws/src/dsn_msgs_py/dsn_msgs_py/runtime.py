@@ -98,8 +98,10 @@ def rescue(nodes: Iterable[Node]) -> int:
     never run, and in a lock-step protocol nothing else would arrive to wake that subscription.
     Called between two bounded spins (every ``SPIN_TIMEOUT``, same thread, so never concurrently
     with a callback); normally there is nothing to take. The lock-step nodes buffer by
-    ``(t, l, sender)``, so when a message is handled cannot change a result. Returns the number
-    of messages dispatched (and logs once per node when it is not zero).
+    ``(t, l, sender)``, so when a message is handled cannot change a result. A message whose
+    event is still queued when the spin times out is also taken here (the executor's event then
+    finds nothing to take), so a non-zero count does not by itself mean an event was lost.
+    Returns the number of messages dispatched (and logs once per node when it is not zero).
     """
     total = 0
     for node in nodes:
@@ -116,8 +118,9 @@ def rescue(nodes: Iterable[Node]) -> int:
             except InvalidHandle:
                 continue
         if got and not getattr(node, '_rescue_logged', False):
-            node.get_logger().warning(f'dispatched {got} message(s) the executor had not '
-                                      'delivered (lost event); reported once')
+            node.get_logger().info(f'took {got} waiting message(s) between two spins (the '
+                                   'lost-event guard; most are messages whose event was still '
+                                   'queued); reported once')
             node._rescue_logged = True  # type: ignore[attr-defined]
         total += got
     return total
