@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 import signal
 import subprocess
+import time
 from typing import Any
 
 import numpy as np
@@ -64,3 +65,15 @@ def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[int, str]:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     return proc.returncode, out
+
+
+def wait_for_run_start(proc: subprocess.Popen[str], out: Path, *, timeout: float = 90.0) -> None:
+    """Block until the launch.sh run in ``out`` has started its first step (the plant logs
+    'start of the run' once every node matched and the barrier released them; under load that
+    can take seconds after the plant itself matched)."""
+    deadline = time.monotonic() + timeout
+    plant_log = out / 'logs' / 'plant.log'
+    while not plant_log.exists() or 'start of the run' not in plant_log.read_text():
+        assert time.monotonic() < deadline, 'the run never started'
+        assert proc.poll() is None, proc.communicate()[0]
+        time.sleep(0.2)

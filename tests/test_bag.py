@@ -28,7 +28,7 @@ from dsn_core.cli import main as cli
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory
 
-from helpers import finish, launch, MIXED, PAPER
+from helpers import finish, launch, MIXED, PAPER, wait_for_run_start
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -265,12 +265,7 @@ def test_sigterm_mid_mission_leaves_a_finalized_bag(tmp_path, ros_domain_id, cap
     proc = launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
                    '--domain-id', str(ros_domain_id))
     try:
-        deadline = time.monotonic() + 90
-        plant_log = out / 'logs' / 'plant.log'
-        while not plant_log.exists() or 'start of the run' not in plant_log.read_text():
-            assert time.monotonic() < deadline, 'the run never started'
-            assert proc.poll() is None, proc.communicate()[0]
-            time.sleep(0.2)
+        wait_for_run_start(proc, out)
         time.sleep(1.5)
         proc.send_signal(signal.SIGTERM)
         rc, log = finish(proc, timeout=60)

@@ -15,7 +15,7 @@ from test_ros_system import assert_same_run
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
 
-from helpers import finish, LAUNCH, launch, MIXED, PAPER
+from helpers import finish, LAUNCH, launch, MIXED, PAPER, wait_for_run_start
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -75,16 +75,8 @@ def test_launch_sigterm_stops_every_node_and_writes_what_it_has(tmp_path, ros_do
     proc = launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
                    '--domain-id', str(ros_domain_id))
     try:
-        deadline = time.monotonic() + 90
-        plant_log = out / 'logs' / 'plant.log'
-        # Wait for the run itself to start (every node matched and released by the barrier;
-        # under load that can take several seconds after the plant matched), then let some
-        # steps run (the paper bounds never end the mission).
-        while not plant_log.exists() or 'start of the run' not in plant_log.read_text():
-            assert time.monotonic() < deadline, 'the run never started'
-            assert proc.poll() is None, proc.communicate()[0]
-            time.sleep(0.2)
-        time.sleep(1.0)
+        wait_for_run_start(proc, out)
+        time.sleep(1.0)  # let some steps run (the paper bounds never end the mission)
         nodes = json.loads((out / 'nodes.json').read_text())
         proc.send_signal(signal.SIGTERM)
         rc, log = finish(proc, timeout=60)
@@ -121,12 +113,7 @@ def test_launch_reports_a_dead_node_and_stops_the_rest(tmp_path, ros_domain_id):
     proc = launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
                    '--domain-id', str(ros_domain_id))
     try:
-        deadline = time.monotonic() + 90
-        plant_log = out / 'logs' / 'plant.log'
-        while not plant_log.exists() or 'start of the run' not in plant_log.read_text():
-            assert time.monotonic() < deadline, 'the run never started'
-            assert proc.poll() is None, proc.communicate()[0]
-            time.sleep(0.2)
+        wait_for_run_start(proc, out)
         nodes = json.loads((out / 'nodes.json').read_text())
         os.kill(nodes['sensor_3'], signal.SIGKILL)
         rc, log = finish(proc, timeout=60)
