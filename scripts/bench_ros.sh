@@ -33,15 +33,7 @@ HOLDER=''
 cleanup() { if [[ -n "${HOLDER}" ]]; then kill "${HOLDER}" 2>/dev/null || true; wait "${HOLDER}" 2>/dev/null || true; fi; }
 trap cleanup EXIT
 # A private domain for the in-process and latency parts (launch.sh reserves its own).
-"${PY}" -c '
-import os, time
-import domain_coordinator
-parent = os.getppid()
-with domain_coordinator.domain_id() as d:
-    print(d, flush=True)
-    while os.getppid() == parent:
-        time.sleep(0.5)
-' >"${OUT}/.domain" &
+"${PY}" scripts/hold_domain.py >"${OUT}/.domain" &
 HOLDER=$!
 for _ in $(seq 100); do [[ -s "${OUT}/.domain" ]] && break; sleep 0.05; done
 ROS_DOMAIN_ID="$(head -n1 "${OUT}/.domain")"

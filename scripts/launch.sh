@@ -123,15 +123,7 @@ STATUS_MSG=''
 # Domain: the given one, or one reserved with domain_coordinator for as long as we run.
 if [[ -z "${DOMAIN_ID}" ]]; then
   holder_out="${OUT}/logs/.domain"
-  "${PY}" -c '
-import os, sys, time
-import domain_coordinator
-parent = os.getppid()
-with domain_coordinator.domain_id() as d:
-    print(d, flush=True)
-    while os.getppid() == parent:
-        time.sleep(0.5)
-' >"${holder_out}" &
+  "${PY}" "${REPO_ROOT}/scripts/hold_domain.py" >"${holder_out}" &
   HOLDER_PID=$!
   for _ in $(seq 100); do [[ -s "${holder_out}" ]] && break; sleep 0.05; done
   DOMAIN_ID="$(head -n1 "${holder_out}")"
