@@ -123,8 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='maximum steps (default: the scenario horizon)')
     s.add_argument('--out', type=Path, default=Path('out/simulate'))
     s.add_argument('--fault', type=_fault, action='append', default=[], metavar='T:SENSOR',
-                   help='sensor SENSOR is found dead at step T (repeatable); the robot '
-                   're-designs the network for the survivors or stops the mission')
+                   help='sensor SENSOR is found dead while the robot waits for x_hat(T) '
+                   '(repeatable; what a ROS run records in its summary): the survivors redo '
+                   'step T-1 with the network re-designed for them, or the mission stops')
     s.add_argument('--loss', type=_probability, default=None, metavar='P',
                    help='drop each consensus link per round with probability P (Metropolis '
                    'weights; loss seed = --seed); the tight bound is not certified under loss')

@@ -85,13 +85,15 @@ class TaskSwitchController:
         self.dead: set[int] = set()
 
     def reconfigure(self, t: int, dead: Collection[int]) -> Reconfiguration | None:
-        """Sensors ``dead`` were found dead at step ``t`` (before the decision of ``t``).
+        """Sensors ``dead`` were found dead while the robot waits for ``x_hat_s(t)``.
 
-        If any of them belongs to the network in force, the network is re-designed for the
-        survivors, the bound chain restarts from the bounds in force, and the announcement
-        for the survivors is returned (they redo step ``t``; the new reporting sensor's
-        ``x_hat(t)`` is what :meth:`step` must then be given). Dead sensors of a future network
-        are remembered and left out at its switch.
+        The sensors' step ``t - 1`` (the one computing ``x_hat(t)``) was interrupted: if any
+        of the dead belongs to the network in force, the network is re-designed for the
+        survivors, the bound chain restarts from the bounds of step ``t - 1`` (as at a switch
+        of network within the task), and the announcement for the survivors is returned: they
+        redo step ``t - 1`` from their ``x_hat(t - 1)`` (at ``t = 1`` they keep ``x_hat(1)``),
+        and the new reporting sensor's ``x_hat(t)`` is what :meth:`step` must then be given.
+        Dead sensors of a future network are remembered and left out at its switch.
 
         Raises
         ------
@@ -103,7 +105,7 @@ class TaskSwitchController:
         if not new & set(self.network.members):
             return None
         net = survivor_network(self.scenario, self.scenario.task(self.eta).network, self.dead)
-        m = t - self.t_start
+        m = max(t - 1 - self.t_start, 0)
         self.tracker.reconfigure(net, m, self.tracker.at(m))
         self.network = net
         return Reconfiguration(eta=self.eta, t=t, members=net.members, reporting=net.reporting)

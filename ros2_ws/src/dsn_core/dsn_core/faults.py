@@ -30,7 +30,9 @@ from dsn_core.scenario import build_network, Network, Scenario
 
 @dataclass(frozen=True)
 class Fault:
-    """Sensor ``sensor`` is found dead at step ``t`` (1-based), before the robot's decision."""
+    """Sensor ``sensor`` is found dead while the robot waits for ``x_hat_s(t)`` (``t >= 1``):
+    the sensors' step ``t - 1`` is redone by the survivors (:func:`dsn_core.simulate.simulate`).
+    This is what the distributed system observes and records (``summary.json``: ``faults``)."""
 
     t: int
     sensor: int

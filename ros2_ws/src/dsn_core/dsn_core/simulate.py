@@ -204,12 +204,14 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
         (default): lossless rounds with ``alpha``, unchanged. The tight bound is not certified
         under loss; the summary then says so (``bounds_note``) and violations are counted.
     faults
-        Crash faults (:mod:`dsn_core.faults`): sensor ``f.sensor`` is found dead at step
-        ``f.t``, before the robot's decision. The robot re-designs the network in force for the
-        survivors (:meth:`~dsn_core.controller.TaskSwitchController.reconfigure`), the
-        survivors redo step ``t`` from their last estimates, and the new reporting sensor's
-        ``x_hat(t)`` is used; a dead member of a later network is left out at its switch. When
-        the survivors cannot carry on, the run stops and ``stop_reason`` says why.
+        Crash faults (:mod:`dsn_core.faults`): sensor ``f.sensor`` is found dead while the
+        robot waits for ``x_hat_s(f.t)`` (what the distributed system observes), so the
+        sensors' step ``f.t - 1`` was interrupted. The robot re-designs the network in force
+        for the survivors (:meth:`~dsn_core.controller.TaskSwitchController.reconfigure`), the
+        survivors redo step ``f.t - 1`` from their ``x_hat(f.t - 1)`` (at ``f.t = 1`` they keep
+        ``x_hat(1)``), and the new reporting sensor's ``x_hat(f.t)`` is used; a dead member of a
+        later network is left out at its switch. When the survivors cannot carry on, the run
+        stops and ``stop_reason`` says why.
     """
     sc = scenario
     H = sc.horizon if horizon is None else horizon
@@ -223,14 +225,9 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
     stop_reason: str | None = None
     for k in range(H):
         t = k + 1
-        dead_now = sorted({f.sensor for f in faults if f.t == t})
         try:
-            if dead_now:
-                rc = robot.reconfigure(t, dead_now)
-                if rc is not None:
-                    for i in rc.members:
-                        sensors[i].apply_reconfiguration(rc)
-                    xhat_s = sensors[rc.reporting].xhat
+            if t == 1:
+                xhat_s = _apply_faults(robot, sensors, faults, 1, xhat_s)
             dec = robot.step(t, xhat_s, x_true=x)
         except ReconfigurationError as exc:
             stop_reason = f'step {t}: {exc}'
@@ -239,11 +236,17 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
         if dec.mission_complete:
             complete = True
             break
-        net = robot.network
-        ys = {i: measure(sc.sensors[i].C, x, nz.v[i][k]) for i in net.members}
         if dec.handover is not None:
             for i in dec.handover.recipients:
                 sensors[i].receive_handover(dec.handover)
+        try:
+            # Found dead while the robot waits for x_hat(t + 1): the survivors (re)do step t.
+            _apply_faults(robot, sensors, faults, t + 1, xhat_s)
+        except ReconfigurationError as exc:
+            stop_reason = f'step {t + 1}: {exc}'
+            break
+        net = robot.network
+        ys = {i: measure(sc.sensors[i].C, x, nz.v[i][k]) for i in net.members}
         vals = {i: sensors[i].local_update(t, ys[i]) for i in net.members}
         if loss is None:
             for _ in range(net.L):
@@ -273,6 +276,21 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
     return RunResult(scenario=sc, seed=seed, bounds=bounds, arrays=rec.arrays(),
                      switch_times=list(robot.switch_times), mission_complete=complete,
                      extra=extra)
+
+
+def _apply_faults(robot: TaskSwitchController, sensors: dict[int, SensorEstimator],
+                  faults: Sequence[Fault], t: int, xhat_s: Array) -> Array:
+    """Apply the faults found while the robot waits for ``x_hat(t)``; return the estimate the
+    robot will use (the new reporting sensor's, when the network in force changed)."""
+    dead_now = sorted({f.sensor for f in faults if f.t == t})
+    if not dead_now:
+        return xhat_s
+    rc = robot.reconfigure(t, dead_now)
+    if rc is None:
+        return xhat_s
+    for i in rc.members:
+        sensors[i].apply_reconfiguration(rc)
+    return sensors[rc.reporting].xhat
 
 
 def plant_step(scenario: Scenario, x: Array, u: Array, w: Array) -> Array:
