@@ -17,9 +17,14 @@
 # DIR/.auth_key, mode 0600, handed to the nodes as DSN_AUTH_KEY_FILE and deleted at the end);
 # --no-auth turns that off (docs/RELIABILITY.md, "Bad input and intruders").
 #
-# Exit status: 0 the mission completed; 1 it did not (incomplete at the horizon, timeout, a
-# node died); 2 bad arguments; 130/143 interrupted (SIGINT/SIGTERM: every child is stopped and
-# the recorder still writes what it has).
+# Crash faults (docs/RELIABILITY.md): once the run has started, a sensor process that dies is
+# the robot's business (it reconfigures the network or stops the mission); a dead robot or
+# plant is detected by the recorder, which ends the run with the reason (this script steps in
+# only if the recorder has not ended it 3 s later).
+#
+# Exit status: 0 the mission completed; 1 it did not (incomplete at the horizon, mission
+# stopped with a reason, timeout, a node died); 2 bad arguments; 130/143 interrupted
+# (SIGINT/SIGTERM: every child is stopped and the recorder still writes what it has).
 set -euo pipefail
 
 # shellcheck source=scripts/env.sh
@@ -54,7 +59,7 @@ while (($#)); do
     --domain-id) need_value "$@"; DOMAIN_ID="$2"; shift 2 ;;
     --no-record) RECORD=0; shift ;;
     --no-auth) AUTH=0; shift ;;
-    -h | --help) sed -n '2,22p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h | --help) sed -n '2,27p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) usage_error "unknown argument '$1'" ;;
   esac
 done
@@ -116,6 +121,7 @@ PYEOF
 fi
 
 declare -A PIDS=()
+declare -A DEAD=()  # node name -> $SECONDS when it was found dead during the run
 ORDER=()
 HOLDER_PID=''
 STATUS_MSG=''
@@ -131,8 +137,9 @@ if [[ -z "${DOMAIN_ID}" ]]; then
   [[ -n "${DOMAIN_ID}" ]] || { log 'could not reserve a ROS domain id'; exit 1; }
 fi
 export ROS_DOMAIN_ID="${DOMAIN_ID}"
-# Faster discovery at start-up (see the comment in the file); an explicit setting wins.
-export FASTDDS_DEFAULT_PROFILES_FILE="${FASTDDS_DEFAULT_PROFILES_FILE:-${REPO_ROOT}/config/fastdds_profile.xml}"
+# Faster discovery at start-up and a 2 s participant lease (see the comment in the file); an
+# explicit setting wins. Fast DDS 2.14 reads FASTRTPS_DEFAULT_PROFILES_FILE (not FASTDDS_...).
+export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-${REPO_ROOT}/config/fastdds_profile.xml}"
 # UDP loopback only: measured ~8 % more steps/s and less CPU than the default UDP + shared
 # memory between these 15 small processes (docs/PERFORMANCE.md); an explicit setting wins.
 export FASTDDS_BUILTIN_TRANSPORTS="${FASTDDS_BUILTIN_TRANSPORTS:-UDPv4}"
@@ -158,6 +165,7 @@ stop_children() {
   deadline=$((SECONDS + 5))
   for name in "${ORDER[@]}"; do
     pid="${PIDS[${name}]}"
+    [[ -n "${DEAD[${name}]:-}" ]] && continue
     while kill -0 "${pid}" 2>/dev/null && ((SECONDS < deadline)); do sleep 0.05; done
     if kill -0 "${pid}" 2>/dev/null; then
       log "node ${name} (pid ${pid}) ignored SIGTERM; killing it"
@@ -224,7 +232,13 @@ log "processes up (${OUT}/nodes.json); waiting for the mission to end (timeout $
 
 alive() { kill -0 "$1" 2>/dev/null && [[ "$(ps -o stat= -p "$1" 2>/dev/null)" != Z* ]]; }
 
+stop_reason() {
+  "${PY}" -c 'import json, sys; print(json.load(open(sys.argv[1])).get("stop_reason") or "no reason recorded")' \
+    "${OUT}/summary.json" 2>/dev/null || echo 'no summary.json'
+}
+
 rc=0
+STARTED=0
 deadline="$(awk -v t0="${T0}" -v to="${TIMEOUT}" 'BEGIN { printf "%.3f", t0 + to }')"
 while :; do
   rec_pid="${PIDS[recorder]}"
@@ -234,15 +248,33 @@ while :; do
     case "${rec_rc}" in
       0) STATUS_MSG='mission complete' ;;
       3) STATUS_MSG='mission incomplete at the horizon'; rc=1 ;;
+      5) STATUS_MSG="mission stopped: $(stop_reason)"; rc=1 ;;
       *) STATUS_MSG="the recorder exited with status ${rec_rc} (see ${OUT}/logs/recorder.log)"; rc=1 ;;
     esac
     break
   fi
+  if ((!STARTED)) && grep -q 'start of the run' "${OUT}/logs/robot.log" 2>/dev/null; then STARTED=1; fi
   for name in "${ORDER[@]}"; do
-    if [[ "${name}" != recorder ]] && ! alive "${PIDS[${name}]}"; then
+    if [[ "${name}" != recorder && -z "${DEAD[${name}]:-}" ]] && ! alive "${PIDS[${name}]}"; then
       node_rc=0
       wait "${PIDS[${name}]}" || node_rc=$?
-      STATUS_MSG="node ${name} died (exit status ${node_rc}; see ${OUT}/logs/${name}.log)"
+      DEAD[${name}]="${SECONDS}"
+      if ((STARTED)) && [[ "${name}" == sensor_* ]]; then
+        log "node ${name} died (exit status ${node_rc}) during the run: the robot reconfigures"
+        continue
+      fi
+      if ((STARTED)); then
+        log "node ${name} died (exit status ${node_rc}) during the run: the recorder ends it"
+        continue
+      fi
+      STATUS_MSG="node ${name} died before the run started (exit status ${node_rc}; see ${OUT}/logs/${name}.log)"
+      rc=1
+      break 2
+    fi
+  done
+  for name in robot plant; do
+    if [[ -n "${DEAD[${name}]:-}" ]] && ((SECONDS - DEAD[${name}] >= 3)); then
+      STATUS_MSG="node ${name} died and the recorder did not end the run (see ${OUT}/logs/)"
       rc=1
       break 2
     fi
@@ -288,8 +320,14 @@ s = merge(Path(sys.argv[1]))
 sps = s.get('steps_per_second')
 print(f"[launch] {s['scenario']} seed {s['seed']} bounds {s['bounds']}: {s['steps']} steps, "
       f"switch times {s['switch_times']}, mission complete: {s['mission_complete']}")
-print(f"[launch] max estimation error {s['max_estimation_error']:.4g}, max tracking error "
-      f"{s['max_tracking_error']:.4g}, bound violations {s['bound_violations']}")
+if s.get('max_estimation_error') is not None:
+    print(f"[launch] max estimation error {s['max_estimation_error']:.4g}, max tracking error "
+          f"{s['max_tracking_error']:.4g}, bound violations {s['bound_violations']}")
+for f in s.get('faults', []):
+    print(f"[launch] crash fault: sensor {f['sensor']} found dead while the robot waited for "
+          f"x_hat({f['t']})")
+if s.get('stop_reason'):
+    print(f"[launch] stopped: {s['stop_reason']}")
 print(f"[launch] wall {s['wall_seconds']:.2f} s (incl. start-up), mission "
       f"{s['mission_wall_seconds']:.2f} s, {sps if sps is None else round(sps, 1)} steps/s, "
       f"{s['messages_total']} messages recorded")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import array
+import dataclasses
 import math
 
 import numpy as np
@@ -23,6 +24,7 @@ from dsn_msgs_py.messages import (
     Measurement,
     MissionEnd,
     Ready,
+    ReconfigMessage,
     Start,
     TaskMessage,
 )
@@ -41,22 +43,43 @@ def test_measurement_round_trip():
 
 
 def test_consensus_round_trip():
-    m = Consensus(t=9, rnd=4, sender=5, epoch=1, value=X)
+    m = Consensus(t=9, rnd=4, sender=5, epoch=1, value=X, gen=2)
     got = Consensus.decode(m.encode(), n=4, senders=(5, 6))
-    assert (got.t, got.rnd, got.sender, got.epoch) == (9, 4, 5, 1) and same_bits(got.value, X)
+    assert (got.t, got.rnd, got.sender, got.epoch, got.gen) == (9, 4, 5, 1, 2)
+    assert same_bits(got.value, X)
 
 
 def test_estimate_round_trip():
     got = Estimate.decode(Estimate(t=1, sender=12, epoch=3, xhat=X).encode(), n=4,
                           senders=(12,))
-    assert (got.t, got.sender, got.epoch) == (1, 12, 3) and same_bits(got.xhat, X)
+    assert (got.t, got.sender, got.epoch, got.gen) == (1, 12, 3, 0) and same_bits(got.xhat, X)
 
 
 def test_task_message_round_trip():
     m = TaskMessage(t=407, eta=2, reporting=5, recipients=(1, 2, 3, 4, 5, 6, 7, 8), xhat=X)
     got = TaskMessage.decode(m.encode(), n=4, sensors=range(1, 13))
     assert (got.t, got.eta, got.reporting, got.recipients) == (407, 2, 5, m.recipients)
-    assert same_bits(got.xhat, X)
+    assert got.members == () and same_bits(got.xhat, X)
+    m = TaskMessage(t=9, eta=2, reporting=5, recipients=(1, 2, 5, 7, 8), xhat=X,
+                    members=(5, 7, 8))
+    got = TaskMessage.decode(m.encode(), n=4, sensors=range(1, 13))
+    assert got.members == (5, 7, 8) and got.recipients == m.recipients
+
+
+def test_reconfig_round_trip_and_checks():
+    m = ReconfigMessage(t=150, eta=1, gen=1, stop=False, reporting=1, members=(1, 3, 4),
+                        dead=(2,))
+    assert ReconfigMessage.decode(m.encode(), sensors=range(1, 13)) == m
+    s = ReconfigMessage(t=99, eta=1, gen=1, stop=True, reporting=1, members=(), dead=(1, 3))
+    assert ReconfigMessage.decode(s.encode(), sensors=range(1, 13)) == s
+    bad = ReconfigMessage(t=9, eta=1, gen=1, stop=False, reporting=2, members=(1, 3),
+                          dead=(2,))
+    with pytest.raises(DecodeError, match='do not agree'):
+        ReconfigMessage.decode(bad.encode(), sensors=range(1, 13))
+    bad = ReconfigMessage(t=9, eta=1, gen=1, stop=False, reporting=1, members=(1, 3),
+                          dead=(20,))
+    with pytest.raises(DecodeError, match=r'unknown sensor id\(s\) \[20\]'):
+        ReconfigMessage.decode(bad.encode(), sensors=range(1, 13))
 
 
 def test_control_round_trip():
@@ -72,8 +95,11 @@ def test_diagnostics_round_trip_allows_infinite_bounds():
                     g_e=1.0 / 7.0, g_c=3.0, hbar_e=math.inf, hbar_c=1e10, dwell=2, hit=True,
                     mission_complete=False, r=X)
     got = Diagnostics.decode(d.encode(), n=4)
+    assert (got.gen, got.members) == (0, ())
+    d = dataclasses.replace(d, gen=3, members=(1, 3, 4))
+    got = Diagnostics.decode(d.encode(), n=4)
     for f in ('t', 'eta', 'eta_next', 'm', 'f', 'h_e', 'h_c', 'g_e', 'g_c', 'hbar_e', 'hbar_c',
-              'dwell', 'hit', 'mission_complete'):
+              'dwell', 'hit', 'mission_complete', 'gen', 'members'):
         assert getattr(got, f) == getattr(d, f), f
     assert same_bits(got.r, X)
 
@@ -113,30 +139,36 @@ def _raw(kind: str, data: list[float]) -> Float64MultiArray:
 
 @pytest.mark.parametrize(('msg', 'decode', 'reason'), [
     (_raw('consensus', [1, 0, 1, 1, 0, 0, 0]), lambda m: Consensus.decode(m, n=4, senders=(1,)),
-     'payload length 3, expected 4'),
-    (_raw('consensus', [1, 0, 9, 1, 0, 0, 0, 0]),
+     'payload length 3, expected 5'),
+    (_raw('consensus', [1, 0, 9, 1, 0, 0, 0, 0, 0]),
      lambda m: Consensus.decode(m, n=4, senders=(1,)), 'unknown sender 9'),
-    (_raw('consensus', [1, 0, 1, 1, 0, math.nan, 0, 0]),
+    (_raw('consensus', [1, 0, 1, 1, 0, math.nan, 0, 0, 0]),
      lambda m: Consensus.decode(m, n=4, senders=(1,)), 'non-finite'),
-    (_raw('consensus', [1.5, 0, 1, 1, 0, 0, 0, 0]),
+    (_raw('consensus', [1.5, 0, 1, 1, 0, 0, 0, 0, 0]),
      lambda m: Consensus.decode(m, n=4, senders=(1,)), 'must be integers'),
-    (_raw('consensus', [math.inf, 0, 1, 1, 0, 0, 0, 0]),
+    (_raw('consensus', [math.inf, 0, 1, 1, 0, 0, 0, 0, 0]),
      lambda m: Consensus.decode(m, n=4, senders=(1,)), 'finite integers'),
-    (_raw('consensus', [1e308, 0, 1, 1, 0, 0, 0, 0]),
+    (_raw('consensus', [1, 0, 1, 1, 0, 0, 0, 0]),
+     lambda m: Consensus.decode(m, n=4, senders=(1,)), 'payload length 4, expected 5'),
+    (_raw('consensus', [1, 0, 1, 1, -1, 0, 0, 0, 0]),
+     lambda m: Consensus.decode(m, n=4, senders=(1,)), 'gen = -1'),
+    (_raw('consensus', [1e308, 0, 1, 1, 0, 0, 0, 0, 0]),
      lambda m: Consensus.decode(m, n=4, senders=(1,)), 'beyond'),
-    (_raw('consensus', [0, 0, 1, 1, 0, 0, 0, 0]),
+    (_raw('consensus', [0, 0, 1, 1, 0, 0, 0, 0, 0]),
      lambda m: Consensus.decode(m, n=4, senders=(1,)), 'must be >= 1'),
     (_raw('estimate', [1, 0, 1, 1, 0, 0, 0, 0]),
      lambda m: Consensus.decode(m, n=4, senders=(1,)), 'layout label'),
     (_raw('measurement', [1, 0, -2, 1, 4, 0.5]),
      lambda m: Measurement.decode(m, sensor=3, rows=1), 'addressed to sensor 4'),
-    (_raw('task', [5, 0, -1, 2, 5, 2, 1, 99, 0, 0, 0, 0]),
+    (_raw('task', [5, 0, -1, 2, 5, 2, 1, 99, 0, 0, 0, 0, 0]),
      lambda m: TaskMessage.decode(m, n=4, sensors=range(1, 13)), 'unknown sensor id(s) [99]'),
-    (_raw('task', [5, 0, -1, 2, 5, 3, 1, 2, 0, 0, 0, 0]),
+    (_raw('task', [5, 0, -1, 2, 5, 3, 1, 2, 3, 0, 0, 0, 0]),
      lambda m: TaskMessage.decode(m, n=4, sensors=range(1, 13)), 'does not match'),
+    (_raw('task', [5, 0, -1, 2, 5, 2, 2, 1, 0, 0, 0, 0, 0]),
+     lambda m: TaskMessage.decode(m, n=4, sensors=range(1, 13)), 'ascending and distinct'),
     (_raw('control', [5, 0, -1, 2, 0.5, 0, 0]), lambda m: Control.decode(m, p=2),
      'must be 0 or 1'),
-    (_raw('diagnostics', [5, 0, -1, 1, 2, 0, math.nan] + [0] * 13),
+    (_raw('diagnostics', [5, 0, -1, 1, 2, 0, math.nan] + [0] * 15),
      lambda m: Diagnostics.decode(m, n=4), 'f = nan'),
     (_raw('ground_truth', [5, 0, 3, 0, 0, 0, 0, 0]), lambda m: GroundTruth.decode(m, n=4),
      'unknown sender 3'),
@@ -164,7 +196,7 @@ def test_wire_is_the_cdr_of_the_documented_message():
     assert isinstance(wire, bytes)
     msg = as_message(wire)
     assert msg.layout.dim[0].label == 'dsn_nav/consensus'
-    assert list(msg.data) == [7, 2, 3, 1, 1.5, -2.0, 3.25, 1e-300]
+    assert list(msg.data) == [7, 2, 3, 1, 0, 1.5, -2.0, 3.25, 1e-300]
     # the fast framing is rclpy's own CDR, up to the padding (which serializers need not zero)
     other = serialize_message(msg)
     assert len(other) == len(wire)
@@ -181,7 +213,7 @@ def test_wire_is_the_cdr_of_the_documented_message():
     (b'\x00\x01\x00\x00garbage!', 'not a serialized'),
     (Estimate(t=1, sender=1, epoch=1, xhat=np.zeros(4)).encode(), 'layout label'),
     (Consensus(t=1, rnd=0, sender=1, epoch=1, value=np.zeros(3)).encode(),
-     'payload length 3, expected 4'),
+     'payload length 4, expected 5'),
     (Consensus(t=1, rnd=0, sender=1, epoch=1, value=np.array([0, math.inf, 0, 0])).encode(),
      'non-finite'),
 ])

@@ -88,7 +88,7 @@ def has_consensus(sc: Scenario, i: int) -> bool:
 def topic_specs(sc: Scenario) -> list[TopicSpec]:
     """Every topic of a run of ``sc`` (the order the bag's connections are made in)."""
     fixed = [topics.READY, topics.START, topics.TASK, topics.REPORT, topics.CONTROL,
-             topics.DIAGNOSTICS, topics.GROUND_TRUTH, topics.MISSION_END]
+             topics.DIAGNOSTICS, topics.GROUND_TRUTH, topics.MISSION_END, topics.RECONFIG]
     out = [TopicSpec(topics.CLOCK, 'clock', CLOCK_TYPE, topics.QOS[topics.CLOCK])]
     out += [TopicSpec(name, name, FLOAT64_MULTI_ARRAY, topics.QOS[name]) for name in fixed]
     rejections = getattr(topics, 'REJECTIONS', None)

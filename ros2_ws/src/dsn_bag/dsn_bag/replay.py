@@ -30,6 +30,7 @@ from dsn_core.estimator import SensorEstimator
 from dsn_core.scenario import Scenario
 from dsn_core.simulate import Recorder, RunResult, write_run
 from dsn_msgs_py import messages as m
+from dsn_msgs_py import rows as collect
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 
@@ -103,10 +104,11 @@ class _Parts:
     truth: dict[int, np.ndarray] = field(default_factory=dict)
     controls: dict[int, m.Control] = field(default_factory=dict)
     diags: dict[int, m.Diagnostics] = field(default_factory=dict)
-    estimates: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)
+    estimates: collect.EstimateStore = field(default_factory=dict)
     end: m.MissionEnd | None = None
     counts: dict[str, int] = field(default_factory=dict)
     rejected: int = 0
+    dead: dict[int, int] = field(default_factory=dict)  # sensor -> step of its fault
 
 
 def _collect(rb: RunBag) -> _Parts:
@@ -114,7 +116,7 @@ def _collect(rb: RunBag) -> _Parts:
     ids = layout.sensor_ids(sc)
     est_topics = {topics.estimate_topic(i): i for i in ids}
     wanted = {topics.GROUND_TRUTH, topics.CONTROL, topics.DIAGNOSTICS, topics.MISSION_END,
-              topics.TASK, *est_topics}
+              topics.TASK, topics.RECONFIG, *est_topics}
     parts = _Parts(counts={k: 0 for k in sorted(wanted)})
     for topic, _, raw in rb.messages(wanted):
         parts.counts[topic] += 1
@@ -131,9 +133,13 @@ def _collect(rb: RunBag) -> _Parts:
                 parts.diags[d.t] = d
             elif topic == topics.MISSION_END:
                 parts.end = m.MissionEnd.decode(msg)
+            elif topic == topics.RECONFIG:
+                rc = m.ReconfigMessage.decode(msg, sensors=frozenset(sc.sensors))
+                for i in rc.dead:
+                    parts.dead.setdefault(i, rc.t)
             elif topic in est_topics:
                 e = m.Estimate.decode(msg, n=sc.n, senders=(est_topics[topic],))
-                parts.estimates.setdefault(e.t, {})[e.sender] = e.xhat
+                collect.keep_estimate(parts.estimates, e)
         except DecodeError:
             parts.rejected += 1
     return parts
@@ -143,8 +149,7 @@ def _row_complete(sc: Scenario, p: _Parts, t: int) -> bool:
     d = p.diags.get(t)
     if d is None or t not in p.truth or t not in p.controls:
         return False
-    have = p.estimates.get(t, {})
-    return all(i in have for i in sc.task(d.eta).network.members)
+    return collect.row_estimates(sc, d, p.estimates, p.dead) is not None
 
 
 def analyze(path: Path | str, out: Path | str | None = None) -> RunResult:
@@ -153,17 +158,20 @@ def analyze(path: Path | str, out: Path | str | None = None) -> RunResult:
         sc = rb.scenario
         p = _collect(rb)
         rec = Recorder(sc)
-        rows = 0
-        while _row_complete(sc, p, rows + 1):
-            rows += 1
+        n_rows = 0
+        while _row_complete(sc, p, n_rows + 1):
+            n_rows += 1
         switches = []
-        for t in range(1, rows + 1):
+        for t in range(1, n_rows + 1):
             d = p.diags[t]
-            rec.add_row(t, p.truth[t], p.estimates[t], p.controls[t].u, d.eta, d.f, d.h_e,
-                        d.h_c, d.g_e, d.g_c, d.hbar_e, d.hbar_c, d.r, d.dwell)
+            est = collect.row_estimates(sc, d, p.estimates, p.dead)
+            assert est is not None
+            rec.add_row(t, p.truth[t], est, p.controls[t].u, d.eta, d.f, d.h_e,
+                        d.h_c, d.g_e, d.g_c, d.hbar_e, d.hbar_c, d.r, d.dwell,
+                        members=collect.members(sc, d))
             if d.eta_next != d.eta or d.mission_complete:
                 switches.append(t)
-        finished = p.end is not None and rows == p.end.t
+        finished = p.end is not None and n_rows == p.end.t
         extra = {
             'transport': 'ros2',
             'run_finished': finished,
@@ -216,8 +224,9 @@ class _Recorded:
         sc = rb.scenario
         ids = layout.sensor_ids(sc)
         known = frozenset(sc.sensors)
-        reporters = sorted({t.network.reporting for t in sc.tasks})
+        reporters = ids  # any sensor can report after a crash reconfiguration
         self.finished = rb.finished
+        self.reconfigs = 0
         self.meas: dict[tuple[int, int], m.Measurement] = {}
         self.cons: dict[tuple[int, int, int], m.Consensus] = {}
         self.est: dict[tuple[int, int], m.Estimate] = {}
@@ -232,6 +241,9 @@ class _Recorded:
         for topic, _, raw in rb.messages():
             kind = topic.rsplit('/', 1)[-1]
             if kind in ('clock', 'rejections', topics.READY, topics.START):
+                continue
+            if kind == topics.RECONFIG:
+                self.reconfigs += 1
                 continue
             msg = wire(raw)
             try:
@@ -300,6 +312,11 @@ def verify(path: Path | str) -> VerifyReport:
         seed = rb.seed
         bounds = rb.bounds
         rec = _Recorded(rb)
+    if rec.reconfigs:
+        raise VerifyError(f'{path}: the run has {rec.reconfigs} crash-fault announcement(s) on '
+                          f'{topics.RECONFIG!r}; verify recomputes fault-free runs only (use '
+                          '`replay analyze`, or `dsn-nav simulate --fault T:SENSOR` with the '
+                          "faults of the run's summary.json)")
     if rec.duplicates:
         raise VerifyError(f'duplicate recorded message: {rec.duplicates[0]}')
     checked = dict.fromkeys(('report', 'control', 'diagnostics', 'task', 'measurement',

@@ -15,6 +15,11 @@ Rules (documented choices):
 * observer gains are placed on the network's requested poles (for a network given by explicit
   gains, on the poles those gains achieved);
 * the reporting sensor stays if it survived, otherwise the lowest surviving id reports.
+
+Designs are memoized per scenario object. The first design in a process imports scipy's pole
+placement (~0.6 s on this machine), which a node must not spend between detecting a fault and
+acting on it, so :func:`predesign` computes every single-sensor failure once (scripts/launch.sh
+does it with the scenario cache) and :func:`install` hands the results to a node process.
 """
 
 from __future__ import annotations
@@ -38,6 +43,10 @@ class Fault:
     sensor: int
 
 
+#: (id of the scenario, network name, dead members) -> the survivor network or the refusal.
+_MEMO: dict[tuple[int, str, tuple[int, ...]], Network | str] = {}
+
+
 def survivor_network(scenario: Scenario, network: Network, dead: Collection[int]) -> Network:
     """``network`` re-designed for its members not in ``dead``.
 
@@ -48,10 +57,45 @@ def survivor_network(scenario: Scenario, network: Network, dead: Collection[int]
         detectable (the reason is in the message).
     """
     dead_set = set(dead)
-    members = tuple(i for i in network.members if i not in dead_set)
     gone = sorted(dead_set & set(network.members))
     if not gone:
         return network
+    key = (id(scenario), network.name, tuple(gone))
+    hit = _MEMO.get(key)
+    if hit is None:
+        try:
+            hit = _design(scenario, network, dead_set, gone)
+        except ReconfigurationError as exc:
+            hit = str(exc)
+        _MEMO[key] = hit
+    if isinstance(hit, str):
+        raise ReconfigurationError(hit)
+    return hit
+
+
+def predesign(scenario: Scenario) -> dict[tuple[str, tuple[int, ...]], Network | str]:
+    """Every task network re-designed for each single-sensor failure (or the reason it cannot
+    go on), keyed by ``(network name, (dead sensor,))``."""
+    out: dict[tuple[str, tuple[int, ...]], Network | str] = {}
+    for task in scenario.tasks:
+        net = task.network
+        for i in net.members:
+            try:
+                out[(net.name, (i,))] = survivor_network(scenario, net, {i})
+            except ReconfigurationError as exc:
+                out[(net.name, (i,))] = str(exc)
+    return out
+
+
+def install(scenario: Scenario, designs: dict[tuple[str, tuple[int, ...]], Network | str]) -> None:
+    """Make :func:`survivor_network` answer from ``designs`` (of :func:`predesign`) for
+    ``scenario``."""
+    for (name, gone), net in designs.items():
+        _MEMO[(id(scenario), name, gone)] = net
+
+
+def _design(scenario: Scenario, network: Network, dead_set: set[int], gone: list[int]) -> Network:
+    members = tuple(i for i in network.members if i not in dead_set)
     if not members:
         msg = f'network {network.name}: every member is dead ({gone})'
         raise ReconfigurationError(msg)

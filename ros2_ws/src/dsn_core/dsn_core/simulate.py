@@ -135,9 +135,10 @@ class Recorder:
                 r: Array, dwell: int, *, members: Sequence[int] | None = None) -> None:
         """Record step ``t`` from its parts (what the ROS recorder receives as messages).
 
-        ``xhat`` maps sensor id to ``x_hat_i(t)`` and must hold every member of the network in
+        ``xhat`` maps sensor id to ``x_hat_i(t)`` and holds every member of the network in
         force (``members``; default: task ``eta``'s network) — other entries are ignored, the
-        trajectory has NaN for them.
+        trajectory has NaN for them. A member missing from ``xhat`` (an estimate a crashed
+        sensor never sent, :mod:`dsn_msgs_py.rows`) is NaN and left out of ``est_error``.
         """
         sc = self.scenario
         n = sc.n
@@ -145,7 +146,7 @@ class Recorder:
             members = sc.task(eta).network.members
         X = np.full((len(self.ids), n), np.nan)
         for k, i in enumerate(self.ids):
-            if i in members:
+            if i in members and i in xhat:
                 X[k] = xhat[i]
         rw = self.rows
         rw['t'].append(t)
@@ -162,7 +163,8 @@ class Recorder:
         rw['hbar_c'].append(hbar_c)
         rw['r'].append(np.array(r))
         rw['dwell'].append(dwell)
-        rw['est_error'].append(max(float(np.linalg.norm(xhat[i] - x)) for i in members))
+        rw['est_error'].append(max(float(np.linalg.norm(xhat[i] - x)) for i in members
+                                   if i in xhat))
         rw['track_error'].append(float(np.linalg.norm(x - r)))
 
     def arrays(self) -> dict[str, Array]:

@@ -25,18 +25,28 @@ Payloads (``n`` = state dimension, ``p`` = input dimension, ``M_i`` = rows of ``
 
 ================  ==========================================================================
 ``measurement``   ``[sensor, y_1..y_{M_i}]``; ``epoch`` = the task decided for ``t``
-``consensus``     ``x_bar_{i,l}(t)`` (n)
-``estimate``      ``x_hat_i(t)`` (n): also the report to the robot (its own topic)
-``task``          ``[reporting, N_r, recipient_1..recipient_{N_r}, x_hat_1..x_hat_n]``;
-                  ``epoch`` = the new task ``eta``
+``consensus``     ``[gen, x_bar_{i,l}(t)]`` (1 + n)
+``estimate``      ``[gen, x_hat_i(t)]`` (1 + n): also the report to the robot (its own topic)
+``task``          ``[reporting, N_r, recipient_1..recipient_{N_r}, N_m, member_1..member_{N_m},
+                  x_hat_1..x_hat_n]``; ``epoch`` = the new task ``eta``; ``N_m = 0``: the
+                  task's own network, else its survivors (some members are dead)
+``reconfig``      ``[gen, stop, reporting, N_m, member_1.., N_d, dead_1..]``: crash faults
+                  found while the robot waits for ``x_hat(t)``; ``epoch`` = the task
 ``control``       ``[mission_complete, u_1..u_p]``; ``epoch`` = ``eta_next``
 ``diagnostics``   ``[eta_next, m, f, h_e, h_c, g_e, g_c, hbar_e, hbar_c, dwell, hit,
-                  mission_complete, r_1..r_n]``; ``epoch`` = ``eta`` (the task evaluated)
+                  mission_complete, r_1..r_n, gen, N_m, member_1..member_{N_m}]``;
+                  ``epoch`` = ``eta`` (the task evaluated); members of the network in force
+                  (``N_m = 0``: the task's own)
 ``ground_truth``  ``x(t)`` (n)
 ``mission_end``   ``[mission_complete, steps]``; ``t`` = the last step run
 ``ready``         ``[]``: the sender's endpoints have all matched (start-up barrier); ``t`` = 1
 ``start``         ``[nodes]``: the robot heard ``ready`` from every node; step 1 may begin
 ================  ==========================================================================
+
+``gen`` is the *configuration generation*: the number of crash reconfigurations (the robot's
+``reconfig`` messages that changed the network in force) the sender had applied; 0 in a run
+without faults. Survivors redo a step after a reconfiguration, so a value of the step they
+redo is told apart from its predecessor by ``gen`` alone.
 
 Decoding validates the label, the length, finiteness, integrality and range (at most
 :data:`MAX_HEADER` in magnitude) of the integer fields and the sender against the set of known
@@ -90,7 +100,7 @@ MAX_HEADER = 2**31 - 1
 
 LABEL_PREFIX = 'dsn_nav/'
 KINDS = ('measurement', 'consensus', 'estimate', 'task', 'control', 'diagnostics',
-         'ground_truth', 'mission_end', 'ready', 'start')
+         'ground_truth', 'mission_end', 'ready', 'start', 'reconfig')
 
 DIAG_FIELDS = ('eta_next', 'm', 'f', 'h_e', 'h_c', 'g_e', 'g_c', 'hbar_e', 'hbar_c', 'dwell',
                'hit', 'mission_complete')
@@ -563,6 +573,36 @@ def _as_int(kind: str, name: str, value: float) -> int:
     return int(value)
 
 
+def _as_gen(kind: str, value: float) -> int:
+    gen = _as_int(kind, 'gen', value)
+    if not 0 <= gen <= MAX_HEADER:
+        raise DecodeError(kind, f'gen = {gen} must be in 0..{MAX_HEADER}')
+    return gen
+
+
+def _gen_part(gen: int) -> Array:
+    return np.array([float(gen)])
+
+
+def _ids_part(ids: Collection[int]) -> list[float]:
+    """``[N, id_1..id_N]`` (a counted id list inside a payload)."""
+    return [float(len(ids)), *(float(i) for i in ids)]
+
+
+def _ids(kind: str, name: str, pl: Array, k: int) -> tuple[tuple[int, ...], int]:
+    """The counted id list at ``pl[k]`` and the index after it."""
+    if k >= pl.shape[0]:
+        raise DecodeError(kind, f'payload ends before the {name} count', code='length')
+    count = _as_int(kind, f'{name} count', pl[k])
+    if count < 0 or k + 1 + count > pl.shape[0]:
+        raise DecodeError(kind, f'{name} count {count} does not fit the payload',
+                          code='length')
+    ids = tuple(_as_int(kind, name, v) for v in pl[k + 1:k + 1 + count])
+    if len(set(ids)) != len(ids) or list(ids) != sorted(ids):
+        raise DecodeError(kind, f'{name}s {list(ids)} must be ascending and distinct')
+    return ids, k + 1 + count
+
+
 def _as_flag(kind: str, name: str, value: float) -> bool:
     if value not in (0.0, 1.0):
         raise DecodeError(kind, f'{name} = {float(value)!r} must be 0 or 1')
@@ -609,16 +649,19 @@ class Consensus:
     sender: int
     epoch: int
     value: Array
+    gen: int = 0
 
     def encode(self) -> bytes:
         """Serialized (CDR ``Float64MultiArray``)."""
-        return _frame('consensus', self.t, self.rnd, self.sender, self.epoch, self.value)
+        return _frame('consensus', self.t, self.rnd, self.sender, self.epoch,
+                      _gen_part(self.gen), self.value)
 
     @staticmethod
     def decode(msg: Wire, *, n: int, senders: Collection[int]) -> Consensus:
         """Decode; ``n`` = state dimension, ``senders`` = the sensors expected on the topic."""
-        t, rnd, sender, epoch, pl = _unframe('consensus', msg, length=n, senders=senders)
-        return Consensus(t=t, rnd=rnd, sender=sender, epoch=epoch, value=pl)
+        t, rnd, sender, epoch, pl = _unframe('consensus', msg, length=1 + n, senders=senders)
+        return Consensus(t=t, rnd=rnd, sender=sender, epoch=epoch, value=pl[1:],
+                         gen=_as_gen('consensus', pl[0]))
 
 
 @dataclass(frozen=True, slots=True)
@@ -629,51 +672,59 @@ class Estimate:
     sender: int
     epoch: int
     xhat: Array
+    gen: int = 0
 
     def encode(self) -> bytes:
         """Serialized (CDR ``Float64MultiArray``)."""
-        return _frame('estimate', self.t, 0, self.sender, self.epoch, self.xhat)
+        return _frame('estimate', self.t, 0, self.sender, self.epoch, _gen_part(self.gen),
+                      self.xhat)
 
     @staticmethod
     def decode(msg: Wire, *, n: int, senders: Collection[int]) -> Estimate:
         """Decode; ``n`` = state dimension, ``senders`` = the sensors expected on the topic."""
-        t, _, sender, epoch, pl = _unframe('estimate', msg, length=n, senders=senders)
-        return Estimate(t=t, sender=sender, epoch=epoch, xhat=pl)
+        t, _, sender, epoch, pl = _unframe('estimate', msg, length=1 + n, senders=senders)
+        return Estimate(t=t, sender=sender, epoch=epoch, xhat=pl[1:],
+                        gen=_as_gen('estimate', pl[0]))
 
 
 @dataclass(frozen=True, slots=True)
 class TaskMessage:
-    """The robot's ``M_eta = {eta, x_hat_s(t), s_eta}`` sent at step ``t`` to ``recipients``."""
+    """The robot's ``M_eta = {eta, x_hat_s(t), s_eta}`` sent at step ``t`` to ``recipients``.
+
+    ``members`` is the new network's member set when some of its sensors are dead (the
+    survivors), ``()`` when it is the task's own network."""
 
     t: int
     eta: int
     reporting: int
     recipients: tuple[int, ...]
     xhat: Array
+    members: tuple[int, ...] = ()
 
     def encode(self) -> bytes:
         """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
-        head = np.array([float(self.reporting), float(len(self.recipients))]
-                        + [float(i) for i in self.recipients])
+        head = np.array([float(self.reporting), *_ids_part(self.recipients),
+                         *_ids_part(self.members)])
         return _frame('task', self.t, 0, ROBOT, self.eta, head, self.xhat)
 
     @staticmethod
     def decode(msg: Wire, *, n: int, sensors: Collection[int]) -> TaskMessage:
         """Decode; ``sensors`` = every known sensor id (recipients and reporting must be)."""
-        t, _, _, eta, pl = _unframe('task', msg, min_length=2 + n, senders=(ROBOT,))
+        t, _, _, eta, pl = _unframe('task', msg, min_length=3 + n, senders=(ROBOT,))
         reporting = _as_int('task', 'reporting', pl[0])
-        count = _as_int('task', 'recipient count', pl[1])
-        if count < 1 or pl.shape[0] != 2 + count + n:
+        rec, k = _ids('task', 'recipient', pl, 1)
+        members, k = _ids('task', 'member', pl, k)
+        if not rec or pl.shape[0] != k + n:
             raise DecodeError('task', f'payload length {pl.shape[0]} does not match '
-                                      f'{count} recipients and n = {n}')
-        rec = tuple(_as_int('task', 'recipient', v) for v in pl[2:2 + count])
-        unknown = sorted({reporting, *rec} - set(sensors))
+                                      f'{len(rec)} recipients, {len(members)} members and '
+                                      f'n = {n}')
+        unknown = sorted({reporting, *rec, *members} - set(sensors))
         if unknown:
             raise DecodeError('task', f'unknown sensor id(s) {unknown}')
         if eta < 2:
             raise DecodeError('task', f'eta {eta}: a task message starts a task >= 2')
         return TaskMessage(t=t, eta=eta, reporting=reporting, recipients=rec,
-                           xhat=pl[2 + count:])
+                           xhat=pl[k:], members=members)
 
 
 @dataclass(frozen=True, slots=True)
@@ -717,27 +768,36 @@ class Diagnostics:
     hit: bool
     mission_complete: bool
     r: Array
+    gen: int = 0
+    members: tuple[int, ...] = ()
 
     def encode(self) -> bytes:
         """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
         vals = np.array([self.eta_next, self.m, self.f, self.h_e, self.h_c, self.g_e, self.g_c,
                          self.hbar_e, self.hbar_c, self.dwell, 1.0 if self.hit else 0.0,
                          1.0 if self.mission_complete else 0.0], dtype=np.float64)
-        return _frame('diagnostics', self.t, 0, ROBOT, self.eta, vals, self.r)
+        tail = np.array([float(self.gen), *_ids_part(self.members)])
+        return _frame('diagnostics', self.t, 0, ROBOT, self.eta, vals, self.r, tail)
 
     @staticmethod
     def decode(msg: Wire, *, n: int) -> Diagnostics:
         """Decode; ``n`` = state dimension."""
         k = 'diagnostics'
-        t, _, _, eta, pl = _unframe(k, msg, length=_DIAG_LEN + n, senders=(ROBOT,),
+        t, _, _, eta, pl = _unframe(k, msg, min_length=_DIAG_LEN + n + 2, senders=(ROBOT,),
                                     finite=False)
         for name, v in zip(DIAG_FIELDS, pl[:_DIAG_LEN], strict=True):
             if math.isnan(v) or (math.isinf(v) and name not in _DIAG_MAY_BE_INF):
                 raise DecodeError(k, f'{name} = {float(v)!r} is not allowed', code='non_finite')
-        r = pl[_DIAG_LEN:]
+        r = pl[_DIAG_LEN:_DIAG_LEN + n]
         if not np.all(np.isfinite(r)):
             raise DecodeError(k, 'reference r contains a non-finite value', code='non_finite')
-        return Diagnostics(t=t, eta=eta, eta_next=_as_int(k, 'eta_next', pl[0]),
+        gen = _as_gen(k, pl[_DIAG_LEN + n])
+        members, end = _ids(k, 'member', pl, _DIAG_LEN + n + 1)
+        if end != pl.shape[0]:
+            raise DecodeError(k, f'payload length {pl.shape[0]}, expected {end}',
+                              code='length')
+        return Diagnostics(gen=gen, members=members, t=t, eta=eta,
+                           eta_next=_as_int(k, 'eta_next', pl[0]),
                            m=_as_int(k, 'm', pl[1]), f=float(pl[2]), h_e=float(pl[3]),
                            h_c=float(pl[4]), g_e=float(pl[5]), g_c=float(pl[6]),
                            hbar_e=float(pl[7]), hbar_c=float(pl[8]),
@@ -817,6 +877,56 @@ class Start:
         """Decode."""
         _, _, _, _, pl = _unframe('start', msg, length=1, senders=(ROBOT,))
         return Start(nodes=_as_int('start', 'nodes', pl[0]))
+
+
+@dataclass(frozen=True, slots=True)
+class ReconfigMessage:
+    """The robot's announcement of crash faults found while it waits for ``x_hat_s(t)``.
+
+    ``dead`` = every sensor known to be dead so far. When ``gen`` is new (the network in force
+    lost a member), the survivors ``members`` of task ``eta``'s network redo step ``t - 1``
+    with it re-designed for them (:mod:`dsn_core.faults`) and ``reporting`` reports; an
+    unchanged ``gen`` is news only (a sensor of a later network died). ``stop``: the survivors
+    cannot go on and the mission is stopped (``members`` is then empty).
+    """
+
+    t: int
+    eta: int
+    gen: int
+    stop: bool
+    reporting: int
+    members: tuple[int, ...]
+    dead: tuple[int, ...]
+
+    def encode(self) -> bytes:
+        """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
+        pl = np.array([float(self.gen), 1.0 if self.stop else 0.0, float(self.reporting),
+                       *_ids_part(self.members), *_ids_part(self.dead)])
+        return _frame('reconfig', self.t, 0, ROBOT, self.eta, pl)
+
+    @staticmethod
+    def decode(msg: Wire, *, sensors: Collection[int]) -> ReconfigMessage:
+        """Decode; ``sensors`` = every known sensor id."""
+        k = 'reconfig'
+        t, _, _, eta, pl = _unframe(k, msg, min_length=5, senders=(ROBOT,))
+        gen = _as_gen(k, pl[0])
+        stop = _as_flag(k, 'stop', pl[1])
+        reporting = _as_int(k, 'reporting', pl[2])
+        members, j = _ids(k, 'member', pl, 3)
+        dead, j = _ids(k, 'dead sensor', pl, j)
+        if j != pl.shape[0]:
+            raise DecodeError(k, f'payload length {pl.shape[0]}, expected {j}', code='length')
+        unknown = sorted({*members, *dead} - set(sensors))
+        if unknown:
+            raise DecodeError(k, f'unknown sensor id(s) {unknown}')
+        if eta < 1 or not dead or set(members) & set(dead):
+            raise DecodeError(k, f'eta {eta}, members {list(members)}, dead {list(dead)}: '
+                                 'not an announcement')
+        if stop != (not members) or (members and reporting not in members):
+            raise DecodeError(k, f'stop {stop}, reporting {reporting}, members '
+                                 f'{list(members)} do not agree')
+        return ReconfigMessage(t=t, eta=eta, gen=gen, stop=stop, reporting=reporting,
+                               members=members, dead=dead)
 
 
 def encode_clock(t: int, dt: float) -> Clock:

@@ -27,6 +27,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 import rclpy
+from rclpy.event_handler import QoSLivelinessChangedInfo, SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
@@ -36,6 +37,7 @@ from rclpy.publisher import Publisher
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray
 
+from dsn_core import faults
 from dsn_core.scenario import load_scenario, Scenario
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import AuthError, DecodeError, REASONS
@@ -198,7 +200,9 @@ def write_scenario_cache(directory: str | Path, path: str) -> Path:
     out = _cache_file(directory, path)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix('.tmp')
-    tmp.write_bytes(pickle.dumps(sc, protocol=pickle.HIGHEST_PROTOCOL))
+    # With every single-sensor failure designed (dsn_core.faults.predesign): a node reacts to
+    # a crash fault without importing scipy's pole placement first.
+    tmp.write_bytes(pickle.dumps((sc, faults.predesign(sc)), protocol=pickle.HIGHEST_PROTOCOL))
     tmp.replace(out)
     return out
 
@@ -211,9 +215,11 @@ def cached_scenario(path: str) -> Scenario:
     if directory:
         f = _cache_file(directory, path)
         if f.is_file():
-            sc = pickle.loads(f.read_bytes())
-            if isinstance(sc, Scenario) and sc.source == path:
-                return sc
+            obj = pickle.loads(f.read_bytes())
+            if isinstance(obj, tuple) and len(obj) == 2 and isinstance(obj[0], Scenario) \
+                    and obj[0].source == path:
+                faults.install(obj[0], obj[1])
+                return obj[0]
     return load_scenario(path)
 
 
@@ -304,6 +310,8 @@ class LockStepNode(Node):
         self._expect: frozenset[int] | None = None
         self._heard = set()
         self._created = time.monotonic()
+        #: Roles whose liveliness was lost (:meth:`watch_alive`), with the wall time.
+        self.lost: dict[str, float] = {}
         self.ready = False
         #: Done when the node has finished its job (the recorder: the run is recorded).
         self.finished_future = Future()
@@ -404,6 +412,28 @@ class LockStepNode(Node):
                 return SetParametersResult(successful=False, reason=f'{p.name}: {problem}')
         return SetParametersResult(successful=True)
 
+    # -- liveliness (crash faults) -----------------------------------------------------
+    def announce_alive(self, role: str) -> None:
+        """Create the liveliness writer of this node's ``role`` (nothing is published on it;
+        the DDS participant asserts its liveliness, see :data:`~.topics.ALIVE_QOS`)."""
+        self._pub_alive = self.create_publisher(Float64MultiArray, topics.alive_topic(role),
+                                                topics.QOS['alive'])
+
+    def watch_alive(self, role: str, on_lost: Callable[[str], None]) -> None:
+        """Call ``on_lost(role)`` once, when node ``role`` stops being alive after the run
+        has started (killed, hung, or gone). The start-up gate waits for its writer."""
+        def changed(info: QoSLivelinessChangedInfo) -> None:
+            if info.alive_count > 0 or role in self.lost or not self.ready:
+                return
+            self.lost[role] = time.time()
+            self.get_logger().warning(f'{role} is not alive any more (liveliness lost, wall '
+                                      f'{self.lost[role]:.3f})')
+            on_lost(role)
+        sub = self.create_subscription(
+            Float64MultiArray, topics.alive_topic(role), _ignore, topics.QOS['alive'],
+            raw=True, event_callbacks=SubscriptionEventCallbacks(liveliness=changed))
+        self.require(sub.get_publisher_count, 1, f'liveliness writer of {role}')
+
     # -- start-up gate and barrier ---------------------------------------------------
     def require(self, count: Callable[[], int], need: int, what: str) -> None:
         """Open the gate only once ``count() >= need`` (a matched-endpoint count)."""
@@ -500,6 +530,10 @@ class LockStepNode(Node):
 
     def on_ready(self) -> None:
         """Called once, when the run starts (every node has matched all its endpoints)."""
+
+
+def _ignore(_msg: object) -> None:
+    """Callback of the liveliness subscriptions (nothing is published there)."""
 
 
 def _key_file_problem(value: object) -> str | None:

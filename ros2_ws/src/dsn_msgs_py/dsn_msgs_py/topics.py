@@ -10,7 +10,14 @@ that sensor's graph neighbours (and optionally the recorder, for message counts)
 
 from __future__ import annotations
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.duration import Duration
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 
 #: The robot's task message ``M`` (hand-over), to ``V_eta | V_eta+1``.
 TASK = 'task'
@@ -33,6 +40,15 @@ START = 'start'
 #: Every node's rejected-message counts by reason (diagnostic_msgs/DiagnosticArray), published
 #: only when they change (not the robot's ``diagnostics``: one type per topic).
 REJECTIONS = 'rejections'
+#: The robot's crash-fault announcements (``reconfig``): to every sensor and the recorder.
+RECONFIG = 'reconfiguration'
+
+
+def alive_topic(role: str) -> str:
+    """The liveliness topic of node ``role`` (``sensor_<id>``, ``robot``, ``plant``): nothing
+    is ever published on it; its writer's DDS liveliness (:data:`ALIVE_QOS`) tells the
+    watchers that the process is still there (docs/RELIABILITY.md, crash faults)."""
+    return f'alive/{role}'
 
 
 def measurement_topic(sensor_id: int) -> str:
@@ -83,10 +99,25 @@ BARRIER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=DEPTH,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
+#: Lease of the liveliness topics (s): a process that is killed or hung (stopped) is reported
+#: lost by the middleware within about this long (measured ~0.2 s for a SIGKILLed process at
+#: 0.5 s; docs/RELIABILITY.md).
+LIVELINESS_LEASE = 0.5
+
+#: The liveliness topics: AUTOMATIC liveliness (asserted by the DDS participant's own threads,
+#: not by Python), so a busy but live node is never declared dead; a dead or stopped one is.
+ALIVE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE,
+                       liveliness=LivelinessPolicy.AUTOMATIC,
+                       liveliness_lease_duration=Duration(seconds=LIVELINESS_LEASE))
+
 #: QoS per topic kind (``measurement``, ``consensus`` and ``estimate`` stand for every
 #: sensor's topic of that kind).
 QOS = {
     TASK: STEP_QOS,
+    RECONFIG: STEP_QOS,
+    'alive': ALIVE_QOS,
     REPORT: STEP_QOS,
     CONTROL: SINK_QOS,
     DIAGNOSTICS: SINK_QOS,

@@ -81,6 +81,7 @@ class PlantNode(LockStepNode):
                      'ground-truth subscribers (robot, recorder)')
         self.require(self.pub_end.get_subscription_count, 1, 'mission-end subscriber (recorder)')
         self.require(self.sub_control.get_publisher_count, 1, 'control publisher (robot)')
+        self.announce_alive('plant')
         self.start_gate(PLANT)
 
     def on_ready(self) -> None:

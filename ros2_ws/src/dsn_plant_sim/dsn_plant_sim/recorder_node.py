@@ -10,6 +10,11 @@ The recorder is a pure sink: it is not part of the lock-step loop, its topics ar
 the run is complete once the mission end has arrived *and* every row ``t = 1..T_end`` has all
 its parts (messages from different writers may arrive in any order). On shutdown (SIGINT /
 SIGTERM) :meth:`close` writes what it has: the longest complete prefix of rows.
+
+Crash faults (docs/RELIABILITY.md): the recorder keeps the robot's ``reconfig`` announcements
+(``faults``, ``dead_sensors`` in the summary) and ends the run when the robot stops the mission
+(``stop_reason``: the survivors cannot go on) or when the robot's or the plant's liveliness is
+lost (``stop_reason``: that process died); rows are assembled by :mod:`dsn_msgs_py.rows`.
 """
 
 from __future__ import annotations
@@ -23,10 +28,21 @@ import numpy as np
 from std_msgs.msg import Float64MultiArray
 
 from dsn_core.bounds import BOUND_MODES
+from dsn_core.errors import ReconfigurationError
+from dsn_core.faults import survivor_network
 from dsn_core.simulate import Recorder, RunResult, write_run
+from dsn_msgs_py import rows as collect
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
-from dsn_msgs_py.messages import Control, Diagnostics, Estimate, GroundTruth, MissionEnd, RECORDER
+from dsn_msgs_py.messages import (
+    Control,
+    Diagnostics,
+    Estimate,
+    GroundTruth,
+    MissionEnd,
+    ReconfigMessage,
+    RECORDER,
+)
 from dsn_msgs_py.runtime import (
     cached_scenario,
     choice,
@@ -39,6 +55,10 @@ from dsn_msgs_py.runtime import (
 #: Parameter defaults (see config/recorder_node.yaml).
 DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'bounds': 'tight', 'out_dir': '',
                             'wall_clock_origin': 0.0, 'count_consensus': False, 'bag_dir': ''}
+
+
+#: After a stop, how long (s) the recorder waits for the rows up to the stop to complete.
+STOP_GRACE = 2.0
 
 
 class RecorderNode(LockStepNode):
@@ -77,8 +97,13 @@ class RecorderNode(LockStepNode):
         self.truth: dict[int, np.ndarray] = {}
         self.controls: dict[int, Control] = {}
         self.diags: dict[int, Diagnostics] = {}
-        self.estimates: dict[int, dict[int, np.ndarray]] = {}
+        self.estimates: collect.EstimateStore = {}
         self.end: MissionEnd | None = None
+        #: Crash faults announced by the robot: ``{'t', 'sensor', 'announced_wall'}``.
+        self.faults: list[dict[str, Any]] = []
+        #: Why the run ended early (mission stopped, robot or plant died), and the last row.
+        self.stop_reason: str | None = None
+        self.stop_t: int | None = None
         self.counts: dict[str, int] = {}
         #: The last rejection counts each node reported on ``rejections`` (by node name).
         self.node_rejections: dict[str, dict[str, int]] = {}
@@ -98,6 +123,7 @@ class RecorderNode(LockStepNode):
             sub(topics.DIAGNOSTICS, self._on_diag, topics.DIAGNOSTICS),
             sub(topics.MISSION_END, self._on_end, topics.MISSION_END),
             sub(topics.TASK, self._counter(topics.TASK), topics.TASK),
+            sub(topics.RECONFIG, self._on_reconfig, topics.RECONFIG),
         ]
         self.sub_rejections = self.create_subscription(
             DiagnosticArray, topics.REJECTIONS, self._on_rejections,
@@ -116,6 +142,8 @@ class RecorderNode(LockStepNode):
         # the run starts only once its subscriptions have matched every writer.
         for topic_sub in essential:
             self.require(topic_sub.get_publisher_count, 1, f'{topic_sub.topic_name} publisher')
+        for role in ('robot', 'plant'):
+            self.watch_alive(role, self._on_lost)
         self.bag = None
         if bag_dir:
             # Imported here: dsn_bag (rosbags) is only needed when recording.
@@ -191,10 +219,60 @@ class RecorderNode(LockStepNode):
             except DecodeError as exc:
                 self._reject(exc)
                 return
-            if self._keep_first('estimate', e.sender, self.estimates.setdefault(e.t, {})):
-                self.estimates[e.t][e.sender] = e.xhat
+            try:
+                collect.keep_estimate(self.estimates, e)
+            except DecodeError as exc:
+                self._reject(exc)
+                return
             self._check_done()
         return cb
+
+    def _on_reconfig(self, msg: bytes) -> None:
+        self.counts[topics.RECONFIG] += 1
+        sc = self.scenario
+        try:
+            rc = ReconfigMessage.decode(msg, sensors=frozenset(sc.sensors))
+        except DecodeError as exc:
+            self._reject(exc)
+            return
+        known = {f['sensor'] for f in self.faults}
+        now = time.time()
+        self.faults += [{'t': rc.t, 'sensor': i, 'announced_wall': now}
+                        for i in rc.dead if i not in known]
+        if rc.stop and self.stop_reason is None:
+            # The robot's reason, recomputed with the same core function (the message
+            # carries the facts: task, dead sensors, step).
+            try:
+                survivor_network(sc, sc.task(rc.eta).network, rc.dead)
+                why = f'the survivors of task {rc.eta} cannot go on'
+            except ReconfigurationError as exc:
+                why = str(exc)
+            self._stop(rc.t - 1, f'step {rc.t}: {why}')
+
+    def _on_lost(self, role: str) -> None:
+        if self.end is not None or self.stop_reason is not None:
+            return
+        last = max(self.diags, default=0)
+        self._stop(None, f'the {role} process died (its liveliness was lost after step {last})')
+
+    def _stop(self, last_row: int | None, reason: str) -> None:
+        """End the run early: rows up to ``last_row`` (None: whatever is complete now)."""
+        self.stop_reason = reason
+        self.stop_t = last_row if last_row is not None else self.complete_rows()
+        self.end_time = time.time()
+        self.get_logger().error(f'run stopped: {reason}')
+        self._check_done()
+        if not self.recorded:
+            # Rows of a process that died may never complete: end with what is complete.
+            self._stop_timer = self.create_timer(STOP_GRACE, self._force_stop)
+
+    def _force_stop(self) -> None:
+        self._stop_timer.cancel()
+        if not self.recorded:
+            self.stop_t = self.complete_rows()
+            self.get_logger().warning(f'rows after {self.stop_t} did not complete within '
+                                      f'{STOP_GRACE} s of the stop; ending with those')
+            self._check_done()
 
     def _on_end(self, msg: bytes) -> None:
         self.counts[topics.MISSION_END] += 1
@@ -214,8 +292,11 @@ class RecorderNode(LockStepNode):
         d = self.diags.get(t)
         if d is None or t not in self.truth or t not in self.controls:
             return False
-        have = self.estimates.get(t, {})
-        return all(i in have for i in self.scenario.task(d.eta).network.members)
+        return collect.row_estimates(self.scenario, d, self.estimates,
+                                     self._dead()) is not None
+
+    def _dead(self) -> dict[int, int]:
+        return {f['sensor']: f['t'] for f in self.faults}
 
     def complete_rows(self) -> int:
         """Length of the longest prefix ``t = 1..k`` of complete rows."""
@@ -225,9 +306,12 @@ class RecorderNode(LockStepNode):
         return k
 
     def _check_done(self) -> None:
-        if self.end is None or self.recorded:
+        if self.recorded:
             return
-        if all(self._row_complete(t) for t in range(1, self.end.t + 1)):
+        last = self.end.t if self.end is not None else self.stop_t
+        if last is None:
+            return
+        if all(self._row_complete(t) for t in range(1, last + 1)):
             self.recorded = True
             if self.bag is not None:
                 self.bag.drain(self._done)  # the bag's last messages may still be in flight
@@ -247,13 +331,19 @@ class RecorderNode(LockStepNode):
         rec = Recorder(sc)
         rows = self.complete_rows()
         switches = []
+        lost: list[dict[str, int]] = []
         for t in range(1, rows + 1):
             d = self.diags[t]
-            rec.add_row(t, self.truth[t], self.estimates[t], self.controls[t].u, d.eta, d.f,
-                        d.h_e, d.h_c, d.g_e, d.g_c, d.hbar_e, d.hbar_c, d.r, d.dwell)
+            est = collect.row_estimates(sc, d, self.estimates, self._dead())
+            assert est is not None
+            lost += [{'t': t, 'sensor': i} for i in collect.lost_estimates(sc, d, est)]
+            rec.add_row(t, self.truth[t], est, self.controls[t].u, d.eta, d.f,
+                        d.h_e, d.h_c, d.g_e, d.g_c, d.hbar_e, d.hbar_c, d.r, d.dwell,
+                        members=collect.members(sc, d))
             if d.eta_next != d.eta or d.mission_complete:
                 switches.append(t)
-        complete = bool(self.recorded and self.end is not None and self.end.mission_complete)
+        complete = bool(self.recorded and self.end is not None and self.end.mission_complete
+                        and self.stop_reason is None)
         now = time.time()
         first = self.first_step_time or now
         last = self.end_time or now
@@ -269,6 +359,12 @@ class RecorderNode(LockStepNode):
             'rejections': {**self.node_rejections,
                            self.get_fully_qualified_name(): self.rejections.as_dict()},
         }
+        if self.faults or self.stop_reason is not None:
+            extra['liveliness_lost'] = dict(self.lost)  # robot / plant: wall time
+            extra['faults'] = list(self.faults)
+            extra['estimates_lost'] = lost
+            extra['dead_sensors'] = sorted(f['sensor'] for f in self.faults)
+            extra['stop_reason'] = self.stop_reason
         if self.bag is not None:
             extra['bag'] = str(self.bag.path)
             extra['bag_message_counts'] = dict(sorted(self.bag.counts.items()))
@@ -310,7 +406,8 @@ def main(args: list[str] | None = None) -> None:
     """Entry point (``recorder_node``): ``--ros-args -p out_dir:=out/launch ...``.
 
     Exits 0 when the mission completed, 3 when the run ended incomplete (at the horizon), 4
-    when it was stopped before the mission end.
+    when it was stopped before the mission end (a signal), 5 when the mission was stopped
+    (``stop_reason`` in the summary: survivors that cannot go on, the robot or plant died).
     """
     holder: dict[str, RecorderNode] = {}
 
@@ -320,6 +417,8 @@ def main(args: list[str] | None = None) -> None:
 
     run(make, args)
     node = holder.get('node')
+    if node is not None and node.stop_reason is not None:
+        raise SystemExit(5)
     if node is None or not node.recorded:
         raise SystemExit(4)
     if node.end is None or not node.end.mission_complete:

@@ -19,6 +19,14 @@ that arrive early (a neighbour one round ahead, ``M`` before the measurement) ar
 a step (or round) already done is ``stale``, a second copy ``duplicate``, a step further ahead
 than the protocol lets a writer run ``future``; each is dropped and counted (see
 :class:`~dsn_msgs_py.runtime.Rejections`).
+
+Crash faults (docs/RELIABILITY.md): on the robot's ``reconfig`` announcement of a new
+configuration generation found while it waits for ``x_hat(t)``, a survivor re-designs the
+network for the survivors (:meth:`~dsn_core.estimator.SensorEstimator.apply_reconfiguration`)
+and redoes step ``t - 1`` from ``x_hat(t - 1)`` (rolling back if it had started or finished it;
+it keeps that step's start and measurement for this); at ``t = 1`` it re-sends ``x_hat(1)``.
+Consensus values and estimates carry the generation, so a value computed before the
+reconfiguration is never mixed with one computed after it.
 """
 
 from __future__ import annotations
@@ -26,10 +34,16 @@ from __future__ import annotations
 from std_msgs.msg import Float64MultiArray
 
 from dsn_core import rng
-from dsn_core.estimator import HandOver, SensorEstimator
+from dsn_core.estimator import HandOver, Reconfiguration, SensorEstimator
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
-from dsn_msgs_py.messages import Consensus, Estimate, Measurement, TaskMessage
+from dsn_msgs_py.messages import (
+    Consensus,
+    Estimate,
+    Measurement,
+    ReconfigMessage,
+    TaskMessage,
+)
 from dsn_msgs_py.runtime import (
     cached_scenario,
     existing_scenario,
@@ -68,7 +82,6 @@ class SensorNode(LockStepNode):
         nets = {t.network.name: t.network for t in sc.tasks}
         my_nets = [net for net in nets.values() if i in net.members]
         self.all_neighbours = sorted({j for net in my_nets for j in net.neighbours(i)})
-        self.reporter = any(net.reporting == i for net in my_nets)
         self.known_sensors = frozenset(sc.sensors)
         # Per task epoch: my neighbours in that task's network (None: not a member).
         self.neighbours_in: dict[int, frozenset[int] | None] = {
@@ -83,7 +96,15 @@ class SensorNode(LockStepNode):
         self.neigh: tuple[int, ...] = ()
         self.meas: dict[int, Measurement] = {}
         self.handovers: dict[int, TaskMessage] = {}
-        self.cons: dict[tuple[int, int], dict[int, Consensus]] = {}
+        # Consensus values by (configuration generation, step, round).
+        self.cons: dict[tuple[int, int, int], dict[int, Consensus]] = {}
+        #: Configuration generation in force (crash reconfigurations applied).
+        self.gen = 0
+        # The start of the last step begun: (t, x_hat(t), its measurement), for a redo.
+        self.saved: tuple[int, object, Measurement] | None = None
+        # A reconfiguration whose step this sensor has not begun yet (applied at its start).
+        self.pending: ReconfigMessage | None = None
+        self.stopped = False
         # How far ahead of this sensor a legitimate message can be, in steps: a neighbour is
         # at most one step ahead (it needs my values of every round), the plant and the robot
         # one more; a sensor further away is bounded by its graph distance (< number of
@@ -96,15 +117,17 @@ class SensorNode(LockStepNode):
                                                   topics.QOS['consensus'])
         self.pub_est = self.create_publisher(Float64MultiArray, topics.estimate_topic(i),
                                              topics.QOS['estimate'])
-        self.pub_report = None
-        if self.reporter:
-            self.pub_report = self.create_publisher(Float64MultiArray, topics.REPORT,
-                                                    topics.QOS[topics.REPORT])
+        # Every sensor can become the reporting one after a crash fault.
+        self.pub_report = self.create_publisher(Float64MultiArray, topics.REPORT,
+                                                topics.QOS[topics.REPORT])
         self.sub_meas = self.create_subscription(
             Float64MultiArray, topics.measurement_topic(i), self._on_measurement,
             topics.QOS['measurement'], raw=True)
         self.sub_task = self.create_subscription(Float64MultiArray, topics.TASK, self._on_task,
                                                  topics.QOS[topics.TASK], raw=True)
+        self.sub_reconfig = self.create_subscription(
+            Float64MultiArray, topics.RECONFIG, self._on_reconfig, topics.QOS[topics.RECONFIG],
+            raw=True)
         self.sub_cons = [
             self.create_subscription(Float64MultiArray, topics.consensus_topic(j),
                                      self._on_consensus, topics.QOS['consensus'], raw=True)
@@ -115,10 +138,12 @@ class SensorNode(LockStepNode):
             self.require(self.pub_cons.get_subscription_count, len(self.all_neighbours),
                          'consensus subscribers')
         self.require(self.pub_est.get_subscription_count, 1, 'estimate subscribers (recorder)')
-        if self.pub_report is not None:
-            self.require(self.pub_report.get_subscription_count, 1, 'report subscribers')
+        self.require(self.pub_report.get_subscription_count, 1, 'report subscribers')
         self.require(self.sub_meas.get_publisher_count, 1, 'measurement publisher (plant)')
         self.require(self.sub_task.get_publisher_count, 1, 'task publisher (robot)')
+        self.require(self.sub_reconfig.get_publisher_count, 1,
+                     'reconfiguration publisher (robot)')
+        self.announce_alive(f'sensor_{i}')
         for j, sub in zip(self.all_neighbours, self.sub_cons, strict=True):
             self.require(sub.get_publisher_count, 1, f'consensus publisher of sensor {j}')
         self.start_gate(i)
@@ -166,18 +191,23 @@ class SensorNode(LockStepNode):
         nb = self.neighbours_in.get(c.epoch)
         if nb is None or c.sender not in nb:
             return
+        if c.gen < self.gen:
+            return  # computed before a reconfiguration: superseded (protocol traffic)
         try:
             if c.rnd >= self.scenario.task(c.epoch).network.L:
                 raise DecodeError('consensus', f'round {c.rnd} >= L of task {c.epoch}',
                                   code='unexpected')
-            if c.t < self.t or (c.t == self.t and self.round is not None
-                                and c.rnd < self.round - 1):
+            if c.gen > self.gen + len(self.known_sensors):
+                raise DecodeError('consensus', f'configuration generation {c.gen} while at '
+                                  f'{self.gen}', code='future')
+            if c.gen == self.gen and (c.t < self.t or (c.t == self.t and self.round is not None
+                                                       and c.rnd < self.round - 1)):
                 raise DecodeError('consensus', f'(t={c.t}, l={c.rnd}) from sensor {c.sender} '
                                   f'is done (at t={self.t}, round {self.round})', code='stale')
             if self.est.active and c.t > self.t + self.window:
                 raise DecodeError('consensus', f't={c.t} is more than {self.window} steps '
                                   f'ahead of step {self.t}', code='future')
-            got = self.cons.setdefault((c.t, c.rnd), {})
+            got = self.cons.setdefault((c.gen, c.t, c.rnd), {})
             if c.sender in got:
                 raise DecodeError('consensus', f'(t={c.t}, l={c.rnd}) from sensor {c.sender} '
                                   'already received', code='duplicate')
@@ -187,6 +217,64 @@ class SensorNode(LockStepNode):
         got[c.sender] = c
         if self.round is not None:
             self._advance()
+
+    def _on_reconfig(self, msg: bytes) -> None:
+        try:
+            rc = ReconfigMessage.decode(msg, sensors=self.known_sensors)
+            if rc.eta > len(self.scenario.tasks):
+                raise DecodeError('reconfig', f'eta {rc.eta} > number of tasks', code='content')
+        except DecodeError as exc:
+            self._reject(exc)
+            return
+        if self.stopped:
+            return
+        if rc.stop:
+            # The survivors cannot go on: the mission is over; go quiet.
+            self.stopped = True
+            self.est.active = False
+            self.meas.clear()
+            self.cons.clear()
+            self.get_logger().warning(f'mission stopped by the robot at step {rc.t} (dead '
+                                      f'sensors {list(rc.dead)})')
+            return
+        if rc.gen <= self.gen:
+            return  # news only (a sensor of a later network died), or already applied
+        self.gen = rc.gen
+        for key in [k for k in self.cons if k[0] < rc.gen]:
+            del self.cons[key]
+        if self.sensor_id not in rc.members:
+            self.pending = None
+            if self.est.eta == rc.eta and self.est.active:
+                # Declared dead while alive (or cut off): leave the network, go quiet.
+                self.est.active = False
+                self.round = None
+                self.meas.clear()
+            return
+        redo = rc.t - 1
+        if rc.t == 1:
+            self._apply(rc)
+            if self.ready:  # else on_ready sends it
+                self._publish_estimate(1)
+        elif self.saved is not None and self.saved[0] == redo and (
+                (self.t == redo and self.round is not None)
+                or (self.t == redo + 1 and self.round is None)):
+            # Step t - 1 was begun (or finished): roll back to its start and redo it.
+            _, xhat, m = self.saved
+            self.est.xhat = xhat
+            self.meas[redo] = m
+            self.t, self.round, self.value = redo, None, None
+            self._apply(rc)
+        else:
+            self.pending = rc  # applied when step t - 1 begins (after its task message)
+        self._advance()
+
+    def _apply(self, rc: ReconfigMessage) -> None:
+        self.pending = None
+        self.est.apply_reconfiguration(Reconfiguration(eta=rc.eta, t=rc.t, members=rc.members,
+                                                       reporting=rc.reporting))
+        self.get_logger().info(f'configuration {rc.gen}: task {rc.eta} goes on with '
+                               f'{list(rc.members)} (reporting {rc.reporting}); redoing step '
+                               f'{max(rc.t - 1, 1)}')
 
     def _check_step(self, kind: str, t: int, buffer: dict[int, object]) -> None:
         """Raise unless step ``t`` is one this sensor can still use and has not buffered."""
@@ -213,7 +301,7 @@ class SensorNode(LockStepNode):
     # -- the protocol ------------------------------------------------------------------
     def _advance(self) -> None:
         """Run every part of the step that the buffered messages allow."""
-        if not self.ready:
+        if not self.ready or self.stopped:
             return
         est = self.est
         while True:
@@ -240,13 +328,16 @@ class SensorNode(LockStepNode):
                         return  # the task message of this epoch is still on its way
                     est.receive_handover(_handover(ho))
                     del self.handovers[self.t]
+                if self.pending is not None and self.pending.t - 1 == self.t:
+                    self._apply(self.pending)
                 del self.meas[self.t]
+                self.saved = (self.t, est.xhat, m)
                 self.value = est.local_update(self.t, m.y)
                 self.neigh = est.neighbours
                 self.round = 1
                 self._publish_consensus(0)
             else:
-                key = (self.t, self.round - 1)
+                key = (self.gen, self.t, self.round - 1)
                 got = self.cons.get(key, {})
                 if len(got) < len(self.neigh):
                     return
@@ -265,19 +356,20 @@ class SensorNode(LockStepNode):
     def _publish_consensus(self, rnd: int) -> None:
         if self.pub_cons is not None and self.neigh:
             self.pub_cons.publish(Consensus(t=self.t, rnd=rnd, sender=self.sensor_id,
-                                            epoch=self.est.eta, value=self.value).encode())
+                                            epoch=self.est.eta, value=self.value,
+                                            gen=self.gen).encode())
 
     def _publish_estimate(self, t: int) -> None:
         msg = Estimate(t=t, sender=self.sensor_id, epoch=self.est.eta,
-                       xhat=self.est.xhat).encode()
+                       xhat=self.est.xhat, gen=self.gen).encode()
         self.pub_est.publish(msg)
-        if self.pub_report is not None and self.est.is_reporting:
+        if self.est.is_reporting:
             self.pub_report.publish(msg)
 
 
 def _handover(m: TaskMessage) -> HandOver:
     return HandOver(eta=m.eta, t=m.t, xhat=m.xhat, reporting=m.reporting,
-                    recipients=m.recipients)
+                    recipients=m.recipients, members=m.members or None)
 
 
 def main(args: list[str] | None = None) -> None:

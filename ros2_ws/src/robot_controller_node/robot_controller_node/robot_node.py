@@ -5,6 +5,14 @@ Per step ``t`` (lock-step; see docs/PROTOCOL.md) the node waits for the reportin
 :meth:`~dsn_core.controller.TaskSwitchController.step`, and publishes, in this order: the task
 message ``M`` (only at a switch, to ``V_eta | V_eta+1``), the control ``u(t)`` with the task
 epoch ``eta_next`` and the mission-complete flag, and the per-step diagnostics.
+
+Crash faults (issue 6, docs/RELIABILITY.md): the robot watches every sensor's liveliness. When a
+sensor is lost while the robot waits for ``x_hat_s(t)``, it calls
+:meth:`~dsn_core.controller.TaskSwitchController.reconfigure` and announces the outcome on
+``reconfiguration``: the survivors of the network in force (a new configuration generation
+``gen``; they redo step ``t - 1``), news only (a sensor of a later network), or the end of the
+mission (the survivors cannot go on). Reports are taken only from the reporting sensor of the
+configuration in force.
 """
 
 from __future__ import annotations
@@ -13,6 +21,7 @@ from std_msgs.msg import Float64MultiArray
 
 from dsn_core.bounds import BOUND_MODES
 from dsn_core.controller import TaskSwitchController
+from dsn_core.errors import ReconfigurationError
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import (
@@ -21,6 +30,7 @@ from dsn_msgs_py.messages import (
     Estimate,
     GroundTruth,
     PLANT,
+    ReconfigMessage,
     RECORDER,
     ROBOT,
     TaskMessage,
@@ -53,11 +63,17 @@ class RobotNode(LockStepNode):
         sc = cached_scenario(str(scenario_path(path)))
         self.scenario = sc
         self.controller = TaskSwitchController(sc, bounds=self.mode)
-        self.reporters = sorted({t.network.reporting for t in sc.tasks})
+        ids = sorted({i for t in sc.tasks for i in t.network.members})
+        # Any sensor can become the reporting one after a crash fault.
+        self.reporters = ids
         recipients = set()
         for a, b in zip(sc.tasks[:-1], sc.tasks[1:], strict=True):
             recipients |= set(a.network.members) | set(b.network.members)
         self.t = 1
+        #: Configuration generation: reconfigurations that changed the network in force.
+        self.gen = 0
+        #: Why the mission was stopped (survivors that cannot go on), None while it runs.
+        self.stop_reason: str | None = None
         self.reports: dict[int, Estimate] = {}
         self.truth: dict[int, GroundTruth] = {}
 
@@ -67,6 +83,8 @@ class RobotNode(LockStepNode):
                                                  topics.QOS[topics.CONTROL])
         self.pub_diag = self.create_publisher(Float64MultiArray, topics.DIAGNOSTICS,
                                               topics.QOS[topics.DIAGNOSTICS])
+        self.pub_reconfig = self.create_publisher(Float64MultiArray, topics.RECONFIG,
+                                                  topics.QOS[topics.RECONFIG])
         self.sub_report = self.create_subscription(Float64MultiArray, topics.REPORT,
                                                    self._on_report, topics.QOS[topics.REPORT],
                                                    raw=True)
@@ -82,17 +100,26 @@ class RobotNode(LockStepNode):
         self.require(self.sub_report.get_publisher_count, len(self.reporters),
                      'report publishers (reporting sensors)')
         self.require(self.sub_truth.get_publisher_count, 1, 'ground-truth publisher (plant)')
+        self.require(self.pub_reconfig.get_subscription_count, len(ids) + 1,
+                     'reconfiguration subscribers (sensors, recorder)')
+        self.announce_alive('robot')
+        for i in ids:
+            self.watch_alive(f'sensor_{i}', self._on_sensor_lost)
         # The start-up barrier: every sensor process, the plant and the recorder.
-        ids = sorted({i for t in sc.tasks for i in t.network.members})
         self.start_gate(ROBOT, coordinate=[*ids, PLANT, RECORDER])
 
     def _on_report(self, msg: bytes) -> None:
         try:
             e = Estimate.decode(msg, n=self.scenario.n, senders=self.reporters)
-            want = self.scenario.task(self.controller.eta).network.reporting
+            if e.gen < self.gen:
+                return  # computed before the last reconfiguration: superseded, not an error
+            want = self.controller.network.reporting
             # Lock-step: report(t + 1) cannot exist before control(t) is out, so the only
             # report this step can use is the one of step t, from the task's reporting sensor.
             self._check_step('report', e.t, self.reports, ahead=0)
+            if e.gen != self.gen:
+                raise DecodeError('report', f'configuration generation {e.gen}, but '
+                                  f'{self.gen} is in force', code='future')
             if e.sender != want or e.epoch != self.controller.eta:
                 raise DecodeError('report', f'(t={e.t}, sender={e.sender}, epoch={e.epoch}) '
                                   f'but step {self.t} expects sensor {want} in task '
@@ -119,7 +146,7 @@ class RobotNode(LockStepNode):
     def _check_step(self, kind: str, t: int, buffer: dict[int, object], *, ahead: int) -> None:
         """Raise unless step ``t`` is between the current step and ``ahead`` steps later and
         not buffered yet."""
-        if t < self.t or self.controller.done:
+        if t < self.t or self.controller.done or self.stop_reason is not None:
             raise DecodeError(kind, f'step {t} is done (at step {self.t})', code='stale')
         if t in buffer:
             raise DecodeError(kind, f'step {t} already received', code='duplicate')
@@ -133,8 +160,45 @@ class RobotNode(LockStepNode):
         """Nothing to send first: step 1 starts with the reporting sensor's report."""
         self._advance()
 
+    def _on_sensor_lost(self, role: str) -> None:
+        """Sensor ``role`` died while the robot waits for ``x_hat_s(self.t)``: reconfigure."""
+        if self.controller.done or self.stop_reason is not None:
+            return
+        sensor = int(role.split('_')[1])
+        ctl = self.controller
+        t = self.t
+        try:
+            rc = ctl.reconfigure(t, [sensor])
+        except ReconfigurationError as exc:
+            self._stop(t, ctl.eta, exc)
+            return
+        if rc is not None:
+            self.gen += 1
+            self.reports.clear()  # a report still buffered was computed before the fault
+            self.get_logger().warning(
+                f'sensor {sensor} lost while waiting for x_hat({t}): task {rc.eta} goes on '
+                f'with {list(rc.members)} (reporting {rc.reporting}), who redo step {t - 1} '
+                f'(configuration {self.gen})')
+        else:
+            self.get_logger().warning(f'sensor {sensor} lost at step {t}: not in the network '
+                                      f'in force; left out at its switch')
+        net = ctl.network
+        self.pub_reconfig.publish(ReconfigMessage(
+            t=t, eta=ctl.eta, gen=self.gen, stop=False, reporting=net.reporting,
+            members=net.members, dead=tuple(sorted(ctl.dead))).encode())
+
+    def _stop(self, t: int, eta: int, exc: ReconfigurationError) -> None:
+        """The survivors of task ``eta``'s network cannot go on at step ``t``: announce the
+        end of the mission (the recorder ends the run with the reason)."""
+        self.stop_reason = f'step {t}: {exc}'
+        self.get_logger().error(f'mission stopped: {self.stop_reason}')
+        self.reports.clear()
+        self.pub_reconfig.publish(ReconfigMessage(
+            t=t, eta=eta, gen=self.gen + 1, stop=True, reporting=0, members=(),
+            dead=tuple(sorted(self.controller.dead))).encode())
+
     def _advance(self) -> None:
-        if not self.ready or self.controller.done:
+        if not self.ready or self.controller.done or self.stop_reason is not None:
             return
         t = self.t
         rep = self.reports.get(t)
@@ -148,21 +212,33 @@ class RobotNode(LockStepNode):
             x_true = g.x
             del self.truth[t]
         del self.reports[t]
-        dec = self.controller.step(t, rep.xhat, x_true=x_true)
+        try:
+            dec = self.controller.step(t, rep.xhat, x_true=x_true)
+        except ReconfigurationError as exc:  # the next task's survivors cannot start it
+            self._stop(t, self.controller.eta + 1, exc)
+            return
         if dec.handover is not None:
             h = dec.handover
             self.pub_task.publish(TaskMessage(t=h.t, eta=h.eta, reporting=h.reporting,
-                                              recipients=h.recipients, xhat=h.xhat).encode())
+                                              recipients=h.recipients, xhat=h.xhat,
+                                              members=h.members or ()).encode())
         self.pub_control.publish(Control(t=t, eta_next=dec.eta_next, u=dec.u,
                                          mission_complete=dec.mission_complete).encode())
         b = dec.bounds
         self.pub_diag.publish(Diagnostics(
             t=t, eta=dec.eta, eta_next=dec.eta_next, m=dec.m, f=dec.f, h_e=b.h_e, h_c=b.h_c,
             g_e=dec.g_e, g_c=dec.g_c, hbar_e=b.hbar_e, hbar_c=b.hbar_c, dwell=dec.dwell_count,
-            hit=dec.hit, mission_complete=dec.mission_complete, r=dec.r_eval).encode())
+            hit=dec.hit, mission_complete=dec.mission_complete, r=dec.r_eval, gen=self.gen,
+            members=_changed(dec.members, self.scenario.task(dec.eta).network.members)).encode())
         self.t += 1
         if dec.mission_complete:
             self.get_logger().info(f'mission complete at step {t}')
+
+
+def _changed(members: tuple[int, ...], task_members: tuple[int, ...]) -> tuple[int, ...]:
+    """``members`` if they differ from the task's own network, else ``()`` (the wire's
+    "unchanged")."""
+    return () if not members or tuple(members) == tuple(task_members) else tuple(members)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -1,0 +1,132 @@
+"""Crash faults of node processes (issue 6): SIGKILL a node of a running ``scripts/launch.sh``.
+
+Each case checks the outcome (the mission goes on, reproduced bit for bit by
+``simulate(faults=...)`` with the faults the run recorded, or it stops with the reason and a
+non-zero exit), the wall time from the kill to the detection (the recorder's receipt of the
+robot's announcement, or of the lost liveliness), that no process is left behind and that the
+bag opens. The detection times are printed (``-s``) for docs/RELIABILITY.md.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import signal
+import time
+
+import numpy as np
+import pytest
+from test_ros_launch import _assert_gone
+
+from dsn_bag.reader import RunBag
+from dsn_core.faults import Fault
+from dsn_core.scenario import load_scenario
+from dsn_core.simulate import load_trajectory, simulate
+
+from helpers import finish, launch, PAPER, wait_for_run_start
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+#: Detection bound asserted here (the documented default is the 0.5 s liveliness lease; the
+#: margin is for a loaded 2-core machine).
+DETECTION_LIMIT_S = 1.5
+
+
+def _run_and_kill(tmp_path: Path, domain: int, victims: list[str], *, after: float = 1.0,
+                  ) -> tuple[int, str, Path, float]:
+    out = tmp_path / 'run'
+    proc = launch('--scenario', str(PAPER), '--seed', '1', '--out', str(out), '--timeout', '150',
+                  '--domain-id', str(domain))
+    try:
+        wait_for_run_start(proc, out)
+        time.sleep(after)
+        nodes = json.loads((out / 'nodes.json').read_text())
+        killed_at = time.time()
+        for name in victims:
+            os.kill(nodes[name], signal.SIGKILL)
+    finally:
+        rc, log = finish(proc, timeout=180)
+    _assert_gone(nodes)
+    with RunBag(out / 'bag') as rb:               # the bag is finalized and readable
+        assert rb.finished, log
+    return rc, log, out, killed_at
+
+
+def _same_as_simulate(out: Path, summary: dict) -> None:
+    sc = load_scenario(PAPER)
+    faults = [Fault(t=f['t'], sensor=f['sensor']) for f in summary['faults']]
+    ref = simulate(sc, 1, faults=faults)
+    got = load_trajectory(out / 'trajectory.npz')
+    want = {k: v.copy() for k, v in ref.arrays.items()}
+    ids = list(want['sensor_ids'])
+    # An estimate a killed sensor computed but never sent (dsn_msgs_py.rows): NaN in the
+    # distributed run, so the row's est_error is over the others; everything else is equal.
+    for lost in summary['estimates_lost']:
+        k, q = lost['t'] - 1, ids.index(lost['sensor'])
+        assert np.isnan(got['xhat'][k, q]).all()
+        want['xhat'][k, q] = np.nan
+        assert got['est_error'][k] <= want['est_error'][k]
+        want['est_error'][k] = got['est_error'][k]
+    for key, w in want.items():
+        assert got[key].shape == w.shape, key
+        assert np.array_equal(got[key], w, equal_nan=True), key
+    assert summary['switch_times'] == ref.switch_times
+    assert summary['mission_complete'] == ref.mission_complete
+    assert summary['stop_reason'] == ref.extra['stop_reason']
+
+
+def _detection(summary: dict, killed_at: float) -> float:
+    first = min(f['announced_wall'] for f in summary['faults'])
+    return first - killed_at
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize('victim', ['sensor_2', 'sensor_4', 'sensor_6'],
+                         ids=['non-reporting', 'reporting', 'next-network'])
+def test_a_killed_sensor_is_left_out_and_the_mission_goes_on(tmp_path, ros_domain_id, victim):
+    rc, log, out, killed_at = _run_and_kill(tmp_path, ros_domain_id, [victim])
+    assert rc == 0, log
+    summary = json.loads((out / 'summary.json').read_text())
+    sensor = int(victim.split('_')[1])
+    assert [f['sensor'] for f in summary['faults']] == [sensor]
+    assert summary['mission_complete'] and summary['stop_reason'] is None
+    assert summary['bound_violations'] == 0
+    _same_as_simulate(out, summary)
+    detected = _detection(summary, killed_at)
+    print(f'\n[fault] kill {victim}: found while waiting for x_hat({summary["faults"][0]["t"]}), '
+          f'detected after {detected:.3f} s; switch times {summary["switch_times"]}')
+    assert 0 < detected <= DETECTION_LIMIT_S
+    if victim == 'sensor_6':   # the network of task 2 starts without it
+        a = load_trajectory(out / 'trajectory.npz')
+        ids = list(a['sensor_ids'])
+        assert np.isnan(a['xhat'][summary['switch_times'][0]:, ids.index(6)]).all()
+
+
+@pytest.mark.timeout(240)
+def test_two_killed_sensors_that_disconnect_the_network_stop_the_mission(tmp_path,
+                                                                         ros_domain_id):
+    rc, log, out, killed_at = _run_and_kill(tmp_path, ros_domain_id, ['sensor_1', 'sensor_3'])
+    assert rc == 1, log
+    assert 'mission stopped' in log and 'not connected' in log
+    summary = json.loads((out / 'summary.json').read_text())
+    assert sorted(f['sensor'] for f in summary['faults']) == [1, 3]
+    assert not summary['mission_complete'] and 'not connected' in summary['stop_reason']
+    _same_as_simulate(out, summary)
+    detected = _detection(summary, killed_at)
+    print(f'\n[fault] kill sensor_1 + sensor_3: {summary["stop_reason"]}; detected after '
+          f'{detected:.3f} s')
+    assert 0 < detected <= DETECTION_LIMIT_S
+
+
+@pytest.mark.timeout(240)
+def test_a_killed_plant_ends_the_run_with_the_reason(tmp_path, ros_domain_id):
+    rc, log, out, killed_at = _run_and_kill(tmp_path, ros_domain_id, ['plant'])
+    assert rc == 1, log
+    assert 'plant process died' in log
+    summary = json.loads((out / 'summary.json').read_text())
+    assert not summary['mission_complete'] and 'plant process died' in summary['stop_reason']
+    detected = summary['liveliness_lost']['plant'] - killed_at
+    print(f'\n[fault] kill plant: {summary["stop_reason"]}; detected after {detected:.3f} s')
+    assert 0 < detected <= DETECTION_LIMIT_S
+    assert summary['steps'] > 0
