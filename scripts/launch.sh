@@ -156,7 +156,10 @@ stop_children() {
   local name pid deadline
   for name in recorder "${ORDER[@]}"; do
     pid="${PIDS[${name}]:-}"
-    if [[ -n "${pid}" ]] && kill -0 "${pid}" 2>/dev/null; then kill -TERM "${pid}" 2>/dev/null || true; fi
+    if [[ -n "${pid}" ]] && kill -0 "${pid}" 2>/dev/null; then
+      kill -TERM "${pid}" 2>/dev/null || true
+      kill -CONT "${pid}" 2>/dev/null || true  # a stopped (hung) node handles it now
+    fi
     if [[ "${name}" == recorder && -n "${pid}" ]]; then
       deadline=$((SECONDS + 10))
       while kill -0 "${pid}" 2>/dev/null && ((SECONDS < deadline)); do sleep 0.05; done

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dsn_core.errors import DsnCoreError, ReconfigurationError
+from dsn_core.bounds import NO_RECONFIGURATION
+from dsn_core.controller import TaskSwitchController
+from dsn_core.errors import ReconfigurationError
 from dsn_core.faults import Fault, survivor_network
 from dsn_core.scenario import scenario_from_dict
 from dsn_core.simulate import simulate
@@ -90,8 +92,11 @@ def test_reconfigured_bounds_hold_over_many_runs(paper):
 
 
 def test_paper_bounds_do_not_support_reconfiguration(paper):
-    with pytest.raises(DsnCoreError, match='tight and oracle'):
-        simulate(paper, 1, bounds='paper', horizon=50, faults=[Fault(t=10, sensor=2)])
+    res = simulate(paper, 1, bounds='paper', horizon=50, faults=[Fault(t=10, sensor=2)])
+    assert not res.mission_complete and res.steps == 9
+    assert res.extra['stop_reason'] == 'step 10: ' + NO_RECONFIGURATION
+    with pytest.raises(ReconfigurationError, match='tight and oracle'):
+        TaskSwitchController(paper, bounds='paper').reconfigure(10, [2])
 
 
 def test_cli_simulate_with_faults(tmp_path, capsys):

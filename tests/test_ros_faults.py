@@ -34,7 +34,7 @@ DETECTION_LIMIT_S = 1.5
 
 
 def _run_and_kill(tmp_path: Path, domain: int, victims: list[str], *, after: float = 1.0,
-                  ) -> tuple[int, str, Path, float]:
+                  sig: int = signal.SIGKILL) -> tuple[int, str, Path, float]:
     out = tmp_path / 'run'
     proc = launch('--scenario', str(PAPER), '--seed', '1', '--out', str(out), '--timeout', '150',
                   '--domain-id', str(domain))
@@ -44,7 +44,7 @@ def _run_and_kill(tmp_path: Path, domain: int, victims: list[str], *, after: flo
         nodes = json.loads((out / 'nodes.json').read_text())
         killed_at = time.time()
         for name in victims:
-            os.kill(nodes[name], signal.SIGKILL)
+            os.kill(nodes[name], sig)
     finally:
         rc, log = finish(proc, timeout=180)
     _assert_gone(nodes)
@@ -82,10 +82,13 @@ def _detection(summary: dict, killed_at: float) -> float:
 
 
 @pytest.mark.timeout(240)
-@pytest.mark.parametrize('victim', ['sensor_2', 'sensor_4', 'sensor_6'],
-                         ids=['non-reporting', 'reporting', 'next-network'])
-def test_a_killed_sensor_is_left_out_and_the_mission_goes_on(tmp_path, ros_domain_id, victim):
-    rc, log, out, killed_at = _run_and_kill(tmp_path, ros_domain_id, [victim])
+@pytest.mark.parametrize(('victim', 'sig'), [
+    ('sensor_2', signal.SIGKILL), ('sensor_4', signal.SIGKILL), ('sensor_6', signal.SIGKILL),
+    ('sensor_3', signal.SIGSTOP)], ids=['non-reporting', 'reporting', 'next-network', 'hung'])
+def test_a_killed_sensor_is_left_out_and_the_mission_goes_on(tmp_path, ros_domain_id, victim,
+                                                             sig):
+    """SIGSTOP stands for a hung process: its DDS threads stop too, so its liveliness ends."""
+    rc, log, out, killed_at = _run_and_kill(tmp_path, ros_domain_id, [victim], sig=sig)
     assert rc == 0, log
     summary = json.loads((out / 'summary.json').read_text())
     sensor = int(victim.split('_')[1])
@@ -94,7 +97,8 @@ def test_a_killed_sensor_is_left_out_and_the_mission_goes_on(tmp_path, ros_domai
     assert summary['bound_violations'] == 0
     _same_as_simulate(out, summary)
     detected = _detection(summary, killed_at)
-    print(f'\n[fault] kill {victim}: found while waiting for x_hat({summary["faults"][0]["t"]}), '
+    t = summary['faults'][0]['t']
+    print(f'\n[fault] {signal.Signals(sig).name} {victim}: found while waiting for x_hat({t}), '
           f'detected after {detected:.3f} s; switch times {summary["switch_times"]}')
     assert 0 < detected <= DETECTION_LIMIT_S
     if victim == 'sensor_6':   # the network of task 2 starts without it
@@ -120,13 +124,14 @@ def test_two_killed_sensors_that_disconnect_the_network_stop_the_mission(tmp_pat
 
 
 @pytest.mark.timeout(240)
-def test_a_killed_plant_ends_the_run_with_the_reason(tmp_path, ros_domain_id):
-    rc, log, out, killed_at = _run_and_kill(tmp_path, ros_domain_id, ['plant'])
+@pytest.mark.parametrize('victim', ['plant', 'robot'])
+def test_a_killed_plant_or_robot_ends_the_run_with_the_reason(tmp_path, ros_domain_id, victim):
+    rc, log, out, killed_at = _run_and_kill(tmp_path, ros_domain_id, [victim])
     assert rc == 1, log
-    assert 'plant process died' in log
+    assert f'{victim} process died' in log
     summary = json.loads((out / 'summary.json').read_text())
-    assert not summary['mission_complete'] and 'plant process died' in summary['stop_reason']
-    detected = summary['liveliness_lost']['plant'] - killed_at
-    print(f'\n[fault] kill plant: {summary["stop_reason"]}; detected after {detected:.3f} s')
+    assert not summary['mission_complete'] and f'{victim} process died' in summary['stop_reason']
+    detected = summary['liveliness_lost'][victim] - killed_at
+    print(f'\n[fault] kill {victim}: {summary["stop_reason"]}; detected after {detected:.3f} s')
     assert 0 < detected <= DETECTION_LIMIT_S
     assert summary['steps'] > 0

@@ -12,6 +12,7 @@ import time
 import pytest
 from test_ros_system import assert_same_run
 
+from dsn_core.bounds import NO_RECONFIGURATION
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
 
@@ -108,7 +109,10 @@ def test_launch_bad_arguments_give_one_line_and_exit_2(args):
 
 
 @pytest.mark.timeout(120)
-def test_launch_reports_a_dead_node_and_stops_the_rest(tmp_path, ros_domain_id):
+def test_launch_stops_the_mission_when_the_bound_mode_cannot_follow_a_dead_sensor(
+        tmp_path, ros_domain_id):
+    """The paper bounds have no survivor version: a killed sensor stops the mission with that
+    reason (tests/test_ros_faults.py has the cases where it goes on)."""
     out = tmp_path / 'run'
     proc = launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
                    '--domain-id', str(ros_domain_id))
@@ -122,9 +126,12 @@ def test_launch_reports_a_dead_node_and_stops_the_rest(tmp_path, ros_domain_id):
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     assert rc == 1, log
-    assert 'FAILED: node sensor_3 died' in log
+    assert 'FAILED: mission stopped: step ' in log and NO_RECONFIGURATION in log
     _assert_gone(nodes)
-    assert json.loads((out / 'summary.json').read_text())['run_finished'] is False
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['stop_reason'].endswith(NO_RECONFIGURATION)
+    assert [f['sensor'] for f in summary['faults']] == [3]
+    assert not summary['mission_complete']
 
 
 @pytest.mark.timeout(120)

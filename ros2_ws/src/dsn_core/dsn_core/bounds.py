@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from dsn_core import design
 from dsn_core.design import norm2
-from dsn_core.errors import DsnCoreError
+from dsn_core.errors import ReconfigurationError
 from dsn_core.scenario import Network, Scenario
 
 Array = NDArray[np.float64]
@@ -282,6 +282,11 @@ class TightBounds:
         return self.current.bounds(m - self.m0, self.eps0, self.c0)
 
 
+#: Why the ``paper`` mode cannot go on after a crash (the mission stops with this reason).
+NO_RECONFIGURATION = ('crash reconfiguration is implemented for the tight and oracle bound '
+                      'modes only')
+
+
 # ------------------------------------------------------------------------------------------
 # paper: SPEC 5.1 (Algorithm 3, Theorem 1 parameters)
 
@@ -415,8 +420,7 @@ class PaperBounds:
     def start_task(self, eta: int, info: SwitchInfo, network: Network | None = None) -> None:
         """Restart for task ``eta`` with ``hbar_e(t_{eta-1})``, ``hbar_c(t_{eta-1})``, r_hat."""
         if network is not None and network is not self.scenario.task(eta).network:
-            raise DsnCoreError('crash reconfiguration is implemented for the tight and oracle '
-                               'bound modes only')
+            raise ReconfigurationError(NO_RECONFIGURATION)
         self.eta = eta
         self._first = False
         self._he0 = info.bounds.hbar_e
@@ -428,8 +432,7 @@ class PaperBounds:
 
     def reconfigure(self, network: Network, m: int, now: Bounds) -> None:
         """Not available in this mode (Theorem 1 has no survivor-network version here)."""
-        raise DsnCoreError('crash reconfiguration is implemented for the tight and oracle '
-                           'bound modes only')
+        raise ReconfigurationError(NO_RECONFIGURATION)
 
     def _extend(self, m: int) -> None:
         pp = self.params[self.eta - 1]

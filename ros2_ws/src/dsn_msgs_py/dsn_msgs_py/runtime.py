@@ -416,8 +416,9 @@ class LockStepNode(Node):
     def announce_alive(self, role: str) -> None:
         """Create the liveliness writer of this node's ``role`` (nothing is published on it;
         the DDS participant asserts its liveliness, see :data:`~.topics.ALIVE_QOS`)."""
-        self._pub_alive = self.create_publisher(Float64MultiArray, topics.alive_topic(role),
-                                                topics.QOS['alive'])
+        # Node's own create_publisher: nothing is ever sent, so nothing to count or seal.
+        self._pub_alive = Node.create_publisher(self, Float64MultiArray,
+                                                topics.alive_topic(role), topics.QOS['alive'])
 
     def watch_alive(self, role: str, on_lost: Callable[[str], None]) -> None:
         """Call ``on_lost(role)`` once, when node ``role`` stops being alive after the run

@@ -36,6 +36,12 @@
     # Unit: none. Default: "".
     bag_dir: ""
 
+    # stall_timeout: end the run (summary.json stop_reason "stalled: ...", exit status 5) when
+    # no step has been decided for this long after the start: the backstop for a node that
+    # hangs without losing its DDS liveliness (a dead or stopped process is found through its
+    # liveliness within ~0.5 s). 0 = never. Unit: s. Range: 0..1e6. Default: 10.0.
+    stall_timeout: 10.0
+
     # auth_key_file: file holding the run's HMAC-SHA256 key (mode 0600, at least 16 bytes):
     # every dsn_nav frame this node publishes is sealed with it and every frame it receives
     # must verify. Empty = the file named by $DSN_AUTH_KEY_FILE if set, else no

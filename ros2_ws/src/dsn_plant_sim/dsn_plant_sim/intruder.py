@@ -54,6 +54,7 @@ from dsn_msgs_py.messages import (
     Measurement,
     MissionEnd,
     Ready,
+    ReconfigMessage,
     RECORDER,
     Start,
     TaskMessage,
@@ -66,7 +67,7 @@ def _topics(sc: Any) -> dict[str, str]:
     ids = sorted({i for t in sc.tasks for i in t.network.members})
     out = {name: name for name in (topics.TASK, topics.REPORT, topics.CONTROL,
                                    topics.DIAGNOSTICS, topics.GROUND_TRUTH, topics.MISSION_END,
-                                   topics.READY, topics.START)}
+                                   topics.READY, topics.START, topics.RECONFIG)}
     for i in ids:
         out[topics.measurement_topic(i)] = 'measurement'
         out[topics.consensus_topic(i)] = 'consensus'
@@ -76,8 +77,9 @@ def _topics(sc: Any) -> dict[str, str]:
 
 #: Topics whose readers cannot tell a well-formed stale or future frame from a genuine one
 #: without authentication (an idle sensor does not know the step; the recorder takes the first
-#: mission end; the barrier is idempotent): in ``--no-forge`` mode only invalid frames go there.
-_UNJUDGEABLE = (topics.TASK, topics.MISSION_END, topics.READY, topics.START)
+#: mission end; the barrier is idempotent; a crash-fault announcement can come at any step):
+#: in ``--no-forge`` mode only invalid frames go there.
+_UNJUDGEABLE = (topics.TASK, topics.MISSION_END, topics.READY, topics.START, topics.RECONFIG)
 
 
 def _sensor_of(topic: str) -> int:
@@ -165,6 +167,9 @@ class Intruder(Node):
             return MissionEnd(t=t, mission_complete=True, steps=t).encode()
         if name == topics.READY:
             return Ready(sender=RECORDER).encode()
+        if name == topics.RECONFIG:  # the most damaging forgery: "the mission is stopped"
+            return ReconfigMessage(t=t, eta=1, gen=1, stop=True, reporting=0, members=(),
+                                   dead=tuple(sc.task(1).network.members[:1])).encode()
         return Start(nodes=99).encode()
 
     def _invalid(self, name: str, t: int) -> list[bytes]:

@@ -27,7 +27,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from std_msgs.msg import Float64MultiArray
 
-from dsn_core.bounds import BOUND_MODES
+from dsn_core.bounds import BOUND_MODES, NO_RECONFIGURATION
 from dsn_core.errors import ReconfigurationError
 from dsn_core.faults import survivor_network
 from dsn_core.simulate import Recorder, RunResult, write_run
@@ -54,7 +54,8 @@ from dsn_msgs_py.runtime import (
 
 #: Parameter defaults (see config/recorder_node.yaml).
 DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'bounds': 'tight', 'out_dir': '',
-                            'wall_clock_origin': 0.0, 'count_consensus': False, 'bag_dir': ''}
+                            'wall_clock_origin': 0.0, 'count_consensus': False, 'bag_dir': '',
+                            'stall_timeout': 10.0}
 
 
 #: After a stop, how long (s) the recorder waits for the rows up to the stop to complete.
@@ -89,7 +90,13 @@ class RecorderNode(LockStepNode):
         bag_dir = str(self.param('bag_dir', DEFAULTS['bag_dir'],
                                  'record every topic into a new rosbag2 MCAP bag in this '
                                  'directory (must not exist; empty = do not record)'))
+        self.stall_timeout = float(self.param(
+            'stall_timeout', DEFAULTS['stall_timeout'],
+            'end the run when no step is decided for this long after the start (a node that '
+            'hangs without losing its liveliness); 0 = never', float_range=(0.0, 1e6)))
         self.origin = origin if origin > 0 else self.t_created
+        self._last_progress = time.monotonic()
+        self._last_rows = 0
         sc = cached_scenario(str(scenario_path(path)))
         self.scenario = sc
         self.seed = sc.seed if seed < 0 else seed
@@ -150,6 +157,26 @@ class RecorderNode(LockStepNode):
             from dsn_bag.recorder import BagRecorder
             self.bag = BagRecorder(self, bag_dir, sc, seed=self.seed, bounds=self.mode)
         self.start_gate(RECORDER)
+
+    def on_ready(self) -> None:
+        """Start the stall watchdog (a bound on every wait: no run hangs forever)."""
+        self._last_progress = time.monotonic()
+        if self.stall_timeout > 0:
+            self._stall_timer = self.create_timer(min(0.5, self.stall_timeout / 4),
+                                                  self._check_stall)
+
+    def _check_stall(self) -> None:
+        if self.recorded or self.end is not None or self.stop_reason is not None:
+            self._stall_timer.cancel()
+            return
+        steps = len(self.diags)
+        now = time.monotonic()
+        if steps != self._last_rows:
+            self._last_rows, self._last_progress = steps, now
+        elif now - self._last_progress >= self.stall_timeout:
+            self._stall_timer.cancel()
+            self._stop(None, f'stalled: no step decided for {self.stall_timeout:g} s after '
+                             f'step {max(self.diags, default=0)}')
 
     # -- callbacks --------------------------------------------------------------------
     def _counter(self, topic: str) -> Any:
@@ -244,7 +271,9 @@ class RecorderNode(LockStepNode):
             # carries the facts: task, dead sensors, step).
             try:
                 survivor_network(sc, sc.task(rc.eta).network, rc.dead)
-                why = f'the survivors of task {rc.eta} cannot go on'
+                # The survivors could go on, so the bound mode could not follow them.
+                why = NO_RECONFIGURATION if self.mode == 'paper' else \
+                    f'the survivors of task {rc.eta} cannot go on'
             except ReconfigurationError as exc:
                 why = str(exc)
             self._stop(rc.t - 1, f'step {rc.t}: {why}')
