@@ -19,7 +19,9 @@ import numpy as np
 import pytest
 from test_ros_launch import _assert_gone
 
+from dsn_bag.errors import VerifyError
 from dsn_bag.reader import RunBag
+from dsn_bag.replay import analyze, verify
 from dsn_core.faults import Fault
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
@@ -101,6 +103,13 @@ def test_a_killed_sensor_is_left_out_and_the_mission_goes_on(tmp_path, ros_domai
     print(f'\n[fault] {signal.Signals(sig).name} {victim}: found while waiting for x_hat({t}), '
           f'detected after {detected:.3f} s; switch times {summary["switch_times"]}')
     assert 0 < detected <= DETECTION_LIMIT_S
+    if victim == 'sensor_4':   # the bag replays to the same trajectory; verify says it cannot
+        again = analyze(out / 'bag').arrays
+        rec = load_trajectory(out / 'trajectory.npz')
+        for key, arr in rec.items():
+            assert np.array_equal(again[key], arr, equal_nan=True), key
+        with pytest.raises(VerifyError, match='fault-free runs only'):
+            verify(out / 'bag')
     if victim == 'sensor_6':   # the network of task 2 starts without it
         a = load_trajectory(out / 'trajectory.npz')
         ids = list(a['sensor_ids'])
