@@ -475,28 +475,44 @@ class Auth:
         return _prefix(kind, len(msg.data)) + data
 
 
-_HEADER_STRUCT = struct.Struct(f'<{HEADER_LEN}d')
-_PREFIXES: dict[tuple[str, int], bytes] = {}
+#: (kind, frame length in bytes) -> (prefix before the label padding, its end, the prefix
+#: between the two paddings, start of the doubles, a Struct of all the doubles).
+_FAST: dict[tuple[str, int], tuple[bytes, int, bytes, int, int, struct.Struct]] = {}
 
 
-def _unframe_bytes(kind: str, wire: bytes) -> tuple[tuple[float, ...], Array] | None:
-    """Fast path: ``(header, payload)`` of a well-formed ``kind`` frame, None if it is not one.
-
-    Every byte before the doubles but the padding must equal the expected prefix. The payload
-    is a read-only view of the (immutable) bytes: no copy.
-    """
+def _fast_layout(kind: str, size: int) -> tuple[bytes, int, bytes, int, int, struct.Struct] | None:
     p1, p1e, p2, start = _layout(kind)
-    body = len(wire) - start
+    body = size - start
     if body < 8 * HEADER_LEN or body % 8:
         return None
-    key = (kind, body // 8)
-    pre = _PREFIXES.get(key)
-    if pre is None:
-        pre = _PREFIXES[key] = _prefix(kind, body // 8)
-    if wire[:p1] != pre[:p1] or wire[p1e:p2] != pre[p1e:p2]:
+    pre = _prefix(kind, body // 8)
+    return pre[:p1], p1e, pre[p1e:p2], p2, start, struct.Struct(f'<{body // 8}d')
+
+
+def _unframe_bytes(kind: str, wire: bytes) -> tuple[tuple[float, ...], Array,
+                                                      tuple[float, ...]] | None:
+    """Fast path: ``(header, payload, payload values)`` of a well-formed ``kind`` frame, None
+    if it is not one.
+
+    Every byte before the doubles but the padding must equal the expected prefix. The payload
+    is a read-only view of the (immutable) bytes: no copy; the values are the same doubles as
+    Python floats (for the finiteness check, cheaper than numpy on a few values).
+    """
+    key = (kind, len(wire))
+    lay = _FAST.get(key)
+    if lay is None:
+        lay = _fast_layout(kind, len(wire))
+        if lay is None:
+            return None
+        if len(_FAST) < 4096:  # lengths are few in a run; never grow without bound
+            _FAST[key] = lay
+    pre1, p1e, pre2, p2, start, all_doubles = lay
+    if not wire.startswith(pre1) or wire[p1e:p2] != pre2:
         return None
-    head = _HEADER_STRUCT.unpack_from(wire, start)
-    return head, np.frombuffer(wire, dtype=np.float64, offset=start + 8 * HEADER_LEN)
+    vals = all_doubles.unpack_from(wire, start)
+    return (vals[:HEADER_LEN],
+            np.frombuffer(wire, dtype=np.float64, offset=start + 8 * HEADER_LEN),
+            vals[HEADER_LEN:])
 
 
 def _unframe(kind: str, msg: Wire, *, length: int | None = None,
@@ -510,6 +526,7 @@ def _unframe(kind: str, msg: Wire, *, length: int | None = None,
     (Scalar Python on purpose: this runs for every received message.)
     """
     fast = None
+    vals = None
     if isinstance(msg, (bytes, bytearray, memoryview)):
         wire = msg if isinstance(msg, bytes) else bytes(msg)
         fast = _unframe_bytes(kind, wire)
@@ -537,7 +554,7 @@ def _unframe(kind: str, msg: Wire, *, length: int | None = None,
         # A copy: the decoded object must not alias the message's buffer.
         payload = np.array(raw[HEADER_LEN:], dtype=np.float64)
     else:
-        head, payload = fast
+        head, payload, vals = fast
     plen = payload.shape[0]
     if length is not None and plen != length:
         raise DecodeError(kind, f'payload length {plen}, expected {length}', code='length')
@@ -562,7 +579,8 @@ def _unframe(kind: str, msg: Wire, *, length: int | None = None,
                           code='header')
     if senders is not None and sender not in senders:
         raise DecodeError(kind, f'unknown sender {sender}', code='sender')
-    if finite and not np.isfinite(payload).all():
+    if finite and not (all(map(math.isfinite, vals)) if vals is not None
+                       else np.isfinite(payload).all()):
         raise DecodeError(kind, 'payload contains a non-finite value', code='non_finite')
     return t, rnd, sender, epoch, payload
 

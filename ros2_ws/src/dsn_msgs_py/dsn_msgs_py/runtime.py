@@ -360,9 +360,17 @@ class LockStepNode(Node):
         publish = pub.publish
         sent = self.sent
         seal = self.auth.sealer(topic) if pub.msg_type is Float64MultiArray else None
+        # Serialized frames (the hot path) go straight to the rcl publisher: the same call
+        # Publisher.publish makes for bytes, without its type dispatch (~2 us a message).
+        handle = pub.handle
+        publish_raw = handle.publish_raw
 
         def counted(msg: Any) -> None:
-            publish(seal(msg) if seal is not None and isinstance(msg, bytes) else msg)
+            if type(msg) is bytes:
+                with handle:
+                    publish_raw(seal(msg) if seal is not None else msg)
+            else:
+                publish(msg)
             sent[topic] += 1
         pub.publish = counted  # type: ignore[method-assign]
         return pub
