@@ -79,8 +79,9 @@ def test_survivors_that_cannot_go_on_stop_the_mission_with_the_reason(paper):
     assert 'not connected' in res.extra['stop_reason']
     assert res.summary()['stop_reason'] == res.extra['stop_reason']
     late = simulate(paper, 3, faults=[Fault(t=30, sensor=5), Fault(t=30, sensor=7)])
-    assert not late.mission_complete and len(late.switch_times) == 1
-    assert f'step {late.switch_times[0]}' in late.extra['stop_reason']
+    first = simulate(paper, 3).switch_times[0]    # task 1 is done there, task 2 cannot start
+    assert not late.mission_complete and late.switch_times == [] and late.steps == first - 1
+    assert late.extra['stop_reason'].startswith(f'step {first}: network dsn2')
 
 
 def test_reconfigured_bounds_hold_over_many_runs(paper):

@@ -117,17 +117,23 @@ def test_a_killed_sensor_is_left_out_and_the_mission_goes_on(tmp_path, ros_domai
 
 
 @pytest.mark.timeout(240)
-def test_two_killed_sensors_that_disconnect_the_network_stop_the_mission(tmp_path,
-                                                                         ros_domain_id):
-    rc, log, out, killed_at = _run_and_kill(tmp_path, ros_domain_id, ['sensor_1', 'sensor_3'])
+@pytest.mark.parametrize('pair', [(1, 3), (5, 7)], ids=['active-network', 'next-network'])
+def test_two_killed_sensors_that_disconnect_a_network_stop_the_mission(tmp_path,
+                                                                       ros_domain_id, pair):
+    """DSN 1 at once; DSN 2 (killed during task 1) at its switch, step 407."""
+    rc, log, out, killed_at = _run_and_kill(tmp_path, ros_domain_id,
+                                            [f'sensor_{i}' for i in pair])
     assert rc == 1, log
     assert 'mission stopped' in log and 'not connected' in log
     summary = json.loads((out / 'summary.json').read_text())
-    assert sorted(f['sensor'] for f in summary['faults']) == [1, 3]
+    assert sorted(f['sensor'] for f in summary['faults']) == list(pair)
     assert not summary['mission_complete'] and 'not connected' in summary['stop_reason']
+    if pair == (5, 7):
+        assert summary['stop_reason'].startswith('step 407: network dsn2')
+        assert summary['steps'] == 406
     _same_as_simulate(out, summary)
     detected = _detection(summary, killed_at)
-    print(f'\n[fault] kill sensor_1 + sensor_3: {summary["stop_reason"]}; detected after '
+    print(f'\n[fault] kill sensors {pair}: {summary["stop_reason"]}; detected after '
           f'{detected:.3f} s')
     assert 0 < detected <= DETECTION_LIMIT_S
 

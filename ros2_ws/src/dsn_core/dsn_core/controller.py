@@ -139,12 +139,14 @@ class TaskSwitchController:
         r_eval = r
         members_eval = self.network.members
         if self.count >= task.dwell:
-            self.switch_times.append(t)
             if self.eta == len(sc.tasks):
+                self.switch_times.append(t)
                 complete = True
                 self.done = True
             else:
                 new = sc.task(self.eta + 1)
+                # May raise (the next network's survivors cannot start it, or the bound mode
+                # cannot follow them): the decision of step t then never happened.
                 net = survivor_network(sc, new.network, self.dead)
                 recipients = tuple(sorted((set(self.network.members) | set(net.members))
                                           - self.dead))
@@ -154,6 +156,7 @@ class TaskSwitchController:
                 r_new, u_new = new.reference.at(0)
                 jump = float(np.linalg.norm(r_new - r))
                 self.tracker.start_task(self.eta + 1, SwitchInfo(bd, jump), net)
+                self.switch_times.append(t)
                 self.network = net
                 self.eta += 1
                 self.t_start = t
