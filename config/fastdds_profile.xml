@@ -1,32 +1,32 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!--
-  Fast DDS participant profile used by scripts/launch.sh (FASTRTPS_DEFAULT_PROFILES_FILE: the
-  variable Fast DDS 2.14 reads; FASTDDS_DEFAULT_PROFILES_FILE, used until 2026-12-13, is
-  ignored by it, so this file was not in effect before).
-  Why: 15 processes start on 2 cores; a participant that misses the default 5 initial
-  announcements (every 100 ms) of a peer that was still starting is only discovered at the
-  next periodic announcement, 3 s later. Announcing 40 times every 50 ms (2 s) plus every
-  0.25 s afterwards removes that gap.
-  Lease 2 s: a killed process's participant (and so its readers) is removed within 2 s.
-  Until then a reliable KEEP_ALL writer keeps every sample for the dead reader, and after
-  ~5000 of them publish() fails (measured: "cannot publish data" ~8 s after the reader was
-  SIGKILLed under the default 20 s lease), which would take a surviving sensor down.
+  Fast DDS profile used by scripts/launch.sh (FASTRTPS_DEFAULT_PROFILES_FILE: the variable
+  Fast DDS 2.14 reads; FASTDDS_DEFAULT_PROFILES_FILE, which launch.sh set until 2026-12-13, is
+  ignored by it, so no profile was in effect before).
+
+  Writer history limit. A reliable KEEP_ALL writer keeps every sample for a matched reader
+  until that reader acknowledges it. A reader in a killed process never does, and stays
+  matched until its participant's lease (20 s by default) runs out; with the default limit of
+  5000 samples, publish() then fails ("cannot publish data", measured 8 s after the reader
+  was SIGKILLed), which would take a surviving sensor down. 200000 samples is far more than
+  any writer of a run can send in 20 s (~1000 messages/s at most); memory grows only while a
+  dead reader is still matched (a few MB), and never in a run without faults.
+
+  Discovery is left at the defaults: a shorter participant lease (2 s, announcements every
+  0.25 s) together with 40 initial announcements cost ~10-20 % of the multi-process steps/s in
+  interleaved runs (docs/PERFORMANCE.md).
 -->
 <dds>
   <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-    <participant profile_name="dsn_nav_participant" is_default_profile="true">
-      <rtps>
-        <builtin>
-          <discovery_config>
-            <initialAnnouncements>
-              <count>40</count>
-              <period><sec>0</sec><nanosec>50000000</nanosec></period>
-            </initialAnnouncements>
-            <leaseAnnouncement><sec>0</sec><nanosec>250000000</nanosec></leaseAnnouncement>
-            <leaseDuration><sec>2</sec></leaseDuration>
-          </discovery_config>
-        </builtin>
-      </rtps>
-    </participant>
+    <data_writer profile_name="dsn_nav_writer" is_default_profile="true">
+      <topic>
+        <resourceLimitsQos>
+          <max_samples>200000</max_samples>
+          <max_instances>1</max_instances>
+          <max_samples_per_instance>200000</max_samples_per_instance>
+          <allocated_samples>64</allocated_samples>
+        </resourceLimitsQos>
+      </topic>
+    </data_writer>
   </profiles>
 </dds>

@@ -137,8 +137,8 @@ if [[ -z "${DOMAIN_ID}" ]]; then
   [[ -n "${DOMAIN_ID}" ]] || { log 'could not reserve a ROS domain id'; exit 1; }
 fi
 export ROS_DOMAIN_ID="${DOMAIN_ID}"
-# Faster discovery at start-up and a 2 s participant lease (see the comment in the file); an
-# explicit setting wins. Fast DDS 2.14 reads FASTRTPS_DEFAULT_PROFILES_FILE (not FASTDDS_...).
+# A history limit that a reader of a killed process cannot exhaust (see the comment in the
+# file); an explicit setting wins. Fast DDS 2.14 reads FASTRTPS_DEFAULT_PROFILES_FILE.
 export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-${REPO_ROOT}/config/fastdds_profile.xml}"
 # UDP loopback only: measured ~8 % more steps/s and less CPU than the default UDP + shared
 # memory between these 15 small processes (docs/PERFORMANCE.md); an explicit setting wins.

@@ -56,6 +56,13 @@ EXECUTORS = ('events', 'single')
 SPIN_TIMEOUT = 0.25
 #: Period (s) of the start-up check that every endpoint of a node has matched its peers.
 MATCH_PERIOD = 0.01
+#: Pause (s) between the last ``ready`` and the robot's ``start``. Mitigation, not a proof: two
+#: multi-process runs out of ~25 on 2026-12-13 stalled at step 1 with the node whose
+#: endpoints matched last (< 20 ms before the start) never receiving its first measurement
+#: (the bag had it; the lost-event guard found nothing waiting), as if a writer's reliable
+#: session with that reader was not yet complete although both sides counted the match.
+#: The recorder's stall watchdog still ends such a run with the reason.
+START_SETTLE = 0.25
 #: Shortest interval (s) between two rejection reports of a node (reports go out only when a
 #: count changed, so a clean run sends none).
 REJECTIONS_PERIOD = 0.5
@@ -306,6 +313,7 @@ class LockStepNode(Node):
                                                      topics.QOS[topics.REJECTIONS])
         self._endpoints: list[tuple[Callable[[], int], int, str]] = []
         self._gate = None
+        self._settle = None
         self._matched = False
         self._expect: frozenset[int] | None = None
         self._heard = set()
@@ -512,10 +520,18 @@ class LockStepNode(Node):
         self._maybe_start()
 
     def _maybe_start(self) -> None:
-        if self.ready or not self._matched or self._expect is None or \
-                not self._expect <= self._heard:
+        if self.ready or self._settle is not None or not self._matched or \
+                self._expect is None or not self._expect <= self._heard:
             return
-        self._pub_start.publish(Start(nodes=len(self._expect) + 1).encode())
+        # Every node is matched; give the last one's peers START_SETTLE to settle.
+        self._settle = self.create_timer(START_SETTLE, self._release)
+
+    def _release(self) -> None:
+        if self._settle is not None:
+            self._settle.cancel()  # one shot (this runs inside the timer's callback)
+        if self.ready:
+            return
+        self._pub_start.publish(Start(nodes=len(self._expect or ()) + 1).encode())
         self._go()
 
     def _on_start_msg(self, msg: bytes) -> None:
