@@ -87,7 +87,9 @@ rm -f "${OUT}/summary.json" "${OUT}/trajectory.npz" "${OUT}/nodes.json" "${OUT}"
 rm -rf "${OUT}/bag" "${OUT}/counts"
 export DSN_COUNTS_DIR="${OUT}/counts"
 BAG_ARGS=()
-if ((RECORD)); then BAG_ARGS=(-p "bag_dir:=${OUT}/bag"); fi
+# Every node's start-up gate must also wait for the bag's reader on its topics.
+RECORDED=(-p "recorded:=false")
+if ((RECORD)); then BAG_ARGS=(-p "bag_dir:=${OUT}/bag"); RECORDED=(-p "recorded:=true"); fi
 # The per-run authentication key: the nodes get the file's path, never the key itself.
 KEY_FILE=''
 if ((AUTH)); then
@@ -213,10 +215,10 @@ log "ROS_DOMAIN_ID=${ROS_DOMAIN_ID}; executor ${DSN_EXECUTOR:-events}; output ${
 if ((AUTH)); then log "authentication: HMAC-SHA256, per-run key ${KEY_FILE} (mode 0600)"
 else log 'authentication: OFF (--no-auth): forged messages cannot be told apart'; fi
 log "starting $((${#SENSOR_IDS[@]} + 3)) node processes (logs in ${OUT}/logs/)"
-common=(-p "scenario:=${SCENARIO}")
+common=(-p "scenario:=${SCENARIO}" "${RECORDED[@]}")
 start recorder recorder_node dsn_plant_sim "${common[@]}" -p "seed:=${SEED}" \
   -p "bounds:=${BOUNDS}" -p "out_dir:=${OUT}" -p "wall_clock_origin:=${T0}" \
-  -p "count_consensus:=${DSN_COUNT_CONSENSUS:-false}" "${BAG_ARGS[@]}"
+  "${BAG_ARGS[@]}"
 for i in "${SENSOR_IDS[@]}"; do
   start "sensor_${i}" sensor_node dsn_sensor_node "${common[@]}" -p "sensor_id:=${i}" \
     -p "seed:=${SEED}"

@@ -36,7 +36,7 @@ from dsn_msgs_py.messages import (
 )
 from dsn_msgs_py.runtime import Rejections
 
-from helpers import finish, launch, PAPER
+from helpers import finish, launch, PAPER, wait_for_run_start
 
 X = np.array([1.0 / 3.0, -2.5e-17, 1e300, -0.0])
 KEY = b'0123456789abcdef0123456789abcdef'
@@ -219,6 +219,9 @@ def test_intruder_cannot_change_an_authenticated_multiprocess_run(tmp_path, ros_
     forged and replayed frames on every topic: the run is bit for bit the clean one."""
     out = tmp_path / 'run'
     run = launch('--out', str(out), '--timeout', '150', '--domain-id', str(ros_domain_id))
+    # Only once the run has started: the start-up gate counts matched readers, and the
+    # intruder's readers must not stand in for a node's (its attack is on the running mission).
+    wait_for_run_start(run, out)
     intr = _intruder('--scenario', str(PAPER), '--out', str(tmp_path / 'intruder.json'),
                      '--wait', '120', '--duration', '60')
     rc_i, log_i = finish(intr, timeout=180)

@@ -56,13 +56,6 @@ EXECUTORS = ('events', 'single')
 SPIN_TIMEOUT = 0.25
 #: Period (s) of the start-up check that every endpoint of a node has matched its peers.
 MATCH_PERIOD = 0.01
-#: Pause (s) between the last ``ready`` and the robot's ``start``. Mitigation, not a proof: two
-#: multi-process runs out of ~25 on 2026-12-13 stalled at step 1 with the node whose
-#: endpoints matched last (< 20 ms before the start) never receiving its first measurement
-#: (the bag had it; the lost-event guard found nothing waiting), as if a writer's reliable
-#: session with that reader was not yet complete although both sides counted the match.
-#: The recorder's stall watchdog still ends such a run with the reason.
-START_SETTLE = 0.25
 #: Shortest interval (s) between two rejection reports of a node (reports go out only when a
 #: count changed, so a clean run sends none).
 REJECTIONS_PERIOD = 0.5
@@ -307,13 +300,18 @@ class LockStepNode(Node):
             validate=_key_file_problem))
         #: Frames published are sealed and frames received checked with this (off: no key).
         self.auth = Auth.from_setting(key_file)
+        recorded = bool(self.param(
+            'recorded', False, 'the collector records every topic into a bag (launch.sh '
+            'without --no-record): one more reader on each topic this node publishes, which '
+            'the start-up gate waits for too'))
+        #: Readers the bag adds on each topic (see :meth:`require_readers`).
+        self.bag_readers = 1 if recorded else 0
         self.get_logger().info('authentication: HMAC-SHA256 on every dsn_nav frame'
                                if self.auth.enabled else 'authentication: off')
         self._pub_rejections = self.create_publisher(DiagnosticArray, topics.REJECTIONS,
                                                      topics.QOS[topics.REJECTIONS])
         self._endpoints: list[tuple[Callable[[], int], int, str]] = []
         self._gate = None
-        self._settle = None
         self._matched = False
         self._expect: frozenset[int] | None = None
         self._heard = set()
@@ -457,6 +455,16 @@ class LockStepNode(Node):
         if need > 0:
             self._endpoints.append((count, need, what))
 
+    def require_readers(self, pub: Publisher, need: int, what: str) -> None:
+        """Open the gate only once ``pub`` has matched its ``need`` protocol readers *and* the
+        bag's reader when the run is recorded. A count, so it must be exact: with the bag's
+        reader not counted, ``need`` readers could be reached while one protocol reader was
+        still unmatched on the writer's side, and the first sample to it was lost (seen as a
+        step-1 stall in recorded multi-process runs)."""
+        extra = self.bag_readers
+        self.require(pub.get_subscription_count, need + extra,
+                     what + (' + bag' if extra else ''))
+
     def start_gate(self, sender_id: int, *, coordinate: Collection[int] | None = None) -> None:
         """Start polling the matched counts, then take part in the start-up barrier.
 
@@ -520,18 +528,10 @@ class LockStepNode(Node):
         self._maybe_start()
 
     def _maybe_start(self) -> None:
-        if self.ready or self._settle is not None or not self._matched or \
-                self._expect is None or not self._expect <= self._heard:
+        if self.ready or not self._matched or self._expect is None or \
+                not self._expect <= self._heard:
             return
-        # Every node is matched; give the last one's peers START_SETTLE to settle.
-        self._settle = self.create_timer(START_SETTLE, self._release)
-
-    def _release(self) -> None:
-        if self._settle is not None:
-            self._settle.cancel()  # one shot (this runs inside the timer's callback)
-        if self.ready:
-            return
-        self._pub_start.publish(Start(nodes=len(self._expect or ()) + 1).encode())
+        self._pub_start.publish(Start(nodes=len(self._expect) + 1).encode())
         self._go()
 
     def _on_start_msg(self, msg: bytes) -> None:

@@ -25,11 +25,6 @@
     # node was created. Unit: seconds since the epoch. Range: 0..1e12. Default: 0.0.
     wall_clock_origin: 0.0
 
-    # count_consensus: also subscribe to every sensor's consensus topic, only to count its
-    # messages for summary.json (costs one extra delivery per consensus message).
-    # Unit: none. Default: false.
-    count_consensus: false
-
     # bag_dir: record every topic of the run (raw CDR) into a new rosbag2 bag (MCAP storage)
     # in this directory, which must not exist yet; finalized at the mission end, on SIGINT and
     # on SIGTERM. Empty = do not record. scripts/launch.sh sets DIR/bag unless --no-record.
@@ -41,6 +36,12 @@
     # hangs without losing its DDS liveliness (a dead or stopped process is found through its
     # liveliness within ~0.5 s). 0 = never. Unit: s. Range: 0..1e6. Default: 10.0.
     stall_timeout: 10.0
+
+    # recorded: the collector records every topic of the run into a bag (scripts/launch.sh
+    # sets it unless --no-record), i.e. one more reader on each topic this node publishes;
+    # the start-up gate then waits for that reader too (matched counts must be exact).
+    # Unit: none. Default: false.
+    recorded: false
 
     # auth_key_file: file holding the run's HMAC-SHA256 key (mode 0600, at least 16 bytes):
     # every dsn_nav frame this node publishes is sealed with it and every frame it receives

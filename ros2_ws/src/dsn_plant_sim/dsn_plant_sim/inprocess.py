@@ -70,7 +70,7 @@ class System:
 
 @contextlib.contextmanager
 def system(context: Context, scenario: Path | str, *, seed: int = -1, bounds: str = 'tight',
-           count_consensus: bool = False, executor: str = 'events', horizon: int = 0,
+           executor: str = 'events', horizon: int = 0,
            namespace: str = '', auth_key_file: str = '') -> Iterator[System]:
     """Create every node of ``scenario`` in ``context``; destroy them (reverse order) after.
 
@@ -86,7 +86,7 @@ def system(context: Context, scenario: Path | str, *, seed: int = -1, bounds: st
         kw: dict[str, Any] = {'context': context, 'namespace': namespace}
         key = {'auth_key_file': auth_key_file}
         rec = RecorderNode(parameter_overrides=params(scenario=path, seed=seed, bounds=bounds,
-                                                      count_consensus=count_consensus, **key),
+                                                      **key),
                            **kw)
         created.append(rec)
         plant = PlantNode(parameter_overrides=params(scenario=path, seed=seed,

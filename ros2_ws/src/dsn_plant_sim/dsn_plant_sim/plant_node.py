@@ -76,10 +76,11 @@ class PlantNode(LockStepNode):
                                                     self._on_control,
                                                     topics.QOS[topics.CONTROL], raw=True)
         for i, pub in self.pub_meas.items():
-            self.require(pub.get_subscription_count, 1, f'measurement subscriber (sensor {i})')
-        self.require(self.pub_truth.get_subscription_count, 2,
+            self.require_readers(pub, 1, f'measurement subscriber (sensor {i})')
+        self.require_readers(self.pub_truth, 2,
                      'ground-truth subscribers (robot, recorder)')
-        self.require(self.pub_end.get_subscription_count, 1, 'mission-end subscriber (recorder)')
+        self.require_readers(self.pub_end, 1, 'mission-end subscriber (recorder)')
+        self.require_readers(self.pub_clock, 0, 'clock subscribers')  # the bag's, if recorded
         self.require(self.sub_control.get_publisher_count, 1, 'control publisher (robot)')
         self.announce_alive('plant')
         self.start_gate(PLANT)

@@ -1,7 +1,7 @@
 """The collector: records a distributed run into the simulator's file format.
 
 Subscribes to the ground truth, every sensor's estimate, the control, the diagnostics and the
-mission end (and, for message counts only, the task topic and optionally the consensus topics;
+mission end (and, for message counts only, the task topic;
 the report is the reporting sensor's estimate, so it is not subscribed twice), and builds
 ``trajectory.npz`` / ``summary.json`` with the core's own :class:`~dsn_core.simulate.Recorder`
 and :func:`~dsn_core.simulate.write_run`, so the format is that of the ROS-free simulator.
@@ -54,7 +54,7 @@ from dsn_msgs_py.runtime import (
 
 #: Parameter defaults (see config/recorder_node.yaml).
 DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'bounds': 'tight', 'out_dir': '',
-                            'wall_clock_origin': 0.0, 'count_consensus': False, 'bag_dir': '',
+                            'wall_clock_origin': 0.0, 'bag_dir': '',
                             'stall_timeout': 10.0}
 
 
@@ -84,9 +84,6 @@ class RecorderNode(LockStepNode):
                                   'UNIX time (s) the run was started, for wall_seconds '
                                   '(0 = when this node was created)',
                                   float_range=(0.0, 1e12)))
-        count_consensus = bool(self.param('count_consensus', DEFAULTS['count_consensus'],
-                                          'also subscribe to every consensus topic, only to '
-                                          'count its messages'))
         bag_dir = str(self.param('bag_dir', DEFAULTS['bag_dir'],
                                  'record every topic into a new rosbag2 MCAP bag in this '
                                  'directory (must not exist; empty = do not record)'))
@@ -140,11 +137,6 @@ class RecorderNode(LockStepNode):
             name = topics.estimate_topic(i)
             self.subs.append(sub(name, self._on_estimate_of(name), 'estimate'))
             essential.append(self.subs[-1])
-        if count_consensus:
-            for i in self.ids:
-                name = topics.consensus_topic(i)
-                if any(t.network.neighbours(i) for t in sc.tasks if i in t.network.members):
-                    self.subs.append(sub(name, self._counter(name), 'consensus'))
         # A sink: it records whatever arrives, but takes part in the start-up barrier so that
         # the run starts only once its subscriptions have matched every writer.
         for topic_sub in essential:

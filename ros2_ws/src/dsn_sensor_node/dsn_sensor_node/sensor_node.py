@@ -135,10 +135,10 @@ class SensorNode(LockStepNode):
 
         # Start-up gate: every peer of every endpoint (the recorder included) has matched.
         if self.pub_cons is not None:
-            self.require(self.pub_cons.get_subscription_count, len(self.all_neighbours),
+            self.require_readers(self.pub_cons, len(self.all_neighbours),
                          'consensus subscribers')
-        self.require(self.pub_est.get_subscription_count, 1, 'estimate subscribers (recorder)')
-        self.require(self.pub_report.get_subscription_count, 1, 'report subscribers')
+        self.require_readers(self.pub_est, 1, 'estimate subscribers (recorder)')
+        self.require_readers(self.pub_report, 1, 'report subscribers (robot)')
         self.require(self.sub_meas.get_publisher_count, 1, 'measurement publisher (plant)')
         self.require(self.sub_task.get_publisher_count, 1, 'task publisher (robot)')
         self.require(self.sub_reconfig.get_publisher_count, 1,

@@ -15,6 +15,12 @@
     # Unit: none. One of tight | paper | oracle. Default: tight.
     bounds: tight
 
+    # recorded: the collector records every topic of the run into a bag (scripts/launch.sh
+    # sets it unless --no-record), i.e. one more reader on each topic this node publishes;
+    # the start-up gate then waits for that reader too (matched counts must be exact).
+    # Unit: none. Default: false.
+    recorded: false
+
     # auth_key_file: file holding the run's HMAC-SHA256 key (mode 0600, at least 16 bytes):
     # every dsn_nav frame this node publishes is sealed with it and every frame it receives
     # must verify. Empty = the file named by $DSN_AUTH_KEY_FILE if set, else no

@@ -66,9 +66,6 @@ class RobotNode(LockStepNode):
         ids = sorted({i for t in sc.tasks for i in t.network.members})
         # Any sensor can become the reporting one after a crash fault.
         self.reporters = ids
-        recipients = set()
-        for a, b in zip(sc.tasks[:-1], sc.tasks[1:], strict=True):
-            recipients |= set(a.network.members) | set(b.network.members)
         self.t = 1
         #: Configuration generation: reconfigurations that changed the network in force.
         self.gen = 0
@@ -92,15 +89,16 @@ class RobotNode(LockStepNode):
         self.sub_truth = self.create_subscription(Float64MultiArray, topics.GROUND_TRUTH,
                                                   self._on_truth,
                                                   topics.QOS[topics.GROUND_TRUTH], raw=True)
-        self.require(self.pub_task.get_subscription_count, len(recipients), 'task subscribers')
-        self.require(self.pub_control.get_subscription_count, 2,
+        # Every sensor process subscribes to the task topic, and the recorder counts it.
+        self.require_readers(self.pub_task, len(ids) + 1, 'task subscribers (sensors, recorder)')
+        self.require_readers(self.pub_control, 2,
                      'control subscribers (plant, recorder)')
-        self.require(self.pub_diag.get_subscription_count, 1,
+        self.require_readers(self.pub_diag, 1,
                      'diagnostics subscribers (recorder)')
         self.require(self.sub_report.get_publisher_count, len(self.reporters),
                      'report publishers (reporting sensors)')
         self.require(self.sub_truth.get_publisher_count, 1, 'ground-truth publisher (plant)')
-        self.require(self.pub_reconfig.get_subscription_count, len(ids) + 1,
+        self.require_readers(self.pub_reconfig, len(ids) + 1,
                      'reconfiguration subscribers (sensors, recorder)')
         self.announce_alive('robot')
         for i in ids:
