@@ -27,8 +27,7 @@ from dsn_bag.reader import RunBag, wire
 from dsn_core import rng
 from dsn_core.controller import TaskSwitchController
 from dsn_core.estimator import SensorEstimator
-from dsn_core.scenario import Scenario
-from dsn_core.simulate import Recorder, RunResult, write_run
+from dsn_core.simulate import RunResult, write_run
 from dsn_msgs_py import messages as m
 from dsn_msgs_py import rows as collect
 from dsn_msgs_py import topics
@@ -98,17 +97,13 @@ def format_info(rep: dict[str, Any]) -> str:
 
 
 @dataclass
-class _Parts:
-    """The collector's view of a run: what ``summary.json`` / ``trajectory.npz`` are built of."""
+class _Parts(collect.Collected):
+    """The collector's view of a run (what ``summary.json`` / ``trajectory.npz`` are built
+    of, as the live collector assembles it), plus what the bag says besides."""
 
-    truth: dict[int, np.ndarray] = field(default_factory=dict)
-    controls: dict[int, m.Control] = field(default_factory=dict)
-    diags: dict[int, m.Diagnostics] = field(default_factory=dict)
-    estimates: collect.EstimateStore = field(default_factory=dict)
     end: m.MissionEnd | None = None
     counts: dict[str, int] = field(default_factory=dict)
     rejected: int = 0
-    dead: dict[int, int] = field(default_factory=dict)  # sensor -> step of its fault
 
 
 def _collect(rb: RunBag) -> _Parts:
@@ -145,32 +140,13 @@ def _collect(rb: RunBag) -> _Parts:
     return parts
 
 
-def _row_complete(sc: Scenario, p: _Parts, t: int) -> bool:
-    d = p.diags.get(t)
-    if d is None or t not in p.truth or t not in p.controls:
-        return False
-    return collect.row_estimates(sc, d, p.estimates, p.dead) is not None
-
-
 def analyze(path: Path | str, out: Path | str | None = None) -> RunResult:
     """The run of the bag as the collector builds it; written to ``out`` when given."""
     with RunBag(path) as rb:
         sc = rb.scenario
         p = _collect(rb)
-        rec = Recorder(sc)
-        n_rows = 0
-        while _row_complete(sc, p, n_rows + 1):
-            n_rows += 1
-        switches = []
-        for t in range(1, n_rows + 1):
-            d = p.diags[t]
-            est = collect.row_estimates(sc, d, p.estimates, p.dead)
-            assert est is not None
-            rec.add_row(t, p.truth[t], est, p.controls[t].u, d.eta, d.f, d.h_e,
-                        d.h_c, d.g_e, d.g_c, d.hbar_e, d.hbar_c, d.r, d.dwell,
-                        members=collect.members(sc, d))
-            if d.eta_next != d.eta or d.mission_complete:
-                switches.append(t)
+        n_rows = p.complete_rows(sc)
+        rec, switches, _ = p.assemble(sc, n_rows)
         finished = p.end is not None and n_rows == p.end.t
         extra = {
             'transport': 'ros2',

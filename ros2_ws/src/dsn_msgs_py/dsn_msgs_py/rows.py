@@ -16,11 +16,14 @@ That one estimate is *lost*: the row is complete without it (NaN in the trajecto
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
 from dsn_core.scenario import Scenario
+from dsn_core.simulate import Recorder
 from dsn_msgs_py.errors import DecodeError
-from dsn_msgs_py.messages import Diagnostics, Estimate
+from dsn_msgs_py.messages import Control, Diagnostics, Estimate
 
 #: ``x_hat_i(t)`` by step, then sensor: ``(gen, x_hat)``.
 EstimateStore = dict[int, dict[int, tuple[int, np.ndarray]]]
@@ -73,3 +76,49 @@ def row_estimates(sc: Scenario, d: Diagnostics, store: EstimateStore,
 def lost_estimates(sc: Scenario, d: Diagnostics, est: dict[int, np.ndarray]) -> list[int]:
     """Members of row ``d`` whose estimate is missing from ``est`` (lost, see above)."""
     return [i for i in members(sc, d) if i not in est]
+
+
+@dataclass
+class Collected:
+    """What a collector has received of a run, by step (the live recorder's dictionaries, or
+    what ``replay analyze`` read from a bag), and the rows it makes."""
+
+    truth: dict[int, np.ndarray] = field(default_factory=dict)
+    controls: dict[int, Control] = field(default_factory=dict)
+    diags: dict[int, Diagnostics] = field(default_factory=dict)
+    estimates: EstimateStore = field(default_factory=dict)
+    #: Sensor -> the step ``T`` of its fault (see :func:`row_estimates`).
+    dead: dict[int, int] = field(default_factory=dict)
+
+    def row_complete(self, sc: Scenario, t: int) -> bool:
+        """Whether every part of row ``t`` is in."""
+        d = self.diags.get(t)
+        if d is None or t not in self.truth or t not in self.controls:
+            return False
+        return row_estimates(sc, d, self.estimates, self.dead) is not None
+
+    def complete_rows(self, sc: Scenario) -> int:
+        """Length of the longest prefix ``t = 1..k`` of complete rows."""
+        k = 0
+        while self.row_complete(sc, k + 1):
+            k += 1
+        return k
+
+    def assemble(self, sc: Scenario, rows: int,
+                 ) -> tuple[Recorder, list[int], list[dict[str, int]]]:
+        """Rows ``1..rows`` (complete) in a :class:`~dsn_core.simulate.Recorder`, the switching
+        times among them, and the lost estimates (``{'t', 'sensor'}``)."""
+        rec = Recorder(sc)
+        switches: list[int] = []
+        lost: list[dict[str, int]] = []
+        for t in range(1, rows + 1):
+            d = self.diags[t]
+            est = row_estimates(sc, d, self.estimates, self.dead)
+            assert est is not None
+            lost += [{'t': t, 'sensor': i} for i in lost_estimates(sc, d, est)]
+            rec.add_row(t, self.truth[t], est, self.controls[t].u, d.eta, d.f, d.h_e, d.h_c,
+                        d.g_e, d.g_c, d.hbar_e, d.hbar_c, d.r, d.dwell,
+                        members=members(sc, d))
+            if d.eta_next != d.eta or d.mission_complete:
+                switches.append(t)
+        return rec, switches, lost

@@ -30,7 +30,7 @@ from std_msgs.msg import Float64MultiArray
 from dsn_core.bounds import BOUND_MODES, NO_RECONFIGURATION
 from dsn_core.errors import ReconfigurationError
 from dsn_core.faults import survivor_network
-from dsn_core.simulate import Recorder, RunResult, write_run
+from dsn_core.simulate import RunResult, write_run
 from dsn_msgs_py import rows as collect
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
@@ -309,22 +309,15 @@ class RecorderNode(LockStepNode):
         self._check_done()
 
     # -- assembling -------------------------------------------------------------------
-    def _row_complete(self, t: int) -> bool:
-        d = self.diags.get(t)
-        if d is None or t not in self.truth or t not in self.controls:
-            return False
-        return collect.row_estimates(self.scenario, d, self.estimates,
-                                     self._dead()) is not None
-
-    def _dead(self) -> dict[int, int]:
-        return {f['sensor']: f['t'] for f in self.faults}
+    def _collected(self) -> collect.Collected:
+        """A view of what has arrived (the dictionaries themselves, not copies)."""
+        return collect.Collected(truth=self.truth, controls=self.controls, diags=self.diags,
+                                 estimates=self.estimates,
+                                 dead={f['sensor']: f['t'] for f in self.faults})
 
     def complete_rows(self) -> int:
         """Length of the longest prefix ``t = 1..k`` of complete rows."""
-        k = 0
-        while self._row_complete(k + 1):
-            k += 1
-        return k
+        return self._collected().complete_rows(self.scenario)
 
     def _check_done(self) -> None:
         if self.recorded:
@@ -332,7 +325,8 @@ class RecorderNode(LockStepNode):
         last = self.end.t if self.end is not None else self.stop_t
         if last is None:
             return
-        if all(self._row_complete(t) for t in range(1, last + 1)):
+        got = self._collected()
+        if all(got.row_complete(self.scenario, t) for t in range(1, last + 1)):
             self.recorded = True
             if self.bag is not None:
                 self.bag.drain(self._done)  # the bag's last messages may still be in flight
@@ -349,20 +343,9 @@ class RecorderNode(LockStepNode):
     def result(self) -> RunResult:
         """The run so far (complete rows only) as a :class:`~dsn_core.simulate.RunResult`."""
         sc = self.scenario
-        rec = Recorder(sc)
-        rows = self.complete_rows()
-        switches = []
-        lost: list[dict[str, int]] = []
-        for t in range(1, rows + 1):
-            d = self.diags[t]
-            est = collect.row_estimates(sc, d, self.estimates, self._dead())
-            assert est is not None
-            lost += [{'t': t, 'sensor': i} for i in collect.lost_estimates(sc, d, est)]
-            rec.add_row(t, self.truth[t], est, self.controls[t].u, d.eta, d.f,
-                        d.h_e, d.h_c, d.g_e, d.g_c, d.hbar_e, d.hbar_c, d.r, d.dwell,
-                        members=collect.members(sc, d))
-            if d.eta_next != d.eta or d.mission_complete:
-                switches.append(t)
+        got = self._collected()
+        rows = got.complete_rows(sc)
+        rec, switches, lost = got.assemble(sc, rows)
         complete = bool(self.recorded and self.end is not None and self.end.mission_complete
                         and self.stop_reason is None)
         now = time.time()
