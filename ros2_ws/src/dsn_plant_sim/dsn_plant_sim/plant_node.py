@@ -77,8 +77,7 @@ class PlantNode(LockStepNode):
                                                     topics.QOS[topics.CONTROL], raw=True)
         for i, pub in self.pub_meas.items():
             self.require_readers(pub, 1, f'measurement subscriber (sensor {i})')
-        self.require_readers(self.pub_truth, 2,
-                     'ground-truth subscribers (robot, recorder)')
+        self.require_readers(self.pub_truth, 2, 'ground-truth subscribers (robot, recorder)')
         self.require_readers(self.pub_end, 1, 'mission-end subscriber (recorder)')
         self.require_readers(self.pub_clock, 0, 'clock subscribers')  # the bag's, if recorded
         self.require(self.sub_control.get_publisher_count, 1, 'control publisher (robot)')

@@ -135,8 +135,7 @@ class SensorNode(LockStepNode):
 
         # Start-up gate: every peer of every endpoint (the recorder included) has matched.
         if self.pub_cons is not None:
-            self.require_readers(self.pub_cons, len(self.all_neighbours),
-                         'consensus subscribers')
+            self.require_readers(self.pub_cons, len(self.all_neighbours), 'consensus subscribers')
         self.require_readers(self.pub_est, 1, 'estimate subscribers (recorder)')
         self.require_readers(self.pub_report, 1, 'report subscribers (robot)')
         self.require(self.sub_meas.get_publisher_count, 1, 'measurement publisher (plant)')

@@ -91,15 +91,13 @@ class RobotNode(LockStepNode):
                                                   topics.QOS[topics.GROUND_TRUTH], raw=True)
         # Every sensor process subscribes to the task topic, and the recorder counts it.
         self.require_readers(self.pub_task, len(ids) + 1, 'task subscribers (sensors, recorder)')
-        self.require_readers(self.pub_control, 2,
-                     'control subscribers (plant, recorder)')
-        self.require_readers(self.pub_diag, 1,
-                     'diagnostics subscribers (recorder)')
+        self.require_readers(self.pub_control, 2, 'control subscribers (plant, recorder)')
+        self.require_readers(self.pub_diag, 1, 'diagnostics subscribers (recorder)')
         self.require(self.sub_report.get_publisher_count, len(self.reporters),
                      'report publishers (reporting sensors)')
         self.require(self.sub_truth.get_publisher_count, 1, 'ground-truth publisher (plant)')
         self.require_readers(self.pub_reconfig, len(ids) + 1,
-                     'reconfiguration subscribers (sensors, recorder)')
+                             'reconfiguration subscribers (sensors, recorder)')
         self.announce_alive('robot')
         for i in ids:
             self.watch_alive(f'sensor_{i}', self._on_sensor_lost)
