@@ -77,3 +77,18 @@ def wait_for_run_start(proc: subprocess.Popen[str], out: Path, *, timeout: float
         assert time.monotonic() < deadline, 'the run never started'
         assert proc.poll() is None, proc.communicate()[0]
         time.sleep(0.2)
+
+
+def assert_no_node_left(nodes: dict[str, int]) -> None:
+    """Every pid of a launch.sh run's nodes.json is gone (or a zombie)."""
+    alive = []
+    for name, pid in nodes.items():
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            continue
+        stat = Path(f'/proc/{pid}/stat').read_text().split()[2] if Path(
+            f'/proc/{pid}/stat').exists() else 'X'
+        if stat != 'Z':
+            alive.append(name)
+    assert not alive, f'still running after launch.sh ended: {alive}'

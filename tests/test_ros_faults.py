@@ -17,7 +17,6 @@ import time
 
 import numpy as np
 import pytest
-from test_ros_launch import _assert_gone
 
 from dsn_bag.errors import VerifyError
 from dsn_bag.reader import RunBag
@@ -26,7 +25,7 @@ from dsn_core.faults import Fault
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
 
-from helpers import finish, launch, PAPER, wait_for_run_start
+from helpers import assert_no_node_left, finish, launch, PAPER, wait_for_run_start
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -49,7 +48,7 @@ def _run_and_kill(tmp_path: Path, domain: int, victims: list[str], *, after: flo
             os.kill(nodes[name], sig)
     finally:
         rc, log = finish(proc, timeout=180)
-    _assert_gone(nodes)
+    assert_no_node_left(nodes)
     with RunBag(out / 'bag') as rb:               # the bag is finalized and readable
         assert rb.finished, log
     return rc, log, out, killed_at

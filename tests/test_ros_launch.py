@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-from pathlib import Path
 import signal
 import subprocess
 import time
@@ -16,23 +15,17 @@ from dsn_core.bounds import NO_RECONFIGURATION
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
 
-from helpers import finish, LAUNCH, launch, MIXED, PAPER, wait_for_run_start
+from helpers import (
+    assert_no_node_left,
+    finish,
+    LAUNCH,
+    launch,
+    MIXED,
+    PAPER,
+    wait_for_run_start,
+)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
-
-
-def _assert_gone(nodes: dict[str, int]) -> None:
-    alive = []
-    for name, pid in nodes.items():
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            continue
-        stat = Path(f'/proc/{pid}/stat').read_text().split()[2] if Path(
-            f'/proc/{pid}/stat').exists() else 'X'
-        if stat != 'Z':
-            alive.append(name)
-    assert not alive, f'still running after launch.sh ended: {alive}'
 
 
 @pytest.mark.timeout(240)
@@ -50,7 +43,7 @@ def test_launch_runs_every_node_as_a_process_and_equals_simulate(tmp_path, ros_d
     nodes = json.loads((out / 'nodes.json').read_text())
     assert set(nodes) == {'recorder', 'robot', 'plant'} | {f'sensor_{i}' for i in sc.sensor_ids}
     assert len(set(nodes.values())) == len(nodes)  # one OS process per node
-    _assert_gone(nodes)
+    assert_no_node_left(nodes)
     ref = simulate(sc, seed, bounds=bounds)
     summary = json.loads((out / 'summary.json').read_text())
     want = json.loads(json.dumps(ref.summary()))
@@ -86,7 +79,7 @@ def test_launch_sigterm_stops_every_node_and_writes_what_it_has(tmp_path, ros_do
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     assert rc == 143, log
-    _assert_gone(nodes)
+    assert_no_node_left(nodes)
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['run_finished'] is False and summary['mission_complete'] is False
     traj = load_trajectory(out / 'trajectory.npz')
@@ -127,7 +120,7 @@ def test_launch_stops_the_mission_when_the_bound_mode_cannot_follow_a_dead_senso
             proc.wait()
     assert rc == 1, log
     assert 'FAILED: mission stopped: step ' in log and NO_RECONFIGURATION in log
-    _assert_gone(nodes)
+    assert_no_node_left(nodes)
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['stop_reason'].endswith(NO_RECONFIGURATION)
     assert [f['sensor'] for f in summary['faults']] == [3]
@@ -142,6 +135,6 @@ def test_launch_timeout_fails_with_a_reason_and_still_writes_a_summary(tmp_path,
                               '--timeout', '8', '--domain-id', str(ros_domain_id)), timeout=90)
     assert rc == 1, log
     assert 'FAILED: timeout: the mission did not end within 8 s' in log
-    _assert_gone(json.loads((out / 'nodes.json').read_text()))
+    assert_no_node_left(json.loads((out / 'nodes.json').read_text()))
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['mission_complete'] is False and summary['run_finished'] is False
