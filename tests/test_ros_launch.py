@@ -111,6 +111,9 @@ def test_launch_stops_the_mission_when_the_bound_mode_cannot_follow_a_dead_senso
                    '--domain-id', str(ros_domain_id))
     try:
         wait_for_run_start(proc, out)
+        # Not within the first lease after the start: a writer killed before its liveliness
+        # ever reached the robot is not reported lost (docs/RELIABILITY.md, "Detection").
+        time.sleep(1.0)
         nodes = json.loads((out / 'nodes.json').read_text())
         os.kill(nodes['sensor_3'], signal.SIGKILL)
         rc, log = finish(proc, timeout=60)
