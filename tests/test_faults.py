@@ -114,3 +114,51 @@ def test_cli_simulate_with_faults(tmp_path, capsys):
     assert 'T:SENSOR' in capsys.readouterr().err
     assert main(['simulate', str(PAPER), '--fault', '100:99']) == 2
     assert 'unknown sensor' in capsys.readouterr().err
+
+
+def test_redo_from_an_earlier_step_recomputes_the_survivors_steps(paper):
+    """A survivor stuck one step behind the robot: Fault(T, s, redo=T - 2) rolls the survivors
+    back to x_hat(T - 2) and redoes steps T - 2 and T - 1 over the survivor network; the
+    robot's decisions before T stand."""
+    from dsn_core import rng
+    from dsn_core.estimator import consensus_round, feedback_control, local_update, measure
+
+    T, dead = 150, 2
+    default = simulate(paper, 3, faults=[Fault(T, dead)]).arrays['xhat']
+    assert np.array_equal(simulate(paper, 3, faults=[Fault(T, dead, redo=T - 1)]).arrays['xhat'],
+                          default, equal_nan=True)
+    res = simulate(paper, 3, faults=[Fault(T, dead, redo=T - 2)])
+    clean = simulate(paper, 3)
+    a, c = res.arrays, clean.arrays
+    assert res.mission_complete and res.violations() == {'estimation': 0, 'tracking': 0}
+    assert res.extra['faults'] == [{'t': T, 'sensor': dead, 'redo': T - 2}]
+    for key in ('x', 'u', 'xhat', 'f'):                     # rows before T as decided
+        assert np.array_equal(a[key][:T - 1], c[key][:T - 1], equal_nan=True), key
+    # x_hat(T) by hand: steps T-2 and T-1 from the clean x_hat(T-2), survivor network
+    net = survivor_network(paper, paper.task(1).network, {dead})
+    nz = rng.draw_noise(paper, 3)
+    ids = list(a['sensor_ids'])
+    xh = {i: c['xhat'][T - 3, ids.index(i)] for i in net.members}
+    for t in (T - 2, T - 1):
+        r, u_r = paper.task(1).reference.at(t - 1)
+        vals = {i: local_update(paper.A, paper.B, net.gains[i], paper.sensors[i].C, xh[i],
+                                feedback_control(paper.K, xh[i], r, u_r),
+                                measure(paper.sensors[i].C, c['x'][t - 1], nz.v[i][t - 1]))
+                for i in net.members}
+        for _ in range(net.L):
+            vals = {i: consensus_round(vals[i], [(j, vals[j]) for j in net.neighbours(i)],
+                                       net.alpha) for i in net.members}
+        xh = vals
+    for i in net.members:
+        assert np.array_equal(a['xhat'][T - 1, ids.index(i)], xh[i]), i
+    assert not np.array_equal(a['xhat'][T - 1], default[T - 1], equal_nan=True)
+
+
+def test_a_redo_step_outside_the_task_before_the_fault_is_refused(paper):
+    from dsn_core.errors import DsnCoreError
+    for redo in (150, 0):
+        with pytest.raises(DsnCoreError, match='outside'):
+            simulate(paper, 3, faults=[Fault(150, 2, redo=redo)])
+    ctl = TaskSwitchController(paper)
+    with pytest.raises(DsnCoreError, match=r'outside \[1, 9\]'):
+        ctl.reconfigure(10, [2], redo=10)

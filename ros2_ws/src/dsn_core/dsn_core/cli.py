@@ -82,14 +82,15 @@ def _probabilities(text: str) -> list[float]:
 
 
 def _fault(text: str) -> Fault:
-    t, sep, sensor = text.partition(':')
+    parts = text.split(':')
     try:
-        if not sep:
+        if len(parts) not in (2, 3):
             raise ValueError
-        f = Fault(t=int(t), sensor=int(sensor))
+        nums = [int(p) for p in parts]
+        f = Fault(t=nums[0], sensor=nums[1], redo=nums[2] if len(nums) == 3 else None)
     except ValueError:
-        raise argparse.ArgumentTypeError(f'expected T:SENSOR (two integers), got {text!r}') \
-            from None
+        raise argparse.ArgumentTypeError(f'expected T:SENSOR or T:SENSOR:REDO (integers), got '
+                                         f'{text!r}') from None
     if f.t < 1:
         raise argparse.ArgumentTypeError(f'step must be >= 1, got {text!r}')
     return f
@@ -122,10 +123,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--horizon', type=_positive_int, default=None,
                    help='maximum steps (default: the scenario horizon)')
     s.add_argument('--out', type=Path, default=Path('out/simulate'))
-    s.add_argument('--fault', type=_fault, action='append', default=[], metavar='T:SENSOR',
+    s.add_argument('--fault', type=_fault, action='append', default=[],
+                   metavar='T:SENSOR[:REDO]',
                    help='sensor SENSOR is found dead while the robot waits for x_hat(T) '
                    '(repeatable; what a ROS run records in its summary): the survivors redo '
-                   'step T-1 with the network re-designed for them, or the mission stops')
+                   'the steps from REDO (default T-1) on with the network re-designed for '
+                   'them, or the mission stops')
     s.add_argument('--loss', type=_probability, default=None, metavar='P',
                    help='drop each consensus link per round with probability P (Metropolis '
                    'weights; loss seed = --seed); the tight bound is not certified under loss')

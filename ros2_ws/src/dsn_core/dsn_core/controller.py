@@ -84,31 +84,41 @@ class TaskSwitchController:
         self.network: Network = scenario.task(1).network
         self.dead: set[int] = set()
 
-    def reconfigure(self, t: int, dead: Collection[int]) -> Reconfiguration | None:
+    def reconfigure(self, t: int, dead: Collection[int], *,
+                    redo: int | None = None) -> Reconfiguration | None:
         """Sensors ``dead`` were found dead while the robot waits for ``x_hat_s(t)``.
 
-        The sensors' step ``t - 1`` (the one computing ``x_hat(t)``) was interrupted: if any
-        of the dead belongs to the network in force, the network is re-designed for the
-        survivors, the bound chain restarts from the bounds of step ``t - 1`` (as at a switch
-        of network within the task), and the announcement for the survivors is returned: they
-        redo step ``t - 1`` from their ``x_hat(t - 1)`` (at ``t = 1`` they keep ``x_hat(1)``),
-        and the new reporting sensor's ``x_hat(t)`` is what :meth:`step` must then be given.
-        Dead sensors of a future network are remembered and left out at its switch.
+        The sensors' steps from ``redo`` on (default ``t - 1``, the one computing ``x_hat(t)``)
+        were interrupted (:class:`~dsn_core.faults.Fault`): if any of the dead belongs to the
+        network in force, the network is re-designed for the survivors, the bound chain
+        restarts from the bounds of step ``redo`` (as at a switch of network within the task),
+        and the announcement for the survivors is returned: they redo the steps from ``redo``
+        on from their ``x_hat(redo)`` (at ``t = 1`` they keep ``x_hat(1)``), and the new
+        reporting sensor's ``x_hat(t)`` is what :meth:`step` must then be given. Dead sensors
+        of a future network are remembered and left out at its switch.
 
         Raises
         ------
         ReconfigurationError
             When the survivors cannot carry on: the mission must stop with this reason.
+        DsnCoreError
+            When ``redo`` is not a step of the task in force before ``t``.
         """
+        k = max(t - 1, 1) if redo is None else redo
+        if not self.t_start <= k <= max(t - 1, 1):
+            msg = (f'step {t}: redo step {k} is outside [{self.t_start}, {max(t - 1, 1)}] '
+                   f'(the task in force began at step {self.t_start})')
+            raise DsnCoreError(msg)
         new = set(dead) - self.dead
         self.dead |= new
         if not new & set(self.network.members):
             return None
         net = survivor_network(self.scenario, self.scenario.task(self.eta).network, self.dead)
-        m = max(t - 1 - self.t_start, 0)
+        m = max(k - self.t_start, 0)
         self.tracker.reconfigure(net, m, self.tracker.at(m))
         self.network = net
-        return Reconfiguration(eta=self.eta, t=t, members=net.members, reporting=net.reporting)
+        return Reconfiguration(eta=self.eta, t=t, members=net.members, reporting=net.reporting,
+                               redo=k)
 
     def step(self, t: int, xhat_s: Array, *, x_true: Array | None = None) -> Decision:
         """Run Algorithm 1 at step ``t`` (1-based) with the received ``x_hat_s(t)``.

@@ -73,13 +73,15 @@ class HandOver:
 
 @dataclass(frozen=True)
 class Reconfiguration:
-    """The robot's announcement at step ``t``: task ``eta`` goes on with ``members`` only
-    (``reporting`` reports); sent to the survivors, who redo step ``t``."""
+    """The robot's announcement while it waits for ``x_hat_s(t)``: task ``eta`` goes on with
+    ``members`` only (``reporting`` reports); the survivors redo the steps from ``redo`` on
+    (:class:`~dsn_core.faults.Fault`)."""
 
     eta: int
     t: int
     members: tuple[int, ...]
     reporting: int
+    redo: int = 0
 
 
 class SensorEstimator:

@@ -3,9 +3,10 @@
 When sensors of the network in force die, the robot announces the surviving member set (and a
 new reporting sensor if the old one died); every survivor re-designs the same network for that
 set with :func:`survivor_network` (a deterministic computation, so all of them get bit-identical
-gains), and the step is redone from the survivors' last completed estimates with consensus over
-the surviving graph. The certified bound chain restarts from the bounds in force, as at a switch
-of network within the task (:meth:`dsn_core.bounds.TightBounds.reconfigure`).
+gains), and the interrupted steps are redone from the survivors' estimates at the first step
+not all of them had completed (:class:`Fault`), with consensus over the surviving graph. The
+certified bound chain restarts from the bounds of that step, as at a switch of network within
+the task (:meth:`dsn_core.bounds.TightBounds.reconfigure`).
 
 Rules (documented choices):
 
@@ -35,12 +36,30 @@ from dsn_core.scenario import build_network, Network, Scenario
 
 @dataclass(frozen=True)
 class Fault:
-    """Sensor ``sensor`` is found dead while the robot waits for ``x_hat_s(t)`` (``t >= 1``):
-    the sensors' step ``t - 1`` is redone by the survivors (:func:`dsn_core.simulate.simulate`).
-    This is what the distributed system observes and records (``summary.json``: ``faults``)."""
+    """Sensor ``sensor`` is found dead while the robot waits for ``x_hat_s(t)`` (``t >= 1``),
+    and the survivors redo the sensors' steps from ``redo`` on
+    (:func:`dsn_core.simulate.simulate`).
+
+    ``redo`` is the first step that not every survivor had completed when they were halted
+    (the distributed system asks them), clamped to ``[t_start, t - 1]`` (``t_start``: the
+    step the task in force began): normally ``t - 1``, the step the robot's report was being
+    computed in, but a survivor that needed a value the dead sensor never sent is stuck
+    earlier. ``None`` means ``max(t - 1, 1)``. The robot's decisions before ``t`` stand (their
+    controls were applied); the bound chain restarts from the bounds of step ``redo``. This is
+    what the distributed system observes and records (``summary.json``: ``faults``).
+    """
 
     t: int
     sensor: int
+    redo: int | None = None
+    #: Which of the robot's recoveries found it (``summary.json``; faults of one recovery are
+    #: one reconfiguration). 0: group by ``(t, redo)`` alone.
+    recovery: int = 0
+
+    @property
+    def redo_step(self) -> int:
+        """The first step the survivors redo (``t`` itself at ``t = 1``: nothing to redo)."""
+        return self.redo if self.redo is not None else max(self.t - 1, 1)
 
 
 #: (id of the scenario, network name, dead members) -> the survivor network or the refusal.

@@ -32,7 +32,7 @@ from dsn_core.errors import ReconfigurationError
 from dsn_core.estimator import measure, SensorEstimator
 from dsn_core.faults import Fault
 from dsn_core.loss import bounds_note, LossModel, metropolis_round, used_degrees, used_links
-from dsn_core.scenario import Scenario
+from dsn_core.scenario import Network, Scenario
 
 Array = NDArray[np.float64]
 
@@ -225,11 +225,15 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
     xhat_s = sensors[sc.task(1).network.reporting].xhat
     complete = False
     stop_reason: str | None = None
+    # The start of each recent step (after its hand-over): x(t) and every x_hat_i(t), for a
+    # redo from an earlier step (Fault.redo).
+    starts: dict[int, tuple[Array, dict[int, Array]]] = {}
+    keep = len(sc.sensors) + 3
     for k in range(H):
         t = k + 1
         try:
             if t == 1:
-                xhat_s = _apply_faults(robot, sensors, faults, 1, xhat_s)
+                xhat_s = _apply_faults(robot, sensors, faults, 1, xhat_s, starts, nz, loss)
             dec = robot.step(t, xhat_s, x_true=x)
         except ReconfigurationError as exc:
             stop_reason = f'step {t}: {exc}'
@@ -241,38 +245,23 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
         if dec.handover is not None:
             for i in dec.handover.recipients:
                 sensors[i].receive_handover(dec.handover)
+        starts[t] = (x, {i: s.xhat for i, s in sensors.items()})
+        starts.pop(t - keep, None)
         try:
-            # Found dead while the robot waits for x_hat(t + 1): the survivors (re)do step t.
-            _apply_faults(robot, sensors, faults, t + 1, xhat_s)
+            # Found dead while the robot waits for x_hat(t + 1): the survivors (re)do step t
+            # (and the steps from an earlier redo step on).
+            _apply_faults(robot, sensors, faults, t + 1, xhat_s, starts, nz, loss)
         except ReconfigurationError as exc:
             stop_reason = f'step {t + 1}: {exc}'
             break
-        net = robot.network
-        ys = {i: measure(sc.sensors[i].C, x, nz.v[i][k]) for i in net.members}
-        vals = {i: sensors[i].local_update(t, ys[i]) for i in net.members}
-        if loss is None:
-            for _ in range(net.L):
-                vals = {i: sensors[i].consensus(vals[i],
-                                                [(j, vals[j]) for j in net.neighbours(i)])
-                        for i in net.members}
-        else:
-            for rnd in range(1, net.L + 1):
-                # Every node evaluates the same link stream; computed once per round here.
-                links = used_links(net, loss, t, rnd)
-                deg = used_degrees(net, links)
-                vals = {i: metropolis_round(i, vals[i], [(j, vals[j]) for j in net.neighbours(i)
-                                                         if (min(i, j), max(i, j)) in links],
-                                            deg)
-                        for i in net.members}
-        for i in net.members:
-            sensors[i].finish_step(vals[i])
-        xhat_s = sensors[net.reporting].xhat
+        sensor_step(sc, robot.network, sensors, t, x, nz.v, loss)
+        xhat_s = sensors[robot.network.reporting].xhat
         x = plant_step(sc, x, dec.u, nz.w[k])
     extra: dict[str, Any] = {} if loss is None else {
         'loss_probability': loss.probability, 'loss_seed': loss.seed,
         'consensus_weights': 'metropolis', 'bounds_note': bounds_note(bounds, loss)}
     if faults:
-        extra['faults'] = [{'t': f.t, 'sensor': f.sensor} for f in faults]
+        extra['faults'] = [{'t': f.t, 'sensor': f.sensor, 'redo': f.redo_step} for f in faults]
         extra['dead_sensors'] = sorted(robot.dead)
         extra['stop_reason'] = stop_reason
     return RunResult(scenario=sc, seed=seed, bounds=bounds, arrays=rec.arrays(),
@@ -280,19 +269,64 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
                      extra=extra)
 
 
+def sensor_step(sc: Scenario, net: Network, sensors: dict[int, SensorEstimator], t: int,
+                x: Array, v: dict[int, Array], loss: LossModel | None) -> None:
+    """The sensors' step ``t`` over network ``net``: measure ``x(t)``, local updates, ``L``
+    consensus rounds (lossless, or Metropolis over the links used), ``x_hat(t + 1)``."""
+    ys = {i: measure(sc.sensors[i].C, x, v[i][t - 1]) for i in net.members}
+    vals = {i: sensors[i].local_update(t, ys[i]) for i in net.members}
+    if loss is None:
+        for _ in range(net.L):
+            vals = {i: sensors[i].consensus(vals[i], [(j, vals[j]) for j in net.neighbours(i)])
+                    for i in net.members}
+    else:
+        for rnd in range(1, net.L + 1):
+            # Every node evaluates the same link stream; computed once per round here.
+            links = used_links(net, loss, t, rnd)
+            deg = used_degrees(net, links)
+            vals = {i: metropolis_round(i, vals[i], [(j, vals[j]) for j in net.neighbours(i)
+                                                     if (min(i, j), max(i, j)) in links], deg)
+                    for i in net.members}
+    for i in net.members:
+        sensors[i].finish_step(vals[i])
+
+
 def _apply_faults(robot: TaskSwitchController, sensors: dict[int, SensorEstimator],
-                  faults: Sequence[Fault], t: int, xhat_s: Array) -> Array:
+                  faults: Sequence[Fault], t: int, xhat_s: Array,
+                  starts: dict[int, tuple[Array, dict[int, Array]]], nz: rng.NoiseTrace,
+                  loss: LossModel | None) -> Array:
     """Apply the faults found while the robot waits for ``x_hat(t)``; return the estimate the
-    robot will use (the new reporting sensor's, when the network in force changed)."""
-    dead_now = sorted({f.sensor for f in faults if f.t == t})
-    if not dead_now:
-        return xhat_s
-    rc = robot.reconfigure(t, dead_now)
-    if rc is None:
-        return xhat_s
-    for i in rc.members:
-        sensors[i].apply_reconfiguration(rc)
-    return sensors[rc.reporting].xhat
+    robot will use (the new reporting sensor's, when the network in force changed).
+
+    With a redo step before ``t - 1`` the survivors go back to the start of that step and redo
+    the steps up to ``t - 2`` over the survivor network here (step ``t - 1`` is the caller's).
+    """
+    now = [f for f in faults if f.t == t]
+    # Consecutive faults with the same redo step (and recovery) were one announcement; another
+    # is a second reconfiguration (a survivor died during the redo), applied after the first.
+    groups: list[tuple[tuple[int, int], list[int]]] = []
+    for f in now:
+        key = (f.redo_step, f.recovery)
+        if groups and groups[-1][0] == key:
+            groups[-1][1].append(f.sensor)
+        else:
+            groups.append((key, [f.sensor]))
+    for (k, _), dead in groups:
+        rc = robot.reconfigure(t, dead, redo=k)
+        if rc is None:
+            continue
+        for i in rc.members:
+            sensors[i].apply_reconfiguration(rc)
+        if k < t - 1:
+            _, xhat = starts[k]
+            for i in rc.members:
+                sensors[i].xhat = xhat[i]
+            for j in range(k, t - 1):
+                sensor_step(robot.scenario, robot.network, sensors, j, starts[j][0], nz.v, loss)
+                x_next, before = starts[j + 1]
+                starts[j + 1] = (x_next, {**before, **{i: sensors[i].xhat for i in rc.members}})
+        xhat_s = sensors[rc.reporting].xhat
+    return xhat_s
 
 
 def plant_step(scenario: Scenario, x: Array, u: Array, w: Array) -> Array:
