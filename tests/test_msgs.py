@@ -21,8 +21,10 @@ from dsn_msgs_py.messages import (
     encode_clock,
     Estimate,
     GroundTruth,
+    kind_of,
     Measurement,
     MissionEnd,
+    Progress,
     Ready,
     ReconfigMessage,
     Start,
@@ -67,19 +69,44 @@ def test_task_message_round_trip():
 
 
 def test_reconfig_round_trip_and_checks():
-    m = ReconfigMessage(t=150, eta=1, gen=1, stop=False, reporting=1, members=(1, 3, 4),
-                        dead=(2,))
-    assert ReconfigMessage.decode(m.encode(), sensors=range(1, 13)) == m
-    s = ReconfigMessage(t=99, eta=1, gen=1, stop=True, reporting=1, members=(), dead=(1, 3))
-    assert ReconfigMessage.decode(s.encode(), sensors=range(1, 13)) == s
-    bad = ReconfigMessage(t=9, eta=1, gen=1, stop=False, reporting=2, members=(1, 3),
-                          dead=(2,))
-    with pytest.raises(DecodeError, match='do not agree'):
-        ReconfigMessage.decode(bad.encode(), sensors=range(1, 13))
-    bad = ReconfigMessage(t=9, eta=1, gen=1, stop=False, reporting=1, members=(1, 3),
-                          dead=(20,))
-    with pytest.raises(DecodeError, match=r'unknown sensor id\(s\) \[20\]'):
-        ReconfigMessage.decode(bad.encode(), sensors=range(1, 13))
+    ids = range(1, 13)
+    halt = ReconfigMessage(t=150, eta=1, gen=0, phase='halt', seq=1, reporting=0,
+                           members=(1, 3, 4), dead=(2,))
+    go = ReconfigMessage(t=150, eta=1, gen=1, phase='go', seq=1, reporting=1,
+                         members=(1, 3, 4), dead=(2,), redo=148,
+                         progress=((1, 148), (3, 149), (4, 150)))
+    stop = ReconfigMessage(t=99, eta=1, gen=1, phase='stop', seq=2, reporting=0, members=(),
+                           dead=(1, 3), progress=((2, 98), (4, 98)))
+    for m in (halt, go, stop):
+        assert ReconfigMessage.decode(m.encode(), sensors=ids) == m
+    assert stop.stop and not go.stop
+    cases = [
+        (dataclasses.replace(go, reporting=2), 'do not agree'),       # not a member
+        (dataclasses.replace(go, progress=((1, 148), (3, 149))), 'do not agree'),  # missing
+        (dataclasses.replace(go, redo=151), 'do not agree'),          # after t
+        (dataclasses.replace(go, progress=((3, 149), (1, 148), (4, 150))), 'ascending'),
+        (dataclasses.replace(go, progress=((1, 151), (3, 149), (4, 150))), 'ascending'),
+        (dataclasses.replace(halt, redo=3), 'do not agree'),
+        (dataclasses.replace(halt, seq=0), 'not an announcement'),
+        (dataclasses.replace(go, dead=(20,)), r'unknown sensor id\(s\) \[20\]'),
+    ]
+    for m, match in cases:
+        with pytest.raises(DecodeError, match=match):
+            ReconfigMessage.decode(m.encode(), sensors=ids)
+    msg = as_message(go.encode())
+    msg.data[5] = 7.0                                             # phase code 7
+    with pytest.raises(DecodeError, match='phase 7'):
+        ReconfigMessage.decode(msg, sensors=ids)
+
+
+def test_progress_round_trip_and_kind():
+    p = Progress(t=148, sender=3, epoch=1, seq=2)
+    assert Progress.decode(p.encode(), senders=(3,)) == p
+    assert kind_of(p.encode()) == 'progress' and kind_of(as_message(p.encode())) == 'progress'
+    assert kind_of(Estimate(t=1, sender=3, epoch=1, xhat=X).encode()) == 'estimate'
+    assert kind_of(b'garbage') is None
+    with pytest.raises(DecodeError, match='seq 0'):
+        Progress.decode(Progress(t=1, sender=3, epoch=1, seq=0).encode(), senders=(3,))
 
 
 def test_control_round_trip():

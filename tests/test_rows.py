@@ -7,7 +7,7 @@ import pytest
 
 from dsn_msgs_py import rows
 from dsn_msgs_py.errors import DecodeError
-from dsn_msgs_py.messages import Diagnostics, Estimate
+from dsn_msgs_py.messages import Diagnostics, Estimate, ReconfigMessage
 
 X = np.arange(4.0)
 
@@ -18,12 +18,19 @@ def _diag(t: int, gen: int = 0, members: tuple[int, ...] = ()) -> Diagnostics:
                        mission_complete=False, r=X, gen=gen, members=members)
 
 
-def test_a_later_generation_supersedes_and_an_earlier_one_is_dropped(paper):
+def _rc(phase: str, *, t: int = 10, gen: int = 0, seq: int = 1, members=(1, 3, 4),
+        dead=(2,), redo: int = 0, progress=()) -> ReconfigMessage:
+    return ReconfigMessage(t=t, eta=1, gen=gen, phase=phase, seq=seq,
+                           reporting=4 if phase == 'go' else 0,
+                           members=() if phase == 'stop' else members, dead=dead, redo=redo,
+                           progress=progress)
+
+
+def test_estimates_are_kept_by_generation(paper):
     store: rows.EstimateStore = {}
     rows.keep_estimate(store, Estimate(t=5, sender=1, epoch=1, xhat=X, gen=0))
     rows.keep_estimate(store, Estimate(t=5, sender=1, epoch=1, xhat=X + 1, gen=1))
-    rows.keep_estimate(store, Estimate(t=5, sender=1, epoch=1, xhat=X + 2, gen=0))  # late
-    assert store[5][1][0] == 1 and np.array_equal(store[5][1][1], X + 1)
+    assert np.array_equal(store[5][1][0], X) and np.array_equal(store[5][1][1], X + 1)
     with pytest.raises(DecodeError, match='already received') as info:
         rows.keep_estimate(store, Estimate(t=5, sender=1, epoch=1, xhat=X, gen=1))
     assert info.value.code == 'duplicate'
@@ -40,16 +47,42 @@ def test_a_row_needs_every_member_of_the_generation_in_force(paper):
         rows.keep_estimate(store, Estimate(t=7, sender=i, epoch=1, xhat=X - i, gen=1))
     got = rows.row_estimates(paper, _diag(7, gen=1, members=(1, 3, 4)), store)
     assert set(got) == {1, 3, 4} and np.array_equal(got[3], X - 3)
+    # ... and the row decided before it keeps its own generation's values
+    assert np.array_equal(rows.row_estimates(paper, _diag(7), store)[3], X + 3)
 
 
-def test_only_the_estimate_before_a_fault_may_be_lost(paper):
-    store: rows.EstimateStore = {}
-    for i in (1, 3, 4):   # sensor 2 died before sending x_hat(9)
-        rows.keep_estimate(store, Estimate(t=9, sender=i, epoch=1, xhat=X))
-    assert rows.row_estimates(paper, _diag(9), store) is None
-    got = rows.row_estimates(paper, _diag(9), store, dead={2: 10})   # found awaiting x_hat(10)
-    assert set(got) == {1, 3, 4} and rows.lost_estimates(paper, _diag(9), got) == [2]
-    assert rows.row_estimates(paper, _diag(9), store, dead={2: 12}) is None
+def test_only_estimates_the_progress_allows_may_be_lost(paper):
+    got = rows.Collected()
+    for t in (8, 9):
+        for i in (1, 3, 4):   # sensor 2 died before sending x_hat(9); 1 is stuck in step 8
+            if (t, i) != (9, 1):
+                rows.keep_estimate(got.estimates, Estimate(t=t, sender=i, epoch=1, xhat=X))
+    rows.keep_estimate(got.estimates, Estimate(t=8, sender=2, epoch=1, xhat=X))
+    assert rows.row_estimates(paper, _diag(9), got.estimates, got.recoveries) is None
+    new = got.note_reconfig(_rc('halt'))                  # found awaiting x_hat(10)
+    assert new == [{'t': 10, 'sensor': 2, 'recovery': 1}]
+    assert rows.row_estimates(paper, _diag(9), got.estimates, got.recoveries) is None
+    got.note_reconfig(_rc('go', gen=1, redo=8, progress=((1, 8), (3, 9), (4, 10))))
+    assert got.faults == [{'t': 10, 'sensor': 2, 'recovery': 1, 'redo': 8}]
+    est = rows.row_estimates(paper, _diag(9), got.estimates, got.recoveries)
+    assert set(est) == {3, 4} and rows.lost_estimates(paper, _diag(9), est) == [1, 2]
+    # row 8: everybody had completed step 7, and the dead sensor's x_hat(8) is in
+    assert set(rows.row_estimates(paper, _diag(8), got.estimates, got.recoveries)) == \
+        {1, 2, 3, 4}
+    # a row of the new generation waits for everybody's redone estimate
+    assert rows.row_estimates(paper, _diag(9, gen=1, members=(1, 3, 4)), got.estimates,
+                              got.recoveries) is None
+
+
+def test_a_stop_without_answers_allows_only_the_dead_sensors_last_estimate(paper):
+    got = rows.Collected()
+    for t in (8, 9):
+        for i in (1, 3, 4):
+            rows.keep_estimate(got.estimates, Estimate(t=t, sender=i, epoch=1, xhat=X))
+    got.note_reconfig(_rc('stop', dead=(2,)))
+    assert got.faults == [{'t': 10, 'sensor': 2, 'recovery': 1}]
+    assert set(rows.row_estimates(paper, _diag(9), got.estimates, got.recoveries)) == {1, 3, 4}
+    assert rows.row_estimates(paper, _diag(8), got.estimates, got.recoveries) is None  # 2's
 
 
 def test_a_lost_estimate_is_nan_and_left_out_of_the_error(paper):

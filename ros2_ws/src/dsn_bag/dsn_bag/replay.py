@@ -129,9 +129,7 @@ def _collect(rb: RunBag) -> _Parts:
             elif topic == topics.MISSION_END:
                 parts.end = m.MissionEnd.decode(msg)
             elif topic == topics.RECONFIG:
-                rc = m.ReconfigMessage.decode(msg, sensors=frozenset(sc.sensors))
-                for i in rc.dead:
-                    parts.dead.setdefault(i, rc.t)
+                parts.note_reconfig(m.ReconfigMessage.decode(msg, sensors=frozenset(sc.sensors)))
             elif topic in est_topics:
                 e = m.Estimate.decode(msg, n=sc.n, senders=(est_topics[topic],))
                 collect.keep_estimate(parts.estimates, e)
@@ -222,6 +220,8 @@ class _Recorded:
                 self.reconfigs += 1
                 continue
             msg = wire(raw)
+            if kind == topics.REPORT and m.kind_of(msg) == 'progress':
+                continue  # a sensor's answer in a crash recovery (the reconfigs refuse the run)
             try:
                 if kind == 'measurement':
                     i = _sensor_of(topic)

@@ -30,8 +30,11 @@ Payloads (``n`` = state dimension, ``p`` = input dimension, ``M_i`` = rows of ``
 ``task``          ``[reporting, N_r, recipient_1..recipient_{N_r}, N_m, member_1..member_{N_m},
                   x_hat_1..x_hat_n]``; ``epoch`` = the new task ``eta``; ``N_m = 0``: the
                   task's own network, else its survivors (some members are dead)
-``reconfig``      ``[gen, stop, reporting, N_m, member_1.., N_d, dead_1..]``: crash faults
-                  found while the robot waits for ``x_hat(t)``; ``epoch`` = the task
+``reconfig``      ``[gen, phase, seq, redo, reporting, N_m, member_1.., N_d, dead_1..,
+                  N_p, sensor_1, step_1, ..]``: a crash recovery while the robot waits for
+                  ``x_hat(t)`` (phase ``halt``/``go``/``stop``); ``epoch`` = the task
+``progress``      ``[seq]``: a halted sensor's answer (report topic); ``t`` = the first step
+                  it has not completed
 ``control``       ``[mission_complete, u_1..u_p]``; ``epoch`` = ``eta_next``
 ``diagnostics``   ``[eta_next, m, f, h_e, h_c, g_e, g_c, hbar_e, hbar_c, dwell, hit,
                   mission_complete, r_1..r_n, gen, N_m, member_1..member_{N_m}]``;
@@ -100,7 +103,7 @@ MAX_HEADER = 2**31 - 1
 
 LABEL_PREFIX = 'dsn_nav/'
 KINDS = ('measurement', 'consensus', 'estimate', 'task', 'control', 'diagnostics',
-         'ground_truth', 'mission_end', 'ready', 'start', 'reconfig')
+         'ground_truth', 'mission_end', 'ready', 'start', 'reconfig', 'progress')
 
 DIAG_FIELDS = ('eta_next', 'm', 'f', 'h_e', 'h_c', 'g_e', 'g_c', 'hbar_e', 'hbar_c', 'dwell',
                'hit', 'mission_complete')
@@ -897,54 +900,140 @@ class Start:
         return Start(nodes=_as_int('start', 'nodes', pl[0]))
 
 
+#: Phases of a crash reconfiguration (the robot's ``reconfig`` messages), by wire code.
+RECONFIG_PHASES = ('halt', 'go', 'stop')
+
+
 @dataclass(frozen=True, slots=True)
 class ReconfigMessage:
-    """The robot's announcement of crash faults found while it waits for ``x_hat_s(t)``.
+    """The robot's crash-fault announcements while it waits for ``x_hat_s(t)``.
 
-    ``dead`` = every sensor known to be dead so far. When ``gen`` is new (the network in force
-    lost a member), the survivors ``members`` of task ``eta``'s network redo step ``t - 1``
-    with it re-designed for them (:mod:`dsn_core.faults`) and ``reporting`` reports; an
-    unchanged ``gen`` is news only (a sensor of a later network died). ``stop``: the survivors
-    cannot go on and the mission is stopped (``members`` is then empty).
+    A recovery (``seq``, counted from 1 over the run) has two messages:
+
+    ``halt``  ``members`` (the live members of the network in force) stop where they are and
+              each answers with its :class:`Progress`; a second death before ``go`` starts a
+              new recovery (``seq + 1``); ``gen`` = the generation in force.
+    ``go``    with every answer in: ``progress`` = ``((sensor, first step not completed),
+              ...)`` of every member. When ``gen`` is new (the network in force lost a
+              member) the survivors ``members`` go back to the start of step ``redo`` and
+              redo it with the network re-designed for them (:mod:`dsn_core.faults`), and
+              ``reporting`` reports; an unchanged ``gen`` is news (a dead sensor of a later
+              network): a member stuck before ``redo`` (the task's first step) skips to it, the
+              others go on.
+    ``stop``  the survivors cannot go on: the mission is over (``members`` empty;
+              ``progress`` as for ``go`` when the members were asked, else empty).
+
+    ``dead`` = every sensor known to be dead so far.
     """
 
     t: int
     eta: int
     gen: int
-    stop: bool
+    phase: str
+    seq: int
     reporting: int
     members: tuple[int, ...]
     dead: tuple[int, ...]
+    redo: int = 0
+    progress: tuple[tuple[int, int], ...] = ()
+
+    @property
+    def stop(self) -> bool:
+        """Whether the mission is stopped."""
+        return self.phase == 'stop'
 
     def encode(self) -> bytes:
         """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
-        pl = np.array([float(self.gen), 1.0 if self.stop else 0.0, float(self.reporting),
-                       *_ids_part(self.members), *_ids_part(self.dead)])
+        pl = np.array([float(self.gen), float(RECONFIG_PHASES.index(self.phase)),
+                       float(self.seq), float(self.redo), float(self.reporting),
+                       *_ids_part(self.members), *_ids_part(self.dead),
+                       float(len(self.progress)),
+                       *(float(v) for pair in self.progress for v in pair)])
         return _frame('reconfig', self.t, 0, ROBOT, self.eta, pl)
 
     @staticmethod
     def decode(msg: Wire, *, sensors: Collection[int]) -> ReconfigMessage:
         """Decode; ``sensors`` = every known sensor id."""
         k = 'reconfig'
-        t, _, _, eta, pl = _unframe(k, msg, min_length=5, senders=(ROBOT,))
+        t, _, _, eta, pl = _unframe(k, msg, min_length=8, senders=(ROBOT,))
         gen = _as_gen(k, pl[0])
-        stop = _as_flag(k, 'stop', pl[1])
-        reporting = _as_int(k, 'reporting', pl[2])
-        members, j = _ids(k, 'member', pl, 3)
+        code = _as_int(k, 'phase', pl[1])
+        if not 0 <= code < len(RECONFIG_PHASES):
+            raise DecodeError(k, f'phase {code} is not one of 0..{len(RECONFIG_PHASES) - 1}')
+        phase = RECONFIG_PHASES[code]
+        seq = _as_int(k, 'seq', pl[2])
+        redo = _as_int(k, 'redo', pl[3])
+        reporting = _as_int(k, 'reporting', pl[4])
+        members, j = _ids(k, 'member', pl, 5)
         dead, j = _ids(k, 'dead sensor', pl, j)
-        if j != pl.shape[0]:
-            raise DecodeError(k, f'payload length {pl.shape[0]}, expected {j}', code='length')
-        unknown = sorted({*members, *dead} - set(sensors))
+        if j >= pl.shape[0]:
+            raise DecodeError(k, 'payload ends before the progress count', code='length')
+        count = _as_int(k, 'progress count', pl[j])
+        if count < 0 or j + 1 + 2 * count != pl.shape[0]:
+            raise DecodeError(k, f'payload length {pl.shape[0]} does not fit {count} progress '
+                                 'pairs', code='length')
+        progress = tuple((_as_int(k, 'progress sensor', pl[j + 1 + 2 * q]),
+                          _as_int(k, 'progress step', pl[j + 2 + 2 * q])) for q in range(count))
+        asked = [i for i, _ in progress]
+        unknown = sorted({*members, *dead, *asked} - set(sensors))
         if unknown:
             raise DecodeError(k, f'unknown sensor id(s) {unknown}')
-        if eta < 1 or not dead or set(members) & set(dead):
-            raise DecodeError(k, f'eta {eta}, members {list(members)}, dead {list(dead)}: '
-                                 'not an announcement')
-        if stop != (not members) or (members and reporting not in members):
-            raise DecodeError(k, f'stop {stop}, reporting {reporting}, members '
-                                 f'{list(members)} do not agree')
-        return ReconfigMessage(t=t, eta=eta, gen=gen, stop=stop, reporting=reporting,
-                               members=members, dead=dead)
+        if eta < 1 or not dead or set(members) & set(dead) or seq < 1:
+            raise DecodeError(k, f'eta {eta}, seq {seq}, members {list(members)}, dead '
+                                 f'{list(dead)}: not an announcement')
+        if asked != sorted(set(asked)) or any(not 1 <= s <= t for _, s in progress):
+            raise DecodeError(k, f'progress {list(progress)} must be ascending by sensor, '
+                                 f'with steps in 1..{t}')
+        if phase == 'halt':
+            ok = bool(members) and reporting == 0 and redo == 0 and not progress
+        elif phase == 'go':
+            ok = (bool(members) and reporting in members and 1 <= redo <= t
+                  and tuple(asked) == members)
+        else:
+            ok = not members and reporting == 0 and redo == 0
+        if not ok:
+            raise DecodeError(k, f'{phase}: reporting {reporting}, redo {redo}, members '
+                                 f'{list(members)}, progress {list(progress)} do not agree')
+        return ReconfigMessage(t=t, eta=eta, gen=gen, phase=phase, seq=seq,
+                               reporting=reporting, members=members, dead=dead, redo=redo,
+                               progress=progress)
+
+
+@dataclass(frozen=True, slots=True)
+class Progress:
+    """Sensor ``sender``'s answer to the robot's ``halt`` of recovery ``seq`` (on the report
+    topic): ``t`` = the first step it has not completed, ``epoch`` = its task."""
+
+    t: int
+    sender: int
+    epoch: int
+    seq: int
+
+    def encode(self) -> bytes:
+        """Serialized (CDR ``Float64MultiArray``)."""
+        return _frame('progress', self.t, 0, self.sender, self.epoch,
+                      np.array([float(self.seq)]))
+
+    @staticmethod
+    def decode(msg: Wire, *, senders: Collection[int]) -> Progress:
+        """Decode; ``senders`` = the sensors expected on the topic."""
+        t, _, sender, epoch, pl = _unframe('progress', msg, length=1, senders=senders)
+        seq = _as_int('progress', 'seq', pl[0])
+        if seq < 1:
+            raise DecodeError('progress', f'seq {seq} must be >= 1')
+        return Progress(t=t, sender=sender, epoch=epoch, seq=seq)
+
+
+def kind_of(msg: Wire) -> str | None:
+    """The kind of a frame (its label), None when it is not a dsn_nav frame (for a topic that
+    carries two kinds: the report topic has ``estimate`` and ``progress``)."""
+    if isinstance(msg, Float64MultiArray):
+        dims = msg.layout.dim
+        label = dims[0].label if dims else ''
+        kind = label[len(LABEL_PREFIX):] if label.startswith(LABEL_PREFIX) else ''
+        return kind if kind in KINDS else None
+    found = _label_of(bytes(msg))
+    return None if found is None else found[0]
 
 
 def encode_clock(t: int, dt: float) -> Clock:

@@ -4,14 +4,20 @@
 Row ``t`` is complete when the diagnostics, the ground truth and the control of ``t`` are in
 and every member of the network in force at the decision (``Diagnostics.members``, or the
 task's own network) has sent ``x_hat_i(t)`` *of the configuration generation in force*
-(``Diagnostics.gen``): after a crash reconfiguration the survivors send a step's estimate again,
-computed by the re-designed network, and that one supersedes the first.
+(``Diagnostics.gen``): after a crash reconfiguration the survivors send the steps they redo
+again, computed by the re-designed network; those values belong to the rows decided after it.
 
-A sensor that is found dead while the robot waits for ``x_hat(T)`` may have been killed after
-its last consensus value of step ``T - 2`` went out but before its ``x_hat(T - 1)`` did: its
-neighbours could finish that step, the robot decided ``T - 1``, and the estimate never comes.
-That one estimate is *lost*: the row is complete without it (NaN in the trajectory, not in
-``est_error``) and the summary lists it (``estimates_lost``).
+Estimates that never come (*lost*; NaN in the trajectory, left out of ``est_error``, listed in
+the summary as ``estimates_lost``): when the robot, waiting for ``x_hat(T)``, finds a sensor
+dead, it halts the members of the network in force and asks each for the first step it has not
+completed (:class:`~dsn_msgs_py.messages.Progress`; the ``go`` or ``stop`` announcement
+carries the answers). For the rows ``t < T`` of the generation in force then,
+
+* a survivor that had not completed step ``t - 1`` (stuck on a value the dead sensor never
+  sent) never sends ``x_hat(t)`` of that generation;
+* a dead sensor may have died before sending ``x_hat(t)`` for ``t >=`` the earliest answer
+  (its neighbours could still finish the step before), or for ``t >= T - 1`` when nobody was
+  asked.
 """
 
 from __future__ import annotations
@@ -23,30 +29,45 @@ import numpy as np
 from dsn_core.scenario import Scenario
 from dsn_core.simulate import Recorder
 from dsn_msgs_py.errors import DecodeError
-from dsn_msgs_py.messages import Control, Diagnostics, Estimate
+from dsn_msgs_py.messages import Control, Diagnostics, Estimate, ReconfigMessage
 
-#: ``x_hat_i(t)`` by step, then sensor: ``(gen, x_hat)``.
-EstimateStore = dict[int, dict[int, tuple[int, np.ndarray]]]
+#: ``x_hat_i(t)`` by step, then sensor, then configuration generation.
+EstimateStore = dict[int, dict[int, dict[int, np.ndarray]]]
 
 
 def keep_estimate(store: EstimateStore, e: Estimate) -> None:
-    """Keep ``e`` unless a copy of its generation or a later one is already in ``store``.
+    """Keep ``e`` (by step, sender and generation).
 
     Raises
     ------
     DecodeError
-        ``duplicate`` for a second copy of the same generation (an older one is dropped
-        silently: it was superseded by a reconfiguration).
+        ``duplicate`` for a second copy of the same generation.
     """
-    have = store.setdefault(e.t, {})
-    old = have.get(e.sender)
-    if old is not None:
-        if old[0] == e.gen:
-            raise DecodeError('estimate', f'step {e.t} from sensor {e.sender} already '
-                              'received', code='duplicate')
-        if old[0] > e.gen:
-            return
-    have[e.sender] = (e.gen, e.xhat)
+    have = store.setdefault(e.t, {}).setdefault(e.sender, {})
+    if e.gen in have:
+        raise DecodeError('estimate', f'step {e.t} (generation {e.gen}) from sensor '
+                          f'{e.sender} already received', code='duplicate')
+    have[e.gen] = e.xhat
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """What a crash recovery says about the estimates of the rows before it (see above)."""
+
+    t: int
+    gen: int
+    dead: frozenset[int]
+    progress: dict[int, int]
+
+    def may_be_lost(self, d: Diagnostics, sensor: int) -> bool:
+        """Whether ``x_hat_sensor(d.t)`` of row ``d`` may never come because of this one."""
+        if d.t >= self.t or d.gen != self.gen:
+            return False
+        if sensor in self.dead:
+            first = min(self.progress.values()) if self.progress else self.t - 1
+            return d.t >= first
+        done = self.progress.get(sensor)
+        return done is not None and d.t > done
 
 
 def members(sc: Scenario, d: Diagnostics) -> tuple[int, ...]:
@@ -55,21 +76,18 @@ def members(sc: Scenario, d: Diagnostics) -> tuple[int, ...]:
 
 
 def row_estimates(sc: Scenario, d: Diagnostics, store: EstimateStore,
-                  dead: dict[int, int] | None = None) -> dict[int, np.ndarray] | None:
-    """The row's ``{i: x_hat_i(t)}`` of the generation in force, None while incomplete.
-
-    ``dead`` maps a sensor found dead to the step ``T`` whose report the robot was waiting
-    for; its ``x_hat(T - 1)`` may be missing (lost, see above).
-    """
+                  recoveries: list[Recovery] | None = None) -> dict[int, np.ndarray] | None:
+    """The row's ``{i: x_hat_i(t)}`` of the generation in force, None while incomplete
+    (estimates that may be lost, see above, are not waited for)."""
     have = store.get(d.t, {})
     out = {}
     for i in members(sc, d):
-        got = have.get(i)
-        if got is None or got[0] != d.gen:
-            if dead is not None and dead.get(i) == d.t + 1:
+        got = have.get(i, {}).get(d.gen)
+        if got is None:
+            if recoveries and any(r.may_be_lost(d, i) for r in recoveries):
                 continue
             return None
-        out[i] = got[1]
+        out[i] = got
     return out
 
 
@@ -87,15 +105,38 @@ class Collected:
     controls: dict[int, Control] = field(default_factory=dict)
     diags: dict[int, Diagnostics] = field(default_factory=dict)
     estimates: EstimateStore = field(default_factory=dict)
-    #: Sensor -> the step ``T`` of its fault (see :func:`row_estimates`).
-    dead: dict[int, int] = field(default_factory=dict)
+    #: The robot's crash recoveries that were decided (``go`` / ``stop``).
+    recoveries: list[Recovery] = field(default_factory=list)
+    #: Every fault in the order found: ``{'t', 'sensor', 'recovery'}`` (+ ``'redo'`` once
+    #: decided), the ``summary.json`` ``faults`` (the recorder adds the wall time).
+    faults: list[dict[str, int]] = field(default_factory=list)
+    _halt_gen: dict[int, int] = field(default_factory=dict)
+
+    def note_reconfig(self, rc: ReconfigMessage) -> list[dict[str, int]]:
+        """Take one of the robot's ``reconfig`` messages; return the faults it adds."""
+        known = {f['sensor'] for f in self.faults}
+        new = [{'t': rc.t, 'sensor': i, 'recovery': rc.seq} for i in rc.dead if i not in known]
+        self.faults += new
+        if rc.phase == 'halt':
+            self._halt_gen.setdefault(rc.seq, rc.gen)
+            return new
+        gen = self._halt_gen.get(rc.seq, rc.gen)
+        mine = [f for f in self.faults if f['recovery'] == rc.seq or f['t'] == rc.t
+                and 'redo' not in f]
+        for f in mine:
+            f['recovery'] = rc.seq
+            if rc.phase == 'go':
+                f['redo'] = rc.redo
+        self.recoveries.append(Recovery(t=rc.t, gen=gen, dead=frozenset(rc.dead),
+                                        progress=dict(rc.progress)))
+        return new
 
     def row_complete(self, sc: Scenario, t: int) -> bool:
         """Whether every part of row ``t`` is in."""
         d = self.diags.get(t)
         if d is None or t not in self.truth or t not in self.controls:
             return False
-        return row_estimates(sc, d, self.estimates, self.dead) is not None
+        return row_estimates(sc, d, self.estimates, self.recoveries) is not None
 
     def complete_rows(self, sc: Scenario) -> int:
         """Length of the longest prefix ``t = 1..k`` of complete rows."""
@@ -113,7 +154,7 @@ class Collected:
         lost: list[dict[str, int]] = []
         for t in range(1, rows + 1):
             d = self.diags[t]
-            est = row_estimates(sc, d, self.estimates, self.dead)
+            est = row_estimates(sc, d, self.estimates, self.recoveries)
             assert est is not None
             lost += [{'t': t, 'sensor': i} for i in lost_estimates(sc, d, est)]
             rec.add_row(t, self.truth[t], est, self.controls[t].u, d.eta, d.f, d.h_e, d.h_c,

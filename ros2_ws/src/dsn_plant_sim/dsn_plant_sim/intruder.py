@@ -168,7 +168,8 @@ class Intruder(Node):
         if name == topics.READY:
             return Ready(sender=RECORDER).encode()
         if name == topics.RECONFIG:  # the most damaging forgery: "the mission is stopped"
-            return ReconfigMessage(t=t, eta=1, gen=1, stop=True, reporting=0, members=(),
+            return ReconfigMessage(t=t, eta=1, gen=1, phase='stop', seq=1, reporting=0,
+                                   members=(),
                                    dead=tuple(sc.task(1).network.members[:1])).encode()
         return Start(nodes=99).encode()
 

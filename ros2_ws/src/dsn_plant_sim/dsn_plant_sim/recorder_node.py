@@ -103,8 +103,11 @@ class RecorderNode(LockStepNode):
         self.diags: dict[int, Diagnostics] = {}
         self.estimates: collect.EstimateStore = {}
         self.end: MissionEnd | None = None
-        #: Crash faults announced by the robot: ``{'t', 'sensor', 'announced_wall'}``.
-        self.faults: list[dict[str, Any]] = []
+        self.collected = collect.Collected(truth=self.truth, controls=self.controls,
+                                           diags=self.diags, estimates=self.estimates)
+        #: Crash faults announced by the robot: ``{'t', 'sensor', 'recovery', 'redo',
+        #: 'announced_wall'}`` (:meth:`dsn_msgs_py.rows.Collected.note_reconfig`).
+        self.faults: list[dict[str, Any]] = self.collected.faults
         #: Why the run ended early (mission stopped, robot or plant died), and the last row.
         self.stop_reason: str | None = None
         self.stop_t: int | None = None
@@ -254,10 +257,9 @@ class RecorderNode(LockStepNode):
         except DecodeError as exc:
             self._reject(exc)
             return
-        known = {f['sensor'] for f in self.faults}
         now = time.time()
-        self.faults += [{'t': rc.t, 'sensor': i, 'announced_wall': now}
-                        for i in rc.dead if i not in known]
+        for f in self.collected.note_reconfig(rc):
+            f['announced_wall'] = now
         if rc.stop and self.stop_reason is None:
             # The robot's reason, recomputed with the same core function (the message
             # carries the facts: task, dead sensors, step).
@@ -309,15 +311,9 @@ class RecorderNode(LockStepNode):
         self._check_done()
 
     # -- assembling -------------------------------------------------------------------
-    def _collected(self) -> collect.Collected:
-        """A view of what has arrived (the dictionaries themselves, not copies)."""
-        return collect.Collected(truth=self.truth, controls=self.controls, diags=self.diags,
-                                 estimates=self.estimates,
-                                 dead={f['sensor']: f['t'] for f in self.faults})
-
     def complete_rows(self) -> int:
         """Length of the longest prefix ``t = 1..k`` of complete rows."""
-        return self._collected().complete_rows(self.scenario)
+        return self.collected.complete_rows(self.scenario)
 
     def _check_done(self) -> None:
         if self.recorded:
@@ -325,7 +321,7 @@ class RecorderNode(LockStepNode):
         last = self.end.t if self.end is not None else self.stop_t
         if last is None:
             return
-        got = self._collected()
+        got = self.collected
         if all(got.row_complete(self.scenario, t) for t in range(1, last + 1)):
             self.recorded = True
             if self.bag is not None:
@@ -343,7 +339,7 @@ class RecorderNode(LockStepNode):
     def result(self) -> RunResult:
         """The run so far (complete rows only) as a :class:`~dsn_core.simulate.RunResult`."""
         sc = self.scenario
-        got = self._collected()
+        got = self.collected
         rows = got.complete_rows(sc)
         rec, switches, lost = got.assemble(sc, rows)
         complete = bool(self.recorded and self.end is not None and self.end.mission_complete
