@@ -56,7 +56,8 @@ def _run_and_kill(tmp_path: Path, domain: int, victims: list[str], *, after: flo
 
 def _same_as_simulate(out: Path, summary: dict) -> None:
     sc = load_scenario(PAPER)
-    faults = [Fault(t=f['t'], sensor=f['sensor']) for f in summary['faults']]
+    faults = [Fault(t=f['t'], sensor=f['sensor'], redo=f.get('redo'),
+                    recovery=f['recovery']) for f in summary['faults']]
     ref = simulate(sc, 1, faults=faults)
     got = load_trajectory(out / 'trajectory.npz')
     want = {k: v.copy() for k, v in ref.arrays.items()}
@@ -135,6 +136,46 @@ def test_two_killed_sensors_that_disconnect_a_network_stop_the_mission(tmp_path,
     print(f'\n[fault] kill sensors {pair}: {summary["stop_reason"]}; detected after '
           f'{detected:.3f} s')
     assert 0 < detected <= DETECTION_LIMIT_S
+
+
+def _run_with_crash(tmp_path: Path, domain: int, *crashes: str) -> tuple[int, str, dict]:
+    """A run in which sensors kill themselves at a protocol point (``--crash-at``)."""
+    out = tmp_path / 'run'
+    args = [a for c in crashes for a in ('--crash-at', c)]
+    proc = launch('--scenario', str(PAPER), '--seed', '1', '--out', str(out), '--timeout', '150',
+                  '--domain-id', str(domain), *args)
+    rc, log = finish(proc, timeout=180)
+    assert_no_node_left(json.loads((out / 'nodes.json').read_text()))
+    with RunBag(out / 'bag') as rb:
+        assert rb.finished, log
+    summary = json.loads((out / 'summary.json').read_text())
+    _same_as_simulate(out, summary)
+    return rc, log, summary
+
+
+@pytest.mark.timeout(240)
+def test_survivors_stuck_a_step_behind_the_report_redo_from_there(tmp_path, ros_domain_id):
+    """Sensor 2 dies after round 3 of step 123 (L = 5): its neighbours 1 and 3 cannot finish
+    the step, but the reporting sensor 4, two hops away, can; the robot decides step 124 and
+    waits for x_hat(125) when it finds 2 dead. The survivors redo from step 123 (what CI once
+    caught as a stall). x_hat(124) of 1 and 3 (never computed) and of 2 are lost."""
+    rc, log, summary = _run_with_crash(tmp_path, ros_domain_id, '2:123:3')
+    assert rc == 0, log
+    assert summary['mission_complete'] and summary['bound_violations'] == 0
+    assert [(f['t'], f['sensor'], f['redo']) for f in summary['faults']] == [(125, 2, 123)]
+    assert summary['estimates_lost'] == [{'t': 124, 'sensor': i} for i in (1, 2, 3)]
+
+
+@pytest.mark.timeout(240)
+def test_two_sensors_dead_mid_step_stop_with_every_row_before_the_stop(tmp_path, ros_domain_id):
+    """Sensors 1 and 3 (DSN 1 disconnects) die after round 3 of step 123: the mission stops,
+    and the rows up to the stop are all there (the lost estimates are listed)."""
+    rc, log, summary = _run_with_crash(tmp_path, ros_domain_id, '1:123:3', '3:123:3')
+    assert rc == 1, log
+    assert 'not connected' in summary['stop_reason']
+    t = summary['faults'][0]['t']
+    assert summary['steps'] == t - 1
+    assert {f['sensor'] for f in summary['faults']} == {1, 3}
 
 
 @pytest.mark.timeout(240)

@@ -89,7 +89,7 @@ def test_handover_overwrites_estimates_and_old_sensors_go_quiet(ros_context, pat
         assert msg.eta == k + 1 and msg.reporting == new.reporting
         assert msg.recipients == tuple(sorted(set(old.members) | set(new.members)))
         # M carries exactly the estimate the old reporting sensor reported for t_s ...
-        assert msg.xhat.tobytes() == reports[t_s][old.reporting][1].tobytes()
+        assert msg.xhat.tobytes() == reports[t_s][old.reporting][0].tobytes()  # gen 0
         assert msg.members == ()  # no sensor is dead: the task's own network
         # ... and every member of the new network overwrote its estimate with it: its
         # round-0 value at t_s is the local update from M's estimate, bit for bit.

@@ -17,6 +17,12 @@
     # Unit: none. Range: -1..2147483647. Default: -1.
     seed: -1
 
+    # crash_at: fault injection for tests (docs/RELIABILITY.md): "T:L" makes this process
+    # SIGKILL itself right after it publishes consensus round L of step T (L = the network's
+    # number of rounds: right after x_hat(T+1)), a deterministic point for a crash.
+    # Empty = never. Unit: none. Default: "".
+    crash_at: ""
+
     # recorded: the collector records every topic of the run into a bag (scripts/launch.sh
     # sets it unless --no-record), i.e. one more reader on each topic this node publishes;
     # the start-up gate then waits for that reader too (matched counts must be exact).

@@ -20,16 +20,26 @@ a step (or round) already done is ``stale``, a second copy ``duplicate``, a step
 than the protocol lets a writer run ``future``; each is dropped and counted (see
 :class:`~dsn_msgs_py.runtime.Rejections`).
 
-Crash faults (docs/RELIABILITY.md): on the robot's ``reconfig`` announcement of a new
-configuration generation found while it waits for ``x_hat(t)``, a survivor re-designs the
-network for the survivors (:meth:`~dsn_core.estimator.SensorEstimator.apply_reconfiguration`)
-and redoes step ``t - 1`` from ``x_hat(t - 1)`` (rolling back if it had started or finished it;
-it keeps that step's start and measurement for this); at ``t = 1`` it re-sends ``x_hat(1)``.
-Consensus values and estimates carry the generation, so a value computed before the
-reconfiguration is never mixed with one computed after it.
+Crash faults (docs/RELIABILITY.md): on the robot's ``halt`` a member of the network in force
+stops where it is and answers with the first step it has not completed (``Progress``, on the
+report topic). On the ``go`` of a new configuration generation it goes back to the start of
+the redo step ``k`` (it keeps the start, ``x_hat`` after any hand-over, and the measurement of
+its recent steps for this), re-designs the network for the survivors
+(:meth:`~dsn_core.estimator.SensorEstimator.apply_reconfiguration`) and redoes the steps from
+``k`` on; a member still in an earlier step (stuck on a value the dead sensor never sent) skips
+to ``k`` and applies the reconfiguration after the hand-over of step ``k``; at ``t = 1`` it
+re-sends ``x_hat(1)``. Consensus values and estimates carry the generation, so a value computed
+before the reconfiguration is never mixed with one computed after it.
+
+Fault injection for tests: the parameter ``crash_at`` (``"T:L"``) makes the process SIGKILL
+itself right after it publishes consensus round ``L`` of step ``T`` (``L`` = the network's
+number of rounds: right after ``x_hat(T + 1)``), a deterministic point for a crash.
 """
 
 from __future__ import annotations
+
+import os
+import signal
 
 from std_msgs.msg import Float64MultiArray
 
@@ -41,6 +51,7 @@ from dsn_msgs_py.messages import (
     Consensus,
     Estimate,
     Measurement,
+    Progress,
     ReconfigMessage,
     TaskMessage,
 )
@@ -53,7 +64,38 @@ from dsn_msgs_py.runtime import (
 )
 
 #: Parameter defaults (see config/sensor_node.yaml).
-DEFAULTS = {'sensor_id': 1, 'scenario': '', 'seed': -1}
+DEFAULTS = {'sensor_id': 1, 'scenario': '', 'seed': -1, 'crash_at': ''}
+
+
+def parse_crash_at(value: object) -> tuple[int, int] | None:
+    """``"T:L"`` -> ``(T, L)``, ``""`` -> None (the ``crash_at`` parameter).
+
+    Raises
+    ------
+    ValueError
+        Naming what is wrong.
+    """
+    text = str(value).strip()
+    if not text:
+        return None
+    t, sep, rnd = text.partition(':')
+    try:
+        if not sep:
+            raise ValueError
+        out = (int(t), int(rnd))
+    except ValueError:
+        raise ValueError(f'expected "T:L" (two integers) or "", got {text!r}') from None
+    if out[0] < 1 or out[1] < 0:
+        raise ValueError(f'expected T >= 1 and L >= 0, got {text!r}')
+    return out
+
+
+def _crash_problem(value: object) -> str | None:
+    try:
+        parse_crash_at(value)
+    except ValueError as exc:
+        return str(exc)
+    return None
 
 
 class SensorNode(LockStepNode):
@@ -70,6 +112,11 @@ class SensorNode(LockStepNode):
         seed = int(self.param('seed', DEFAULTS['seed'],
                               "random seed of the run (-1 = the scenario file's seed)",
                               int_range=(-1, 2**31 - 1)))
+        self.crash_at = parse_crash_at(self.param(
+            'crash_at', DEFAULTS['crash_at'],
+            'fault injection for tests: "T:L" = SIGKILL this process right after publishing '
+            'consensus round L of step T (L = the number of rounds: after x_hat(T+1)); '
+            'empty = never', validate=_crash_problem))
         sc = cached_scenario(str(scenario_path(path)))
         i = self.sensor_id
         if i not in sc.sensors:
@@ -100,10 +147,14 @@ class SensorNode(LockStepNode):
         self.cons: dict[tuple[int, int, int], dict[int, Consensus]] = {}
         #: Configuration generation in force (crash reconfigurations applied).
         self.gen = 0
-        # The start of the last step begun: (t, x_hat(t), its measurement), for a redo.
-        self.saved: tuple[int, object, Measurement] | None = None
-        # A reconfiguration whose step this sensor has not begun yet (applied at its start).
+        # The start of each recent step begun: t -> (x_hat(t) after any hand-over, its
+        # measurement), for a redo after a crash fault.
+        self.saved: dict[int, tuple[object, Measurement]] = {}
+        # A reconfiguration whose redo step this sensor has not begun yet (applied at its
+        # start, after the step's hand-over).
         self.pending: ReconfigMessage | None = None
+        # Halted by the robot during a crash recovery (nothing advances until its `go`).
+        self.halted = False
         self.stopped = False
         # How far ahead of this sensor a legitimate message can be, in steps: a neighbour is
         # at most one step ahead (it needs my values of every round), the plant and the robot
@@ -227,7 +278,7 @@ class SensorNode(LockStepNode):
             return
         if self.stopped:
             return
-        if rc.stop:
+        if rc.phase == 'stop':
             # The survivors cannot go on: the mission is over; go quiet.
             self.stopped = True
             self.est.active = False
@@ -236,44 +287,66 @@ class SensorNode(LockStepNode):
             self.get_logger().warning(f'mission stopped by the robot at step {rc.t} (dead '
                                       f'sensors {list(rc.dead)})')
             return
-        if rc.gen <= self.gen:
-            return  # news only (a sensor of a later network died), or already applied
-        self.gen = rc.gen
-        for key in [k for k in self.cons if k[0] < rc.gen]:
-            del self.cons[key]
-        if self.sensor_id not in rc.members:
+        me = self.sensor_id in rc.members
+        if rc.phase == 'halt':
+            if me:
+                self.halted = True
+                self.pub_report.publish(Progress(t=self.t, sender=self.sensor_id,
+                                                 epoch=self.est.eta, seq=rc.seq).encode())
+            return
+        self.halted = False
+        newgen = rc.gen > self.gen
+        if newgen:
+            self.gen = rc.gen
+            for key in [k for k in self.cons if k[0] < rc.gen]:
+                del self.cons[key]
+        if not me:
             self.pending = None
-            if self.est.eta == rc.eta and self.est.active:
+            if newgen and self.est.eta == rc.eta and self.est.active:
                 # Declared dead while alive (or cut off): leave the network, go quiet.
                 self.est.active = False
                 self.round = None
                 self.meas.clear()
             return
-        redo = rc.t - 1
-        if rc.t == 1:
-            self._apply(rc)
-            if self.ready:  # else on_ready sends it
-                self._publish_estimate(1)
-        elif self.saved is not None and self.saved[0] == redo and (
-                (self.t == redo and self.round is not None)
-                or (self.t == redo + 1 and self.round is None)):
-            # Step t - 1 was begun (or finished): roll back to its start and redo it.
-            _, xhat, m = self.saved
-            self.est.xhat = xhat
-            self.meas[redo] = m
-            self.t, self.round, self.value = redo, None, None
-            self._apply(rc)
-        else:
-            self.pending = rc  # applied when step t - 1 begins (after its task message)
+        k = rc.redo
+        if self.t < k:
+            self._skip_to(k)          # stuck in the previous task: start this one at k
+            self.pending = rc if newgen else None
+        elif newgen:
+            if self.t > k or self.round is not None:
+                self._roll_back(k)    # step k was begun: back to its start
+            if k == rc.t or k == self.t and self.round is None and k in self.saved:
+                self._apply(rc)
+                if k == rc.t and self.ready:  # t = 1: nothing to redo (else on_ready sends it)
+                    self._publish_estimate(k)
+            else:
+                self.pending = rc     # step k not begun yet: applied after its hand-over
         self._advance()
+
+    def _roll_back(self, k: int) -> None:
+        """Back to the start of step ``k`` (begun before): its ``x_hat`` and measurements."""
+        last = self.t if self.round is not None else self.t - 1
+        self.est.xhat = self.saved[k][0]
+        for j in range(k, last + 1):
+            self.meas[j] = self.saved[j][1]
+        self.t, self.round, self.value = k, None, None
+
+    def _skip_to(self, k: int) -> None:
+        """Abandon the step in progress (of a task that has ended) and wait for step ``k``."""
+        self.t, self.round, self.value = k, None, None
+        for buf in (self.meas, self.handovers):
+            for j in [j for j in buf if j < k]:
+                del buf[j]
+        for key in [key for key in self.cons if key[1] < k]:
+            del self.cons[key]
 
     def _apply(self, rc: ReconfigMessage) -> None:
         self.pending = None
         self.est.apply_reconfiguration(Reconfiguration(eta=rc.eta, t=rc.t, members=rc.members,
-                                                       reporting=rc.reporting))
+                                                       reporting=rc.reporting, redo=rc.redo))
         self.get_logger().info(f'configuration {rc.gen}: task {rc.eta} goes on with '
-                               f'{list(rc.members)} (reporting {rc.reporting}); redoing step '
-                               f'{max(rc.t - 1, 1)}')
+                               f'{list(rc.members)} (reporting {rc.reporting}); redoing the '
+                               f'steps from {rc.redo} on')
 
     def _check_step(self, kind: str, t: int, buffer: dict[int, object]) -> None:
         """Raise unless step ``t`` is one this sensor can still use and has not buffered."""
@@ -300,7 +373,7 @@ class SensorNode(LockStepNode):
     # -- the protocol ------------------------------------------------------------------
     def _advance(self) -> None:
         """Run every part of the step that the buffered messages allow."""
-        if not self.ready or self.stopped:
+        if not self.ready or self.stopped or self.halted:
             return
         est = self.est
         while True:
@@ -327,10 +400,11 @@ class SensorNode(LockStepNode):
                         return  # the task message of this epoch is still on its way
                     est.receive_handover(_handover(ho))
                     del self.handovers[self.t]
-                if self.pending is not None and self.pending.t - 1 == self.t:
+                if self.pending is not None and self.pending.redo == self.t:
                     self._apply(self.pending)
                 del self.meas[self.t]
-                self.saved = (self.t, est.xhat, m)
+                self.saved[self.t] = (est.xhat, m)
+                self.saved.pop(self.t - self.window, None)
                 self.value = est.local_update(self.t, m.y)
                 self.neigh = est.neighbours
                 self.round = 1
@@ -357,6 +431,8 @@ class SensorNode(LockStepNode):
             self.pub_cons.publish(Consensus(t=self.t, rnd=rnd, sender=self.sensor_id,
                                             epoch=self.est.eta, value=self.value,
                                             gen=self.gen).encode())
+        if self.crash_at is not None and self.crash_at == (self.t, rnd):
+            self._crash()
 
     def _publish_estimate(self, t: int) -> None:
         msg = Estimate(t=t, sender=self.sensor_id, epoch=self.est.eta,
@@ -364,6 +440,13 @@ class SensorNode(LockStepNode):
         self.pub_est.publish(msg)
         if self.est.is_reporting:
             self.pub_report.publish(msg)
+        if self.crash_at is not None and self.crash_at == (t - 1, self.est.rounds):
+            self._crash()
+
+    def _crash(self) -> None:
+        """Fault injection (``crash_at``): die like a SIGKILLed process, right here."""
+        self.get_logger().warning(f'crash_at {self.crash_at}: SIGKILL')
+        os.kill(os.getpid(), signal.SIGKILL)
 
 
 def _handover(m: TaskMessage) -> HandOver:

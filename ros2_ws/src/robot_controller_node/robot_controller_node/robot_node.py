@@ -7,12 +7,16 @@ message ``M`` (only at a switch, to ``V_eta | V_eta+1``), the control ``u(t)`` w
 epoch ``eta_next`` and the mission-complete flag, and the per-step diagnostics.
 
 Crash faults (issue 6, docs/RELIABILITY.md): the robot watches every sensor's liveliness. When a
-sensor is lost while the robot waits for ``x_hat_s(t)``, it calls
-:meth:`~dsn_core.controller.TaskSwitchController.reconfigure` and announces the outcome on
-``reconfiguration``: the survivors of the network in force (a new configuration generation
-``gen``; they redo step ``t - 1``), news only (a sensor of a later network), or the end of the
-mission (the survivors cannot go on). Reports are taken only from the reporting sensor of the
-configuration in force.
+sensor is lost while the robot waits for ``x_hat_s(t)``, it runs a *recovery* on
+``reconfiguration``: ``halt`` stops the live members of the network in force where they are and
+each answers (on the report topic) with the first step it has not completed; with every answer
+in, the robot calls :meth:`~dsn_core.controller.TaskSwitchController.reconfigure` with the redo
+step ``k = max(min(earliest answer, t - 1), t_start)`` and announces the outcome (``go``): the
+survivors of the network in force (a new configuration generation ``gen``; they redo the steps
+from ``k`` on), news only (a sensor of a later network; a member stuck in the previous task
+skips to its start), or the end of the mission (``stop``: the survivors cannot go on). A
+second death before ``go`` starts the recovery again. Reports are taken only from the
+reporting sensor of the configuration in force; no step is decided during a recovery.
 """
 
 from __future__ import annotations
@@ -29,7 +33,9 @@ from dsn_msgs_py.messages import (
     Diagnostics,
     Estimate,
     GroundTruth,
+    kind_of,
     PLANT,
+    Progress,
     ReconfigMessage,
     RECORDER,
     ROBOT,
@@ -72,6 +78,12 @@ class RobotNode(LockStepNode):
         #: Why the mission was stopped (survivors that cannot go on), None while it runs.
         self.stop_reason: str | None = None
         self.reports: dict[int, Estimate] = {}
+        #: Crash recoveries so far, the one in progress (the members asked, their answers)
+        #: and the sensors found dead that it has not applied yet.
+        self.seq = 0
+        self.asked: tuple[int, ...] | None = None
+        self.answers: dict[int, int] = {}
+        self.found_dead: set[int] = set()
         self.truth: dict[int, GroundTruth] = {}
 
         self.pub_task = self.create_publisher(Float64MultiArray, topics.TASK,
@@ -105,6 +117,9 @@ class RobotNode(LockStepNode):
         self.start_gate(ROBOT, coordinate=[*ids, PLANT, RECORDER])
 
     def _on_report(self, msg: bytes) -> None:
+        if kind_of(msg) == 'progress':
+            self._on_progress(msg)
+            return
         try:
             e = Estimate.decode(msg, n=self.scenario.n, senders=self.reporters)
             if e.gen < self.gen:
@@ -157,44 +172,95 @@ class RobotNode(LockStepNode):
         self._advance()
 
     def _on_sensor_lost(self, role: str) -> None:
-        """Sensor ``role`` died while the robot waits for ``x_hat_s(self.t)``: reconfigure."""
+        """Sensor ``role`` died while the robot waits for ``x_hat_s(self.t)``: halt and ask."""
         if self.controller.done or self.stop_reason is not None:
             return
         sensor = int(role.split('_')[1])
+        if sensor in self.controller.dead or sensor in self.found_dead:
+            return
+        self.found_dead.add(sensor)
+        ctl = self.controller
+        dead = ctl.dead | self.found_dead
+        asked = tuple(i for i in ctl.network.members if i not in dead)
+        if not asked:  # nobody left to ask: the core says why the mission stops
+            self.asked, self.answers = None, {}
+            self._decide()
+            return
+        self.seq += 1
+        self.asked, self.answers = asked, {}
+        self.get_logger().warning(f'sensor {sensor} lost while waiting for x_hat({self.t}): '
+                                  f'halting {list(asked)} (recovery {self.seq})')
+        self.pub_reconfig.publish(ReconfigMessage(
+            t=self.t, eta=ctl.eta, gen=self.gen, phase='halt', seq=self.seq, reporting=0,
+            members=asked, dead=tuple(sorted(dead))).encode())
+
+    def _on_progress(self, msg: bytes) -> None:
+        try:
+            p = Progress.decode(msg, senders=self.reporters)
+            if self.asked is None or p.seq != self.seq:
+                return  # an answer to a recovery that was started again: superseded
+            if p.sender not in self.asked or p.sender in self.answers:
+                raise DecodeError('progress', f'sensor {p.sender} was not asked or has '
+                                  f'answered (recovery {p.seq})', code='unexpected')
+            if not 1 <= p.t <= self.t:
+                raise DecodeError('progress', f'step {p.t} while the robot waits for '
+                                  f'x_hat({self.t})', code='content')
+        except DecodeError as exc:
+            self._reject(exc)
+            return
+        self.answers[p.sender] = p.t
+        if len(self.answers) == len(self.asked):
+            self._decide()
+
+    def _decide(self) -> None:
+        """Every member asked has answered (or nobody was left): reconfigure, or stop."""
         ctl = self.controller
         t = self.t
+        progress = tuple(sorted(self.answers.items()))
+        first = min(self.answers.values(), default=max(t - 1, 1))
+        redo = max(min(first, max(t - 1, 1)), ctl.t_start)
+        dead = sorted(self.found_dead)
+        self.asked, self.answers = None, {}
+        self.found_dead.clear()
         try:
-            rc = ctl.reconfigure(t, [sensor])
+            rc = ctl.reconfigure(t, dead, redo=redo)
         except ReconfigurationError as exc:
-            self._stop(t, ctl.eta, exc)
+            self._stop(t, ctl.eta, exc, progress)
             return
         if rc is not None:
             self.gen += 1
             self.reports.clear()  # a report still buffered was computed before the fault
             self.get_logger().warning(
-                f'sensor {sensor} lost while waiting for x_hat({t}): task {rc.eta} goes on '
-                f'with {list(rc.members)} (reporting {rc.reporting}), who redo step {t - 1} '
-                f'(configuration {self.gen})')
+                f'sensors {dead} dead while waiting for x_hat({t}): task {rc.eta} goes on '
+                f'with {list(rc.members)} (reporting {rc.reporting}), who redo the steps from '
+                f'{redo} on (configuration {self.gen}; progress {dict(progress)})')
         else:
-            self.get_logger().warning(f'sensor {sensor} lost at step {t}: not in the network '
+            self.get_logger().warning(f'sensors {dead} lost at step {t}: not in the network '
                                       f'in force; left out at its switch')
         net = ctl.network
         self.pub_reconfig.publish(ReconfigMessage(
-            t=t, eta=ctl.eta, gen=self.gen, stop=False, reporting=net.reporting,
-            members=net.members, dead=tuple(sorted(ctl.dead))).encode())
+            t=t, eta=ctl.eta, gen=self.gen, phase='go', seq=self.seq, reporting=net.reporting,
+            members=net.members, dead=tuple(sorted(ctl.dead)), redo=redo,
+            progress=progress).encode())
+        self._advance()
 
-    def _stop(self, t: int, eta: int, exc: ReconfigurationError) -> None:
+    def _stop(self, t: int, eta: int, exc: ReconfigurationError,
+              progress: tuple[tuple[int, int], ...] = ()) -> None:
         """The survivors of task ``eta``'s network cannot go on at step ``t``: announce the
         end of the mission (the recorder ends the run with the reason)."""
         self.stop_reason = f'step {t}: {exc}'
         self.get_logger().error(f'mission stopped: {self.stop_reason}')
         self.reports.clear()
+        if not progress:
+            self.seq += 1  # a stop at a switch is a recovery of its own
         self.pub_reconfig.publish(ReconfigMessage(
-            t=t, eta=eta, gen=self.gen + 1, stop=True, reporting=0, members=(),
-            dead=tuple(sorted(self.controller.dead))).encode())
+            t=t, eta=eta, gen=self.gen, phase='stop', seq=self.seq, reporting=0, members=(),
+            dead=tuple(sorted(self.controller.dead | self.found_dead)),
+            progress=progress).encode())
 
     def _advance(self) -> None:
-        if not self.ready or self.controller.done or self.stop_reason is not None:
+        if (not self.ready or self.controller.done or self.stop_reason is not None
+                or self.asked is not None):
             return
         t = self.t
         rep = self.reports.get(t)
