@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from operator import itemgetter
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,15 +43,21 @@ def local_update(A: Array, B: Array, G_i: Array, C_i: Array, xhat: Array, u_hat:
     return A @ xhat + B @ u_hat + G_i @ (y - C_i @ xhat)
 
 
+_first = itemgetter(0)
+
+
 def consensus_round(own: Array, neighbours: Sequence[tuple[int, Array]], alpha: float) -> Array:
     """One round ``x_i <- x_i - alpha sum_j (x_i - x_j)``.
 
     The sum runs over the neighbours in ascending id, accumulated left to right, so that every
     implementation rounds identically (SPEC section 4).
     """
-    acc = np.zeros_like(own)
-    for _, xj in sorted(neighbours, key=lambda item: item[0]):
-        acc = acc + (own - xj)
+    acc = None
+    for _, xj in sorted(neighbours, key=_first):
+        # 0 + d first (as from a zero accumulator: the same bits, -0.0 included), then on.
+        acc = (own - xj) + 0.0 if acc is None else acc + (own - xj)
+    if acc is None:
+        acc = np.zeros_like(own)
     return own - alpha * acc
 
 
@@ -108,6 +115,8 @@ class SensorEstimator:
         self.xhat = np.array(xhat1, dtype=float)
         #: The task's network re-designed for its survivors, when some members died.
         self.override: Network | None = None
+        self._net_eta = 1
+        self._net = scenario.task(1).network
 
     def _survivors(self, eta: int, members: tuple[int, ...] | None) -> Network | None:
         task_net = self.scenario.task(eta).network
@@ -159,7 +168,12 @@ class SensorEstimator:
     @property
     def net(self) -> Network:
         """The network in force: the task's, or its survivor re-design."""
-        return self.override if self.override is not None else self.scenario.task(self.eta).network
+        o = self.override
+        if o is not None:
+            return o
+        if self._net_eta != self.eta:  # the task's network, looked up once per task
+            self._net_eta, self._net = self.eta, self.scenario.task(self.eta).network
+        return self._net
 
     @property
     def network(self) -> tuple[int, ...]:

@@ -98,6 +98,7 @@ ROBOT = -1
 PLANT = -2
 #: Sender id of the recorder.
 RECORDER = -3
+_PLANT_ONLY = frozenset((PLANT,))
 #: Largest magnitude of a header field (1e308 is an integer-valued double, but no step).
 MAX_HEADER = 2**31 - 1
 
@@ -187,12 +188,21 @@ def _prefix_len(kind: str) -> int:
     return _layout(kind)[3]
 
 
-def _frame(kind: str, t: int, rnd: int, sender: int, epoch: int, *parts: Array) -> bytes:
-    """Serialize header + parts as a ``kind`` message: fixed CDR prefix + the doubles."""
-    data = array.array('d', (float(t), float(rnd), float(sender), float(epoch)))
+_HEAD = struct.Struct(f'<{HEADER_LEN}d')
+
+
+def _frame(kind: str, t: int, rnd: int, sender: int, epoch: int,
+           *parts: Array | bytes) -> bytes:
+    """Serialize header + parts as a ``kind`` message: fixed CDR prefix + the doubles.
+
+    A part is an array (any float64-convertible) or already packed doubles (bytes).
+    """
+    body = [_HEAD.pack(t, rnd, sender, epoch)]
     for p in parts:
-        data.frombytes(np.ascontiguousarray(p, dtype=np.float64).tobytes())
-    return _prefix(kind, len(data)) + data.tobytes()
+        body.append(p if type(p) is bytes
+                    else np.ascontiguousarray(p, dtype=np.float64).tobytes())
+    data = b''.join(body)
+    return _prefix(kind, len(data) // 8) + data
 
 
 def as_message(wire: Wire) -> Float64MultiArray:
@@ -601,8 +611,42 @@ def _as_gen(kind: str, value: float) -> int:
     return gen
 
 
-def _gen_part(gen: int) -> Array:
-    return np.array([float(gen)])
+@functools.lru_cache(maxsize=256)
+def _packed(value: int) -> bytes:
+    """An integer field (``gen``, a sensor id) as one packed double, a part of :func:`_frame`."""
+    return struct.pack('<d', value)
+
+
+def _fast_fields(kind: str, msg: Wire, length: int, senders: Collection[int],
+                 ) -> tuple[int, int, int, int, Array, tuple[float, ...]] | None:
+    """The hot path of :func:`_unframe`: ``(t, l, sender, epoch, payload, payload floats)``
+    of a well-formed frame that passes every check :func:`_unframe` makes (with ``length``,
+    ``senders``, finite values), else None (the caller then takes :func:`_unframe`, which
+    names what is wrong)."""
+    if type(msg) is not bytes:
+        return None
+    fast = _unframe_bytes(kind, msg)
+    if fast is None:
+        return None
+    head, pl, vals = fast
+    if len(vals) != length:
+        return None
+    try:
+        ints = (t, rnd, sender, epoch) = (int(head[0]), int(head[1]), int(head[2]),
+                                          int(head[3]))
+    except (OverflowError, ValueError):
+        return None
+    if (ints != head or t < 1 or rnd < 0 or epoch < 0 or sender < -MAX_HEADER
+            or max(ints) > MAX_HEADER or sender not in senders
+            or not all(map(math.isfinite, vals))):
+        return None
+    return t, rnd, sender, epoch, pl, vals
+
+
+def _fast_gen(value: float) -> int | None:
+    """``gen`` from a finite payload float, None unless it is valid (see :func:`_as_gen`)."""
+    g = int(value)
+    return g if g == value and 0 <= g <= MAX_HEADER else None
 
 
 def _ids_part(ids: Collection[int]) -> list[float]:
@@ -646,11 +690,14 @@ class Measurement:
     def encode(self) -> bytes:
         """Serialized (CDR ``Float64MultiArray``; sender :data:`PLANT`)."""
         return _frame('measurement', self.t, 0, PLANT, self.epoch,
-                      np.array([float(self.sensor)]), self.y)
+                      _packed(self.sensor), self.y)
 
     @staticmethod
     def decode(msg: Wire, *, sensor: int, rows: int) -> Measurement:
         """Decode; ``sensor`` is the expected recipient, ``rows`` = ``M_i``."""
+        f = _fast_fields('measurement', msg, 1 + rows, _PLANT_ONLY)
+        if f is not None and f[5][0] == sensor and f[3] >= 1:
+            return Measurement(f[0], f[3], sensor, f[4][1:])
         t, _, _, epoch, pl = _unframe('measurement', msg, length=1 + rows, senders=(PLANT,))
         sid = _as_int('measurement', 'sensor', pl[0])
         if sid != sensor:
@@ -675,11 +722,14 @@ class Consensus:
     def encode(self) -> bytes:
         """Serialized (CDR ``Float64MultiArray``)."""
         return _frame('consensus', self.t, self.rnd, self.sender, self.epoch,
-                      _gen_part(self.gen), self.value)
+                      _packed(self.gen), self.value)
 
     @staticmethod
     def decode(msg: Wire, *, n: int, senders: Collection[int]) -> Consensus:
         """Decode; ``n`` = state dimension, ``senders`` = the sensors expected on the topic."""
+        f = _fast_fields('consensus', msg, 1 + n, senders)
+        if f is not None and (gen := _fast_gen(f[5][0])) is not None:
+            return Consensus(f[0], f[1], f[2], f[3], f[4][1:], gen)
         t, rnd, sender, epoch, pl = _unframe('consensus', msg, length=1 + n, senders=senders)
         return Consensus(t=t, rnd=rnd, sender=sender, epoch=epoch, value=pl[1:],
                          gen=_as_gen('consensus', pl[0]))
@@ -697,12 +747,15 @@ class Estimate:
 
     def encode(self) -> bytes:
         """Serialized (CDR ``Float64MultiArray``)."""
-        return _frame('estimate', self.t, 0, self.sender, self.epoch, _gen_part(self.gen),
+        return _frame('estimate', self.t, 0, self.sender, self.epoch, _packed(self.gen),
                       self.xhat)
 
     @staticmethod
     def decode(msg: Wire, *, n: int, senders: Collection[int]) -> Estimate:
         """Decode; ``n`` = state dimension, ``senders`` = the sensors expected on the topic."""
+        f = _fast_fields('estimate', msg, 1 + n, senders)
+        if f is not None and (gen := _fast_gen(f[5][0])) is not None:
+            return Estimate(f[0], f[2], f[3], f[4][1:], gen)
         t, _, sender, epoch, pl = _unframe('estimate', msg, length=1 + n, senders=senders)
         return Estimate(t=t, sender=sender, epoch=epoch, xhat=pl[1:],
                         gen=_as_gen('estimate', pl[0]))

@@ -121,8 +121,9 @@ class Collected:
             self._halt_gen.setdefault(rc.seq, rc.gen)
             return new
         gen = self._halt_gen.get(rc.seq, rc.gen)
-        mine = [f for f in self.faults if f['recovery'] == rc.seq or f['t'] == rc.t
-                and 'redo' not in f]
+        # This recovery's faults: found in it, or in a halt it restarted (same step, undecided).
+        mine = [f for f in self.faults
+                if f['recovery'] == rc.seq or (f['t'] == rc.t and 'redo' not in f)]
         for f in mine:
             f['recovery'] = rc.seq
             if rc.phase == 'go':

@@ -130,6 +130,11 @@ class SensorNode(LockStepNode):
         my_nets = [net for net in nets.values() if i in net.members]
         self.all_neighbours = sorted({j for net in my_nets for j in net.neighbours(i)})
         self.known_sensors = frozenset(sc.sensors)
+        self.n_sensors = len(sc.sensors)
+        self.n = sc.n
+        self.neighbour_set = frozenset(self.all_neighbours)
+        # L of each task's network (a crash re-design keeps L), by epoch.
+        self.rounds_in = {k: t.network.L for k, t in enumerate(sc.tasks, start=1)}
         # Per task epoch: my neighbours in that task's network (None: not a member).
         self.neighbours_in: dict[int, frozenset[int] | None] = {
             k: (frozenset(t.network.neighbours(i)) if i in t.network.members else None)
@@ -227,9 +232,11 @@ class SensorNode(LockStepNode):
             self._advance()
 
     def _on_consensus(self, msg: bytes) -> None:
+        # The hot path (L values per neighbour per step): per-task constants are looked up
+        # in dictionaries made at start-up.
         try:
-            c = Consensus.decode(msg, n=self.scenario.n, senders=self.all_neighbours)
-            if not 1 <= c.epoch <= len(self.scenario.tasks):
+            c = Consensus.decode(msg, n=self.n, senders=self.neighbour_set)
+            if c.epoch not in self.rounds_in:
                 raise DecodeError('consensus', f'epoch {c.epoch} is not a task',
                                   code='unexpected')
         except DecodeError as exc:
@@ -244,10 +251,10 @@ class SensorNode(LockStepNode):
         if c.gen < self.gen:
             return  # computed before a reconfiguration: superseded (protocol traffic)
         try:
-            if c.rnd >= self.scenario.task(c.epoch).network.L:
+            if c.rnd >= self.rounds_in[c.epoch]:
                 raise DecodeError('consensus', f'round {c.rnd} >= L of task {c.epoch}',
                                   code='unexpected')
-            if c.gen > self.gen + len(self.known_sensors):
+            if c.gen > self.gen + self.n_sensors:
                 raise DecodeError('consensus', f'configuration generation {c.gen} while at '
                                   f'{self.gen}', code='future')
             if c.gen == self.gen and (c.t < self.t or (c.t == self.t and self.round is not None
@@ -265,7 +272,9 @@ class SensorNode(LockStepNode):
             self._reject(exc)
             return
         got[c.sender] = c
-        if self.round is not None:
+        # Only the last value of the round in progress lets the step go on.
+        if (self.round is not None and c.rnd == self.round - 1 and c.t == self.t
+                and c.gen == self.gen and len(got) >= len(self.neigh)):
             self._advance()
 
     def _on_reconfig(self, msg: bytes) -> None:
@@ -315,7 +324,7 @@ class SensorNode(LockStepNode):
         elif newgen:
             if self.t > k or self.round is not None:
                 self._roll_back(k)    # step k was begun: back to its start
-            if k == rc.t or k == self.t and self.round is None and k in self.saved:
+            if k == rc.t or (k == self.t and self.round is None and k in self.saved):
                 self._apply(rc)
                 if k == rc.t and self.ready:  # t = 1: nothing to redo (else on_ready sends it)
                     self._publish_estimate(k)
