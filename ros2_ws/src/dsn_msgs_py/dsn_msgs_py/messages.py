@@ -617,30 +617,41 @@ def _packed(value: int) -> bytes:
     return struct.pack('<d', value)
 
 
-def _fast_fields(kind: str, msg: Wire, length: int, senders: Collection[int],
-                 ) -> tuple[int, int, int, int, Array, tuple[float, ...]] | None:
-    """The hot path of :func:`_unframe`: ``(t, l, sender, epoch, payload, payload floats)``
-    of a well-formed frame that passes every check :func:`_unframe` makes (with ``length``,
-    ``senders``, finite values), else None (the caller then takes :func:`_unframe`, which
-    names what is wrong)."""
-    if type(msg) is not bytes:
-        return None
-    fast = _unframe_bytes(kind, msg)
-    if fast is None:
-        return None
-    head, pl, vals = fast
-    if len(vals) != length:
-        return None
-    try:
-        ints = (t, rnd, sender, epoch) = (int(head[0]), int(head[1]), int(head[2]),
-                                          int(head[3]))
-    except (OverflowError, ValueError):
-        return None
-    if (ints != head or t < 1 or rnd < 0 or epoch < 0 or sender < -MAX_HEADER
-            or max(ints) > MAX_HEADER or sender not in senders
-            or not all(map(math.isfinite, vals))):
-        return None
-    return t, rnd, sender, epoch, pl, vals
+@functools.lru_cache(maxsize=1024)
+def _fast_reader(kind: str, length: int, senders: frozenset[int], skip: int = 1,
+                 ) -> Callable[[Wire], tuple[int, int, int, int, tuple[float, ...], Array] | None]:
+    """The hot path of :func:`_unframe` for ``kind`` frames with a ``length``-double payload
+    from ``senders``: a function giving ``(t, l, sender, epoch, the payload as Python floats,
+    a view of the payload after its first skip doubles)`` of a well-formed frame that passes
+    every check :func:`_unframe` makes, else None (the caller then takes :func:`_unframe`,
+    which names what is wrong). Made once per topic kind."""
+    start = _layout(kind)[3]
+    size = start + 8 * (HEADER_LEN + length)
+    lay = _fast_layout(kind, size)
+    assert lay is not None
+    pre1, p1e, pre2, p2, _, doubles = lay
+    offset = start + 8 * (HEADER_LEN + skip)
+    count = length - skip
+    isfinite = math.isfinite
+    f64 = np.float64
+
+    def read(msg: Wire) -> tuple[int, int, int, int, tuple[float, ...], Array] | None:
+        if (type(msg) is not bytes or len(msg) != size or not msg.startswith(pre1)
+                or msg[p1e:p2] != pre2):
+            return None
+        v = doubles.unpack_from(msg, start)
+        if not all(map(isfinite, v)):
+            return None
+        t, rnd, epoch = int(v[0]), int(v[1]), int(v[3])
+        if (t != v[0] or rnd != v[1] or epoch != v[3] or t < 1 or rnd < 0 or epoch < 0
+                or max(t, rnd, epoch) > MAX_HEADER or v[2] not in senders):
+            return None   # (a sender in ``senders`` is an integer id)
+        return t, rnd, int(v[2]), epoch, v[HEADER_LEN:], np.frombuffer(msg, f64, count, offset)
+    return read
+
+
+def _senders(senders: Collection[int]) -> frozenset[int]:
+    return senders if type(senders) is frozenset else frozenset(senders)
 
 
 def _fast_gen(value: float) -> int | None:
@@ -695,9 +706,9 @@ class Measurement:
     @staticmethod
     def decode(msg: Wire, *, sensor: int, rows: int) -> Measurement:
         """Decode; ``sensor`` is the expected recipient, ``rows`` = ``M_i``."""
-        f = _fast_fields('measurement', msg, 1 + rows, _PLANT_ONLY)
-        if f is not None and f[5][0] == sensor and f[3] >= 1:
-            return Measurement(f[0], f[3], sensor, f[4][1:])
+        f = _fast_reader('measurement', 1 + rows, _PLANT_ONLY)(msg)
+        if f is not None and f[4][0] == sensor and f[3] >= 1:
+            return Measurement(f[0], f[3], sensor, f[5])
         t, _, _, epoch, pl = _unframe('measurement', msg, length=1 + rows, senders=(PLANT,))
         sid = _as_int('measurement', 'sensor', pl[0])
         if sid != sensor:
@@ -721,18 +732,36 @@ class Consensus:
 
     def encode(self) -> bytes:
         """Serialized (CDR ``Float64MultiArray``)."""
-        return _frame('consensus', self.t, self.rnd, self.sender, self.epoch,
-                      _packed(self.gen), self.value)
+        return Consensus.frame(self.t, self.rnd, self.sender, self.epoch, self.value, self.gen)
+
+    @staticmethod
+    def frame(t: int, rnd: int, sender: int, epoch: int, value: Array, gen: int) -> bytes:
+        """:meth:`encode` of these fields without making the object (the sensors' hot path)."""
+        return _frame('consensus', t, rnd, sender, epoch, _packed(gen), value)
 
     @staticmethod
     def decode(msg: Wire, *, n: int, senders: Collection[int]) -> Consensus:
         """Decode; ``n`` = state dimension, ``senders`` = the sensors expected on the topic."""
-        f = _fast_fields('consensus', msg, 1 + n, senders)
-        if f is not None and (gen := _fast_gen(f[5][0])) is not None:
-            return Consensus(f[0], f[1], f[2], f[3], f[4][1:], gen)
-        t, rnd, sender, epoch, pl = _unframe('consensus', msg, length=1 + n, senders=senders)
-        return Consensus(t=t, rnd=rnd, sender=sender, epoch=epoch, value=pl[1:],
-                         gen=_as_gen('consensus', pl[0]))
+        return Consensus.decoder(n, _senders(senders))(msg)
+
+    @staticmethod
+    @functools.lru_cache(maxsize=256)
+    def decoder(n: int, senders: frozenset[int]) -> Callable[[Wire], Consensus]:
+        """:meth:`decode` for one topic (``n``, ``senders`` fixed), made once: the hot path of
+        every sensor (one call per value received)."""
+        read = _fast_reader('consensus', 1 + n, senders)
+
+        def decode(msg: Wire) -> Consensus:
+            f = read(msg)
+            if f is not None:
+                g = int(f[4][0])
+                if g == f[4][0] and 0 <= g <= MAX_HEADER:
+                    return Consensus(f[0], f[1], f[2], f[3], f[5], g)
+            t, rnd, sender, epoch, pl = _unframe('consensus', msg, length=1 + n,
+                                                 senders=senders)
+            return Consensus(t=t, rnd=rnd, sender=sender, epoch=epoch, value=pl[1:],
+                             gen=_as_gen('consensus', pl[0]))
+        return decode
 
 
 @dataclass(frozen=True, slots=True)
@@ -753,9 +782,9 @@ class Estimate:
     @staticmethod
     def decode(msg: Wire, *, n: int, senders: Collection[int]) -> Estimate:
         """Decode; ``n`` = state dimension, ``senders`` = the sensors expected on the topic."""
-        f = _fast_fields('estimate', msg, 1 + n, senders)
-        if f is not None and (gen := _fast_gen(f[5][0])) is not None:
-            return Estimate(f[0], f[2], f[3], f[4][1:], gen)
+        f = _fast_reader('estimate', 1 + n, _senders(senders))(msg)
+        if f is not None and (gen := _fast_gen(f[4][0])) is not None:
+            return Estimate(f[0], f[2], f[3], f[5], gen)
         t, _, sender, epoch, pl = _unframe('estimate', msg, length=1 + n, senders=senders)
         return Estimate(t=t, sender=sender, epoch=epoch, xhat=pl[1:],
                         gen=_as_gen('estimate', pl[0]))

@@ -132,7 +132,7 @@ class SensorNode(LockStepNode):
         self.known_sensors = frozenset(sc.sensors)
         self.n_sensors = len(sc.sensors)
         self.n = sc.n
-        self.neighbour_set = frozenset(self.all_neighbours)
+        self.decode_consensus = Consensus.decoder(sc.n, frozenset(self.all_neighbours))
         # L of each task's network (a crash re-design keeps L), by epoch.
         self.rounds_in = {k: t.network.L for k, t in enumerate(sc.tasks, start=1)}
         # Per task epoch: my neighbours in that task's network (None: not a member).
@@ -235,7 +235,7 @@ class SensorNode(LockStepNode):
         # The hot path (L values per neighbour per step): per-task constants are looked up
         # in dictionaries made at start-up.
         try:
-            c = Consensus.decode(msg, n=self.n, senders=self.neighbour_set)
+            c = self.decode_consensus(msg)
             if c.epoch not in self.rounds_in:
                 raise DecodeError('consensus', f'epoch {c.epoch} is not a task',
                                   code='unexpected')
@@ -437,9 +437,8 @@ class SensorNode(LockStepNode):
 
     def _publish_consensus(self, rnd: int) -> None:
         if self.pub_cons is not None and self.neigh:
-            self.pub_cons.publish(Consensus(t=self.t, rnd=rnd, sender=self.sensor_id,
-                                            epoch=self.est.eta, value=self.value,
-                                            gen=self.gen).encode())
+            self.pub_cons.publish(Consensus.frame(self.t, rnd, self.sensor_id, self.est.eta,
+                                                  self.value, self.gen))
         if self.crash_at is not None and self.crash_at == (self.t, rnd):
             self._crash()
 
