@@ -3,7 +3,7 @@
 #
 #   scripts/launch.sh [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR]
 #                     [--timeout S] [--domain-id N] [--no-record] [--no-auth]
-#                     [--crash-at SENSOR:T:L]
+#                     [--crash-at SENSOR:T:L[:hang]]
 #
 # Starts the recorder, one sensor_node per sensor used by the scenario's tasks, the robot_node
 # and the plant_node (venv console scripts, each with its package's config/*.yaml plus -p
@@ -21,9 +21,9 @@
 # Crash faults (docs/RELIABILITY.md): once the run has started, a sensor process that dies is
 # the robot's business (it reconfigures the network or stops the mission); a dead robot or
 # plant is detected by the recorder, which ends the run with the reason (this script steps in
-# only if the recorder has not ended it 3 s later). --crash-at SENSOR:T:L injects one: that
-# sensor SIGKILLs itself right after publishing consensus round L of step T (L = the network's
-# number of rounds: right after x_hat(T+1)); repeatable.
+# only if the recorder has not ended it 3 s later). --crash-at SENSOR:T:L[:hang] injects one:
+# that sensor SIGKILLs itself (or hangs, keeping its liveliness) right after publishing
+# consensus round L of step T (L = the network's rounds: right after x_hat(T+1)); repeatable.
 #
 # Exit status: 0 the mission completed; 1 it did not (incomplete at the horizon, mission
 # stopped with a reason, timeout, a node died); 2 bad arguments; 130/143 interrupted
@@ -47,7 +47,7 @@ declare -A CRASH_AT=()
 
 log() { printf '[launch] %s\n' "$*"; }
 usage_error() {
-  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L])\n' \
+  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]])\n' \
     "${PROG}" "$1" "${PROG}" >&2
   exit 2
 }
@@ -65,9 +65,9 @@ while (($#)); do
     --no-auth) AUTH=0; shift ;;
     --crash-at)
       need_value "$@"
-      [[ "$2" =~ ^([0-9]+):([0-9]+):([0-9]+)$ && "${BASH_REMATCH[2]}" -ge 1 ]] ||
-        usage_error "--crash-at must be SENSOR:T:L (integers, T >= 1), got '$2'"
-      CRASH_AT[${BASH_REMATCH[1]}]="${BASH_REMATCH[2]}:${BASH_REMATCH[3]}"
+      [[ "$2" =~ ^([0-9]+):([0-9]+):([0-9]+)(:hang)?$ && "${BASH_REMATCH[2]}" -ge 1 ]] ||
+        usage_error "--crash-at must be SENSOR:T:L or SENSOR:T:L:hang (integers, T >= 1), got '$2'"
+      CRASH_AT[${BASH_REMATCH[1]}]="${BASH_REMATCH[2]}:${BASH_REMATCH[3]}${BASH_REMATCH[4]}"
       shift 2 ;;
     -h | --help) sed -n '2,30p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) usage_error "unknown argument '$1'" ;;
@@ -236,7 +236,7 @@ for i in "${SENSOR_IDS[@]}"; do
   crash=()
   if [[ -n "${CRASH_AT[${i}]:-}" ]]; then
     crash=(-p "crash_at:=${CRASH_AT[${i}]}")
-    log "fault injection: sensor_${i} crashes after consensus round ${CRASH_AT[${i}]#*:} of step ${CRASH_AT[${i}]%%:*}"
+    log "fault injection: sensor_${i} crash_at ${CRASH_AT[${i}]} (step:round[:hang])"
   fi
   start "sensor_${i}" sensor_node dsn_sensor_node "${common[@]}" -p "sensor_id:=${i}" \
     -p "seed:=${SEED}" "${crash[@]}"

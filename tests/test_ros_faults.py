@@ -167,6 +167,33 @@ def test_survivors_stuck_a_step_behind_the_report_redo_from_there(tmp_path, ros_
 
 
 @pytest.mark.timeout(240)
+def test_a_hang_that_keeps_its_liveliness_is_found_by_the_round_timeout(tmp_path,
+                                                                        ros_domain_id):
+    """Sensor 2 hangs (a busy loop: its DDS threads, and so its liveliness, go on) where the
+    previous test kills it. No liveliness event comes; after probe_after (2 s) without a
+    decision the robot halts DSN 1, sensor 2 does not answer within answer_timeout (1 s), and
+    the run goes on exactly as after the kill."""
+    t0 = time.time()
+    rc, log, summary = _run_with_crash(tmp_path, ros_domain_id, '2:123:3:hang')
+    assert rc == 0, log
+    assert summary['mission_complete'] and summary['bound_violations'] == 0
+    assert [(f['t'], f['sensor'], f['redo']) for f in summary['faults']] == [(125, 2, 123)]
+    assert summary['faults'][0]['announced_wall'] > t0
+    robot = (tmp_path / 'run' / 'logs' / 'robot.log').read_text()
+    assert 'asking the network' in robot and 'no answer from [2]' in robot
+
+
+@pytest.mark.timeout(240)
+def test_a_sensor_dead_right_at_the_start_is_found(tmp_path, ros_domain_id):
+    """Sensor 2 dies right after its first consensus value (step 1, round 0), before its
+    liveliness may have reached the robot: liveliness or the round timeout finds it."""
+    rc, log, summary = _run_with_crash(tmp_path, ros_domain_id, '2:1:0')
+    assert rc == 0, log
+    assert summary['mission_complete'] and summary['bound_violations'] == 0
+    assert [(f['t'], f['sensor']) for f in summary['faults']] == [(2, 2)]
+
+
+@pytest.mark.timeout(240)
 def test_two_sensors_dead_mid_step_stop_with_every_row_before_the_stop(tmp_path, ros_domain_id):
     """Sensors 1 and 3 (DSN 1 disconnects) die after round 3 of step 123: the mission stops,
     and the rows up to the stop are all there (the lost estimates are listed)."""

@@ -1005,7 +1005,8 @@ class ReconfigMessage:
     ``stop``  the survivors cannot go on: the mission is over (``members`` empty;
               ``progress`` as for ``go`` when the members were asked, else empty).
 
-    ``dead`` = every sensor known to be dead so far.
+    ``dead`` = every sensor known to be dead so far (empty for a probe: the robot's round
+    timeout, no death known).
     """
 
     t: int
@@ -1060,7 +1061,7 @@ class ReconfigMessage:
         unknown = sorted({*members, *dead, *asked} - set(sensors))
         if unknown:
             raise DecodeError(k, f'unknown sensor id(s) {unknown}')
-        if eta < 1 or not dead or set(members) & set(dead) or seq < 1:
+        if eta < 1 or (phase == 'stop' and not dead) or set(members) & set(dead) or seq < 1:
             raise DecodeError(k, f'eta {eta}, seq {seq}, members {list(members)}, dead '
                                  f'{list(dead)}: not an announcement')
         if asked != sorted(set(asked)) or any(not 1 <= s <= t for _, s in progress):

@@ -19,8 +19,9 @@
 
     # crash_at: fault injection for tests (docs/RELIABILITY.md): "T:L" makes this process
     # SIGKILL itself right after it publishes consensus round L of step T (L = the network's
-    # number of rounds: right after x_hat(T+1)), a deterministic point for a crash.
-    # Empty = never. Unit: none. Default: "".
+    # number of rounds: right after x_hat(T+1)), a deterministic point for a crash;
+    # "T:L:hang" makes it hang there instead (a busy loop that keeps its DDS liveliness:
+    # only the robot's round timeout finds it). Empty = never. Unit: none. Default: "".
     crash_at: ""
 
     # recorded: the collector records every topic of the run into a bag (scripts/launch.sh

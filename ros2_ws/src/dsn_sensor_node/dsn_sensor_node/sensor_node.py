@@ -33,7 +33,9 @@ before the reconfiguration is never mixed with one computed after it.
 
 Fault injection for tests: the parameter ``crash_at`` (``"T:L"``) makes the process SIGKILL
 itself right after it publishes consensus round ``L`` of step ``T`` (``L`` = the network's
-number of rounds: right after ``x_hat(T + 1)``), a deterministic point for a crash.
+number of rounds: right after ``x_hat(T + 1)``), a deterministic point for a crash;
+``"T:L:hang"`` makes it hang there instead (a busy loop: its DDS liveliness stays asserted, so
+only the robot's round timeout finds it).
 """
 
 from __future__ import annotations
@@ -67,8 +69,9 @@ from dsn_msgs_py.runtime import (
 DEFAULTS = {'sensor_id': 1, 'scenario': '', 'seed': -1, 'crash_at': ''}
 
 
-def parse_crash_at(value: object) -> tuple[int, int] | None:
-    """``"T:L"`` -> ``(T, L)``, ``""`` -> None (the ``crash_at`` parameter).
+def parse_crash_at(value: object) -> tuple[int, int, bool] | None:
+    """``"T:L"`` -> ``(T, L, False)``, ``"T:L:hang"`` -> ``(T, L, True)``, ``""`` -> None (the
+    ``crash_at`` parameter).
 
     Raises
     ------
@@ -78,16 +81,18 @@ def parse_crash_at(value: object) -> tuple[int, int] | None:
     text = str(value).strip()
     if not text:
         return None
-    t, sep, rnd = text.partition(':')
+    parts = text.split(':')
+    hang = len(parts) == 3 and parts[2] == 'hang'
     try:
-        if not sep:
+        if len(parts) != 2 and not hang:
             raise ValueError
-        out = (int(t), int(rnd))
+        t, rnd = int(parts[0]), int(parts[1])
     except ValueError:
-        raise ValueError(f'expected "T:L" (two integers) or "", got {text!r}') from None
-    if out[0] < 1 or out[1] < 0:
+        raise ValueError(f'expected "T:L" or "T:L:hang" (T, L integers) or "", got '
+                         f'{text!r}') from None
+    if t < 1 or rnd < 0:
         raise ValueError(f'expected T >= 1 and L >= 0, got {text!r}')
-    return out
+    return t, rnd, hang
 
 
 def _crash_problem(value: object) -> str | None:
@@ -116,7 +121,8 @@ class SensorNode(LockStepNode):
             'crash_at', DEFAULTS['crash_at'],
             'fault injection for tests: "T:L" = SIGKILL this process right after publishing '
             'consensus round L of step T (L = the number of rounds: after x_hat(T+1)); '
-            'empty = never', validate=_crash_problem))
+            '"T:L:hang" = hang there (a busy loop, liveliness kept); empty = never',
+            validate=_crash_problem))
         sc = cached_scenario(str(scenario_path(path)))
         i = self.sensor_id
         if i not in sc.sensors:
@@ -439,7 +445,7 @@ class SensorNode(LockStepNode):
         if self.pub_cons is not None and self.neigh:
             self.pub_cons.publish(Consensus.frame(self.t, rnd, self.sensor_id, self.est.eta,
                                                   self.value, self.gen))
-        if self.crash_at is not None and self.crash_at == (self.t, rnd):
+        if self.crash_at is not None and self.crash_at[:2] == (self.t, rnd):
             self._crash()
 
     def _publish_estimate(self, t: int) -> None:
@@ -448,11 +454,17 @@ class SensorNode(LockStepNode):
         self.pub_est.publish(msg)
         if self.est.is_reporting:
             self.pub_report.publish(msg)
-        if self.crash_at is not None and self.crash_at == (t - 1, self.est.rounds):
+        if self.crash_at is not None and self.crash_at[:2] == (t - 1, self.est.rounds):
             self._crash()
 
     def _crash(self) -> None:
-        """Fault injection (``crash_at``): die like a SIGKILLed process, right here."""
+        """Fault injection (``crash_at``): die like a SIGKILLed process, right here; or hang
+        in a busy loop that keeps the DDS threads, and so the liveliness, alive."""
+        assert self.crash_at is not None
+        if self.crash_at[2]:
+            self.get_logger().warning(f'crash_at {self.crash_at}: hanging (busy loop)')
+            while True:
+                pass
         self.get_logger().warning(f'crash_at {self.crash_at}: SIGKILL')
         os.kill(os.getpid(), signal.SIGKILL)
 

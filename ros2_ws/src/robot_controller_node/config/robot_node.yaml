@@ -15,6 +15,17 @@
     # Unit: none. One of tight | paper | oracle. Default: tight.
     bounds: tight
 
+    # probe_after: round timeout, the back-up of DDS liveliness for crash faults
+    # (docs/RELIABILITY.md): when no step has been decided for this long, the robot halts
+    # the network in force and asks every member how far it got. 0 = never.
+    # Unit: s. Range: 0..1e6. Default: 2.0.
+    probe_after: 2.0
+
+    # answer_timeout: a member that has not answered a halt within this long is taken for
+    # dead (the network is re-designed without it); a member that is only slow is left out
+    # too. Unit: s. Range: 0.05..1e6. Default: 1.0.
+    answer_timeout: 1.0
+
     # recorded: the collector records every topic of the run into a bag (scripts/launch.sh
     # sets it unless --no-record), i.e. one more reader on each topic this node publishes;
     # the start-up gate then waits for that reader too (matched counts must be exact).

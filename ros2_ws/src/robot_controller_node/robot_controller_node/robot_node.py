@@ -21,6 +21,8 @@ reporting sensor of the configuration in force; no step is decided during a reco
 
 from __future__ import annotations
 
+import time
+
 from std_msgs.msg import Float64MultiArray
 
 from dsn_core.bounds import BOUND_MODES
@@ -51,7 +53,7 @@ from dsn_msgs_py.runtime import (
 )
 
 #: Parameter defaults (see config/robot_node.yaml).
-DEFAULTS = {'scenario': '', 'bounds': 'tight'}
+DEFAULTS = {'scenario': '', 'bounds': 'tight', 'probe_after': 2.0, 'answer_timeout': 1.0}
 
 
 class RobotNode(LockStepNode):
@@ -66,6 +68,15 @@ class RobotNode(LockStepNode):
             'bounds', DEFAULTS['bounds'],
             'bound mode of the trigger: tight | paper | oracle (oracle: simulation only)',
             validate=choice(BOUND_MODES)))
+        self.probe_after = float(self.param(
+            'probe_after', DEFAULTS['probe_after'],
+            'round timeout (s): no step decided for this long -> halt the network in force and '
+            'ask its members (the back-up of liveliness for a death it misses); 0 = never',
+            float_range=(0.0, 1e6)))
+        self.answer_timeout = float(self.param(
+            'answer_timeout', DEFAULTS['answer_timeout'],
+            'a member that has not answered a halt within this long (s) is taken for dead',
+            float_range=(0.05, 1e6)))
         sc = cached_scenario(str(scenario_path(path)))
         self.scenario = sc
         self.controller = TaskSwitchController(sc, bounds=self.mode)
@@ -84,6 +95,8 @@ class RobotNode(LockStepNode):
         self.asked: tuple[int, ...] | None = None
         self.answers: dict[int, int] = {}
         self.found_dead: set[int] = set()
+        self.asked_at = 0.0
+        self.last_decision = time.monotonic()
         self.truth: dict[int, GroundTruth] = {}
 
         self.pub_task = self.create_publisher(Float64MultiArray, topics.TASK,
@@ -169,7 +182,30 @@ class RobotNode(LockStepNode):
 
     def on_ready(self) -> None:
         """Nothing to send first: step 1 starts with the reporting sensor's report."""
+        self.last_decision = time.monotonic()
+        if self.probe_after > 0:
+            self._watchdog_timer = self.create_timer(
+                min(0.25, self.probe_after / 4, self.answer_timeout / 2), self._watchdog)
         self._advance()
+
+    def _watchdog(self) -> None:
+        """Round timeouts: members that do not answer a halt are dead; a step that is not
+        decided for ``probe_after`` seconds starts a halt without a known death (a sensor
+        killed before its liveliness ever reached the robot, a hang that keeps it alive)."""
+        if self.controller.done or self.stop_reason is not None:
+            self._watchdog_timer.cancel()
+            return
+        now = time.monotonic()
+        if self.asked is not None:
+            if now - self.asked_at >= self.answer_timeout:
+                silent = sorted(set(self.asked) - set(self.answers))
+                self.get_logger().warning(f'no answer from {silent} within '
+                                          f'{self.answer_timeout:g} s: taken for dead')
+                self._lost(silent)
+        elif now - self.last_decision >= self.probe_after:
+            self.get_logger().warning(f'no step decided for {self.probe_after:g} s (waiting '
+                                      f'for x_hat({self.t})): asking the network')
+            self._lost([])
 
     def _on_sensor_lost(self, role: str) -> None:
         """Sensor ``role`` died while the robot waits for ``x_hat_s(self.t)``: halt and ask."""
@@ -178,7 +214,11 @@ class RobotNode(LockStepNode):
         sensor = int(role.split('_')[1])
         if sensor in self.controller.dead or sensor in self.found_dead:
             return
-        self.found_dead.add(sensor)
+        self._lost([sensor])
+
+    def _lost(self, sensors: list[int]) -> None:
+        """(Re)start a recovery with ``sensors`` found dead (none: a probe)."""
+        self.found_dead.update(sensors)
         ctl = self.controller
         dead = ctl.dead | self.found_dead
         asked = tuple(i for i in ctl.network.members if i not in dead)
@@ -188,8 +228,10 @@ class RobotNode(LockStepNode):
             return
         self.seq += 1
         self.asked, self.answers = asked, {}
-        self.get_logger().warning(f'sensor {sensor} lost while waiting for x_hat({self.t}): '
-                                  f'halting {list(asked)} (recovery {self.seq})')
+        self.asked_at = time.monotonic()
+        why = f'sensors {sensors} lost' if sensors else 'round timeout'
+        self.get_logger().warning(f'{why} while waiting for x_hat({self.t}): halting '
+                                  f'{list(asked)} (recovery {self.seq})')
         self.pub_reconfig.publish(ReconfigMessage(
             t=self.t, eta=ctl.eta, gen=self.gen, phase='halt', seq=self.seq, reporting=0,
             members=asked, dead=tuple(sorted(dead))).encode())
@@ -222,6 +264,7 @@ class RobotNode(LockStepNode):
         dead = sorted(self.found_dead)
         self.asked, self.answers = None, {}
         self.found_dead.clear()
+        self.last_decision = time.monotonic()  # a probe that finds nothing waits again
         try:
             rc = ctl.reconfigure(t, dead, redo=redo)
         except ReconfigurationError as exc:
@@ -234,9 +277,12 @@ class RobotNode(LockStepNode):
                 f'sensors {dead} dead while waiting for x_hat({t}): task {rc.eta} goes on '
                 f'with {list(rc.members)} (reporting {rc.reporting}), who redo the steps from '
                 f'{redo} on (configuration {self.gen}; progress {dict(progress)})')
-        else:
+        elif dead:
             self.get_logger().warning(f'sensors {dead} lost at step {t}: not in the network '
                                       f'in force; left out at its switch')
+        else:
+            self.get_logger().warning(f'every member answered at step {t} (progress '
+                                      f'{dict(progress)}): going on unchanged')
         net = ctl.network
         self.pub_reconfig.publish(ReconfigMessage(
             t=t, eta=ctl.eta, gen=self.gen, phase='go', seq=self.seq, reporting=net.reporting,
@@ -293,6 +339,7 @@ class RobotNode(LockStepNode):
             hit=dec.hit, mission_complete=dec.mission_complete, r=dec.r_eval, gen=self.gen,
             members=_changed(dec.members, self.scenario.task(dec.eta).network.members)).encode())
         self.t += 1
+        self.last_decision = time.monotonic()
         if dec.mission_complete:
             self.get_logger().info(f'mission complete at step {t}')
 
