@@ -753,10 +753,8 @@ class Consensus:
 
         def decode(msg: Wire) -> Consensus:
             f = read(msg)
-            if f is not None:
-                g = int(f[4][0])
-                if g == f[4][0] and 0 <= g <= MAX_HEADER:
-                    return Consensus(f[0], f[1], f[2], f[3], f[5], g)
+            if f is not None and (gen := _fast_gen(f[4][0])) is not None:
+                return Consensus(f[0], f[1], f[2], f[3], f[5], gen)
             t, rnd, sender, epoch, pl = _unframe('consensus', msg, length=1 + n,
                                                  senders=senders)
             return Consensus(t=t, rnd=rnd, sender=sender, epoch=epoch, value=pl[1:],

@@ -136,8 +136,6 @@ class SensorNode(LockStepNode):
         my_nets = [net for net in nets.values() if i in net.members]
         self.all_neighbours = sorted({j for net in my_nets for j in net.neighbours(i)})
         self.known_sensors = frozenset(sc.sensors)
-        self.n_sensors = len(sc.sensors)
-        self.n = sc.n
         self.decode_consensus = Consensus.decoder(sc.n, frozenset(self.all_neighbours))
         # L of each task's network (a crash re-design keeps L), by epoch.
         self.rounds_in = {k: t.network.L for k, t in enumerate(sc.tasks, start=1)}
@@ -260,7 +258,7 @@ class SensorNode(LockStepNode):
             if c.rnd >= self.rounds_in[c.epoch]:
                 raise DecodeError('consensus', f'round {c.rnd} >= L of task {c.epoch}',
                                   code='unexpected')
-            if c.gen > self.gen + self.n_sensors:
+            if c.gen > self.gen + len(self.known_sensors):
                 raise DecodeError('consensus', f'configuration generation {c.gen} while at '
                                   f'{self.gen}', code='future')
             if c.gen == self.gen and (c.t < self.t or (c.t == self.t and self.round is not None
