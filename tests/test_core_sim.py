@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from dsn_core import rng
-from dsn_core.controller import TaskSwitchController, update_dwell
+from dsn_core.controller import TaskSwitchController, update_dwell, vector_norm
 from dsn_core.errors import DsnCoreError
 from dsn_core.estimator import (
     consensus_round,
@@ -128,6 +128,24 @@ def test_consensus_round_sums_neighbours_in_ascending_id():
     want = own - 0.25 * ((own - nb[1][1]) + (own - nb[0][1]))
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(consensus_round(own, nb[::-1], 0.25), got)
+
+
+def test_vector_norm_has_the_bits_of_numpys_norm():
+    rs = np.random.default_rng(3)
+    for k in range(2000):
+        v = rs.standard_normal(1 + k % 6) * 10.0 ** rs.integers(-150, 150)
+        assert vector_norm(v) == float(np.linalg.norm(v))
+    assert vector_norm(np.array([-0.0, 0.0])) == 0.0
+
+
+def test_network_neighbours_are_the_edges_of_each_member(paper, mixed):
+    for sc in (paper, mixed):
+        for task in sc.tasks:
+            net = task.network
+            for i in [*net.members, 99]:
+                want = sorted({b for a, b in net.edges if a == i}
+                              | {a for a, b in net.edges if b == i})
+                assert net.neighbours(i) == tuple(want)
 
 
 def test_sensor_class_matches_the_pure_functions(paper):

@@ -8,12 +8,15 @@ import math
 
 import numpy as np
 import pytest
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import (
     as_message,
+    clock_frame,
     Consensus,
     Control,
     decode_clock,
@@ -154,6 +157,53 @@ def test_clock_round_trip():
         assert decode_clock(msg, 0.01) == t
     assert encode_clock(150, 0.01).clock.sec == 1
     assert encode_clock(150, 0.01).clock.nanosec == 500_000_000
+
+
+def test_clock_frame_is_the_serialized_clock():
+    for t in (1, 150, 1033, 10_000_000):
+        assert deserialize_message(clock_frame(t, 0.01), Clock) == encode_clock(t, 0.01)
+
+
+def _fields(obj: object) -> list[object]:
+    return [v.tobytes() if isinstance(v, np.ndarray) else v
+            for v in (getattr(obj, f.name) for f in dataclasses.fields(obj))]
+
+
+@pytest.mark.parametrize('msg, decode', [
+    (Consensus(t=9, rnd=4, sender=5, epoch=1, value=X, gen=2),
+     lambda w: Consensus.decode(w, n=4, senders=(5,))),
+    (Estimate(t=9, sender=5, epoch=3, xhat=X, gen=1),
+     lambda w: Estimate.decode(w, n=4, senders=(5,))),
+    (Measurement(t=7, epoch=2, sensor=3, y=X[:2]),
+     lambda w: Measurement.decode(w, sensor=3, rows=2)),
+    (Control(t=3, eta_next=2, u=X[:2], mission_complete=True),
+     lambda w: Control.decode(w, p=2)),
+    (Diagnostics(t=5, eta=1, eta_next=1, m=4, f=0.5, h_e=0.25, h_c=0.125, g_e=1.0 / 7.0,
+                 g_c=3.0, hbar_e=2.0, hbar_c=1e10, dwell=2, hit=True, mission_complete=False,
+                 r=X, gen=2), lambda w: Diagnostics.decode(w, n=4)),
+    (GroundTruth(t=11, x=X), lambda w: GroundTruth.decode(w, n=4)),
+])
+def test_the_fast_path_decodes_like_the_full_checks(msg, decode):
+    """Bytes take the one-check fast path, the message object the full validation (the fast
+    reader takes bytes only): both give the same fields, bit for bit."""
+    wire = msg.encode()
+    fast, full = decode(wire), decode(as_message(wire))
+    assert _fields(fast) == _fields(full) == _fields(msg)
+
+
+def test_framers_write_what_encode_writes():
+    c = Consensus(t=9, rnd=4, sender=5, epoch=1, value=X, gen=2)
+    assert Consensus.framer(4)(9, 4, 5, 1, X, 2) == c.encode() == Consensus.frame(9, 4, 5, 1, X, 2)
+    e = Estimate(t=9, sender=5, epoch=3, xhat=X, gen=1)
+    assert Estimate.framer(4)(9, 5, 3, X, 1) == e.encode()
+    with pytest.raises(ValueError, match='3 doubles, expected 4'):
+        Consensus.framer(4)(9, 4, 5, 1, X[:3], 2)
+    read = Consensus.reader(4, frozenset({5}))
+    t, rnd, sender, epoch, value, gen = read(c.encode())
+    assert (t, rnd, sender, epoch, gen) == (9, 4, 5, 1, 2) and same_bits(value, X)
+    # Anything the fast reader does not accept is left to decode(), which names the reason.
+    assert read(Consensus(t=9, rnd=4, sender=6, epoch=1, value=X).encode()) is None
+    assert read(c.encode()[:-8]) is None and read(as_message(c.encode())) is None
 
 
 def _raw(kind: str, data: list[float]) -> Float64MultiArray:

@@ -24,6 +24,13 @@ from dsn_core.scenario import Network, Scenario
 Array = NDArray[np.float64]
 
 
+def vector_norm(v: Array) -> float:
+    """``float(np.linalg.norm(v))`` of a 1-D float vector with the same bits: numpy computes
+    it as ``sqrt(v . v)`` too, here without its argument dispatch (a third of the cost; the
+    robot evaluates two every step)."""
+    return math.sqrt(v.dot(v))
+
+
 def trigger_value(h_e: float, g_e: float, h_c: float, g_c: float) -> float:
     """``f = min(h_e + g_e, h_c + g_c)``; ``f <= R`` proves ``x`` is in the target set."""
     return min(h_e + g_e, h_c + g_c)
@@ -132,12 +139,12 @@ class TaskSwitchController:
         m = t - self.t_start
         r, u_r = task.reference.at(m)
         bd = self.tracker.at(m)
-        g_e = float(np.linalg.norm(task.D @ xhat_s - task.center))
-        g_c = float(np.linalg.norm(task.D @ r - task.center))
+        g_e = vector_norm(task.D @ xhat_s - task.center)
+        g_c = vector_norm(task.D @ r - task.center)
         if self.mode == 'oracle':
             if x_true is None:
                 raise DsnCoreError('the oracle bound mode needs the true state (simulation only)')
-            f = float(np.linalg.norm(task.D @ x_true - task.center))
+            f = vector_norm(task.D @ x_true - task.center)
         else:
             f = trigger_value(bd.h_e, g_e, bd.h_c, g_c)
         hit = f <= task.radius

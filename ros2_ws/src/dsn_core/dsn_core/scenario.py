@@ -14,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 import copy
 from dataclasses import dataclass, field
+import functools
 import math
 from pathlib import Path
 from typing import Any
@@ -80,9 +81,17 @@ class Network:
         return len(self.members)
 
     def neighbours(self, i: int) -> tuple[int, ...]:
-        """Neighbours of member ``i`` in ascending id order."""
-        out = {b for a, b in self.edges if a == i} | {a for a, b in self.edges if b == i}
-        return tuple(sorted(out))
+        """Neighbours of member ``i`` in ascending id order (``()`` for a non-member)."""
+        return self._adjacency.get(i, ())
+
+    @functools.cached_property
+    def _adjacency(self) -> dict[int, tuple[int, ...]]:
+        # Made once (a sensor asks at every step); ids that are in no edge have none.
+        out: dict[int, set[int]] = {}
+        for a, b in self.edges:
+            out.setdefault(a, set()).add(b)
+            out.setdefault(b, set()).add(a)
+        return {i: tuple(sorted(js)) for i, js in out.items()}
 
     def index(self, i: int) -> int:
         """Position of member ``i`` in ``members``."""

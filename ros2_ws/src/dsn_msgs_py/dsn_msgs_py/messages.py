@@ -99,6 +99,7 @@ PLANT = -2
 #: Sender id of the recorder.
 RECORDER = -3
 _PLANT_ONLY = frozenset((PLANT,))
+_ROBOT_ONLY = frozenset((ROBOT,))
 #: Largest magnitude of a header field (1e308 is an integer-valued double, but no step).
 MAX_HEADER = 2**31 - 1
 
@@ -111,6 +112,7 @@ DIAG_FIELDS = ('eta_next', 'm', 'f', 'h_e', 'h_c', 'g_e', 'g_c', 'hbar_e', 'hbar
 _DIAG_LEN = len(DIAG_FIELDS)
 # Bounds may legitimately be +inf (an unbounded tracker) but never NaN.
 _DIAG_MAY_BE_INF = frozenset(('f', 'h_e', 'h_c', 'hbar_e', 'hbar_c'))
+_DIAG_VALUES = struct.Struct(f'<{_DIAG_LEN}d')
 
 
 # ------------------------------------------------------------------------------------------
@@ -650,6 +652,23 @@ def _fast_reader(kind: str, length: int, senders: frozenset[int], skip: int = 1,
     return read
 
 
+@functools.lru_cache(maxsize=64)
+def _gen_framer(kind: str, n: int) -> Callable[[int, int, int, int, Array, int], bytes]:
+    """``frame(t, l, sender, epoch, x, gen)``: :func:`_frame` of a ``kind`` frame whose payload
+    is ``[gen, x]`` with ``x`` of ``n`` doubles (``consensus``, ``estimate``); the same bytes."""
+    prefix = _prefix(kind, HEADER_LEN + 1 + n)
+    head = struct.Struct(f'<{HEADER_LEN + 1}d').pack
+    size = 8 * n
+    f64 = np.float64
+
+    def frame(t: int, rnd: int, sender: int, epoch: int, x: Array, gen: int) -> bytes:
+        data = np.ascontiguousarray(x, dtype=f64).tobytes()
+        if len(data) != size:
+            raise ValueError(f'a {kind} of {len(data) // 8} doubles, expected {n}')
+        return prefix + head(t, rnd, sender, epoch, gen) + data
+    return frame
+
+
 def _senders(senders: Collection[int]) -> frozenset[int]:
     return senders if type(senders) is frozenset else frozenset(senders)
 
@@ -740,21 +759,43 @@ class Consensus:
         return _frame('consensus', t, rnd, sender, epoch, _packed(gen), value)
 
     @staticmethod
+    def framer(n: int) -> Callable[[int, int, int, int, Array, int], bytes]:
+        """:meth:`frame` for an ``n``-dimensional value, made once: the sensors' hot path (the
+        same bytes, without the per-call layout lookups)."""
+        return _gen_framer('consensus', n)
+
+    @staticmethod
     def decode(msg: Wire, *, n: int, senders: Collection[int]) -> Consensus:
         """Decode; ``n`` = state dimension, ``senders`` = the sensors expected on the topic."""
         return Consensus.decoder(n, _senders(senders))(msg)
 
     @staticmethod
     @functools.lru_cache(maxsize=256)
-    def decoder(n: int, senders: frozenset[int]) -> Callable[[Wire], Consensus]:
-        """:meth:`decode` for one topic (``n``, ``senders`` fixed), made once: the hot path of
-        every sensor (one call per value received)."""
+    def reader(n: int, senders: frozenset[int],
+               ) -> Callable[[Wire], tuple[int, int, int, int, Array, int] | None]:
+        """The fields ``(t, rnd, sender, epoch, value, gen)`` of a well-formed frame that
+        :meth:`decode` accepts, without making the object; None for any other (then
+        :meth:`decode` names what is wrong). Made once per topic: the hot path of every
+        sensor (one call per value received)."""
         read = _fast_reader('consensus', 1 + n, senders)
 
-        def decode(msg: Wire) -> Consensus:
+        def fields(msg: Wire) -> tuple[int, int, int, int, Array, int] | None:
             f = read(msg)
             if f is not None and (gen := _fast_gen(f[4][0])) is not None:
-                return Consensus(f[0], f[1], f[2], f[3], f[5], gen)
+                return f[0], f[1], f[2], f[3], f[5], gen
+            return None
+        return fields
+
+    @staticmethod
+    @functools.lru_cache(maxsize=256)
+    def decoder(n: int, senders: frozenset[int]) -> Callable[[Wire], Consensus]:
+        """:meth:`decode` for one topic (``n``, ``senders`` fixed), made once."""
+        fields = Consensus.reader(n, senders)
+
+        def decode(msg: Wire) -> Consensus:
+            f = fields(msg)
+            if f is not None:
+                return Consensus(*f)
             t, rnd, sender, epoch, pl = _unframe('consensus', msg, length=1 + n,
                                                  senders=senders)
             return Consensus(t=t, rnd=rnd, sender=sender, epoch=epoch, value=pl[1:],
@@ -778,14 +819,32 @@ class Estimate:
                       self.xhat)
 
     @staticmethod
+    def framer(n: int) -> Callable[[int, int, int, Array, int], bytes]:
+        """``frame(t, sender, epoch, xhat, gen)``: :meth:`encode` of these fields for an
+        ``n``-dimensional ``xhat`` without making the object (a sensor's per-step path)."""
+        frame = _gen_framer('estimate', n)
+        return lambda t, sender, epoch, xhat, gen: frame(t, 0, sender, epoch, xhat, gen)
+
+    @staticmethod
     def decode(msg: Wire, *, n: int, senders: Collection[int]) -> Estimate:
         """Decode; ``n`` = state dimension, ``senders`` = the sensors expected on the topic."""
-        f = _fast_reader('estimate', 1 + n, _senders(senders))(msg)
-        if f is not None and (gen := _fast_gen(f[4][0])) is not None:
-            return Estimate(f[0], f[2], f[3], f[5], gen)
-        t, _, sender, epoch, pl = _unframe('estimate', msg, length=1 + n, senders=senders)
-        return Estimate(t=t, sender=sender, epoch=epoch, xhat=pl[1:],
-                        gen=_as_gen('estimate', pl[0]))
+        return Estimate.decoder(n, _senders(senders))(msg)
+
+    @staticmethod
+    @functools.lru_cache(maxsize=256)
+    def decoder(n: int, senders: frozenset[int]) -> Callable[[Wire], Estimate]:
+        """:meth:`decode` for one topic (``n``, ``senders`` fixed), made once (the robot's
+        and the recorder's per-step path)."""
+        read = _fast_reader('estimate', 1 + n, senders)
+
+        def decode(msg: Wire) -> Estimate:
+            f = read(msg)
+            if f is not None and (gen := _fast_gen(f[4][0])) is not None:
+                return Estimate(f[0], f[2], f[3], f[5], gen)
+            t, _, sender, epoch, pl = _unframe('estimate', msg, length=1 + n, senders=senders)
+            return Estimate(t=t, sender=sender, epoch=epoch, xhat=pl[1:],
+                            gen=_as_gen('estimate', pl[0]))
+        return decode
 
 
 @dataclass(frozen=True, slots=True)
@@ -840,11 +899,14 @@ class Control:
     def encode(self) -> bytes:
         """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
         return _frame('control', self.t, 0, ROBOT, self.eta_next,
-                      np.array([1.0 if self.mission_complete else 0.0]), self.u)
+                      _packed(1 if self.mission_complete else 0), self.u)
 
     @staticmethod
     def decode(msg: Wire, *, p: int) -> Control:
         """Decode; ``p`` = input dimension."""
+        f = _fast_reader('control', 1 + p, _ROBOT_ONLY)(msg)
+        if f is not None and (flag := f[4][0]) in (0.0, 1.0):
+            return Control(f[0], f[3], f[5], flag == 1.0)
         t, _, _, eta, pl = _unframe('control', msg, length=1 + p, senders=(ROBOT,))
         return Control(t=t, eta_next=eta, u=pl[1:],
                        mission_complete=_as_flag('control', 'mission_complete', pl[0]))
@@ -874,16 +936,28 @@ class Diagnostics:
 
     def encode(self) -> bytes:
         """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
-        vals = np.array([self.eta_next, self.m, self.f, self.h_e, self.h_c, self.g_e, self.g_c,
-                         self.hbar_e, self.hbar_c, self.dwell, 1.0 if self.hit else 0.0,
-                         1.0 if self.mission_complete else 0.0], dtype=np.float64)
-        tail = np.array([float(self.gen), *_ids_part(self.members)])
-        return _frame('diagnostics', self.t, 0, ROBOT, self.eta, vals, self.r, tail)
+        vals = _DIAG_VALUES.pack(self.eta_next, self.m, self.f, self.h_e, self.h_c, self.g_e,
+                                 self.g_c, self.hbar_e, self.hbar_c, self.dwell,
+                                 1.0 if self.hit else 0.0,
+                                 1.0 if self.mission_complete else 0.0)
+        tail = [float(self.gen), *_ids_part(self.members)]
+        return _frame('diagnostics', self.t, 0, ROBOT, self.eta, vals, self.r,
+                      struct.pack(f'<{len(tail)}d', *tail))
 
     @staticmethod
     def decode(msg: Wire, *, n: int) -> Diagnostics:
         """Decode; ``n`` = state dimension."""
         k = 'diagnostics'
+        # The usual frame (every value finite, the task's own network) in one check.
+        f = _fast_reader(k, _DIAG_LEN + n + 2, _ROBOT_ONLY, _DIAG_LEN)(msg)
+        if f is not None:
+            v = f[4]
+            eta_next, m, dwell = int(v[0]), int(v[1]), int(v[9])
+            if (eta_next == v[0] and m == v[1] and dwell == v[9] and v[10] in (0.0, 1.0)
+                    and v[11] in (0.0, 1.0) and v[_DIAG_LEN + n + 1] == 0.0
+                    and (gen := _fast_gen(v[_DIAG_LEN + n])) is not None):
+                return Diagnostics(f[0], f[3], eta_next, m, v[2], v[3], v[4], v[5], v[6], v[7],
+                                   v[8], dwell, v[10] == 1.0, v[11] == 1.0, f[5][:n], gen, ())
         t, _, _, eta, pl = _unframe(k, msg, min_length=_DIAG_LEN + n + 2, senders=(ROBOT,),
                                     finite=False)
         for name, v in zip(DIAG_FIELDS, pl[:_DIAG_LEN], strict=True):
@@ -920,6 +994,9 @@ class GroundTruth:
     @staticmethod
     def decode(msg: Wire, *, n: int) -> GroundTruth:
         """Decode; ``n`` = state dimension."""
+        f = _fast_reader('ground_truth', n, _PLANT_ONLY, 0)(msg)
+        if f is not None:
+            return GroundTruth(f[0], f[5])
         t, _, _, _, pl = _unframe('ground_truth', msg, length=n, senders=(PLANT,))
         return GroundTruth(t=t, x=pl)
 
@@ -1121,6 +1198,16 @@ def encode_clock(t: int, dt: float) -> Clock:
     """``rosgraph_msgs/Clock`` at simulated time ``t * dt`` seconds."""
     ns = round(t * dt * 1e9)
     return Clock(clock=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000))
+
+
+_CLOCK = struct.Struct('<4siI')   # CDR encapsulation, builtin_interfaces/Time sec, nanosec
+_CDR_LE = b'\x00\x01\x00\x00'
+
+
+def clock_frame(t: int, dt: float) -> bytes:
+    """:func:`encode_clock` serialized (CDR), what the plant publishes: no message object."""
+    ns = round(t * dt * 1e9)
+    return _CLOCK.pack(_CDR_LE, ns // 1_000_000_000, ns % 1_000_000_000)
 
 
 def decode_clock(msg: Clock, dt: float) -> int:

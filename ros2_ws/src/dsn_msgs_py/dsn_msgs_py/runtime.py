@@ -367,14 +367,14 @@ class LockStepNode(Node):
         sent = self.sent
         seal = self.auth.sealer(topic) if pub.msg_type is Float64MultiArray else None
         # Serialized frames (the hot path) go straight to the rcl publisher: the same call
-        # Publisher.publish makes for bytes, without its type dispatch (~2 us a message).
-        handle = pub.handle
-        publish_raw = handle.publish_raw
+        # Publisher.publish makes for bytes, without its type dispatch (~2 us a message) and
+        # without taking the handle (~0.4 us): a node's publishers are destroyed only with the
+        # node, by the thread that also runs its callbacks, and a destroyed one raises.
+        publish_raw = pub.handle.publish_raw
 
         def counted(msg: Any) -> None:
             if type(msg) is bytes:
-                with handle:
-                    publish_raw(seal(msg) if seal is not None else msg)
+                publish_raw(seal(msg) if seal is not None else msg)
             else:
                 publish(msg)
             sent[topic] += 1

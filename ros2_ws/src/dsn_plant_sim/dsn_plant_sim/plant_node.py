@@ -24,7 +24,7 @@ from dsn_core.estimator import measure
 from dsn_core.simulate import plant_step
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
-from dsn_msgs_py.messages import Control, encode_clock, GroundTruth, Measurement, MissionEnd, PLANT
+from dsn_msgs_py.messages import clock_frame, Control, GroundTruth, Measurement, MissionEnd, PLANT
 from dsn_msgs_py.runtime import (
     cached_scenario,
     existing_scenario,
@@ -129,7 +129,7 @@ class PlantNode(LockStepNode):
         for i in sc.task(c.eta_next).network.members:
             y = measure(sc.sensors[i].C, self.x, self.v[i][k])
             self.pub_meas[i].publish(Measurement(t=t, epoch=c.eta_next, sensor=i, y=y).encode())
-        self.pub_clock.publish(encode_clock(t, sc.dt))
+        self.pub_clock.publish(clock_frame(t, sc.dt))
         self.x = plant_step(sc, self.x, c.u, self.w[k])
         self.t = t + 1
         self.pub_truth.publish(GroundTruth(t=self.t, x=self.x).encode())

@@ -232,12 +232,13 @@ class RecorderNode(LockStepNode):
         self._check_done()
 
     def _on_estimate_of(self, topic: str) -> Any:
-        senders = (int(topic.split('/')[0].split('_')[1]),)
+        sender = int(topic.split('/')[0].split('_')[1])
+        decode = Estimate.decoder(self.scenario.n, frozenset((sender,)))
 
         def cb(msg: bytes) -> None:
             self.counts[topic] += 1
             try:
-                e = Estimate.decode(msg, n=self.scenario.n, senders=senders)
+                e = decode(msg)
             except DecodeError as exc:
                 self._reject(exc)
                 return

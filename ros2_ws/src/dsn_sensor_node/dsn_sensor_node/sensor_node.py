@@ -137,6 +137,9 @@ class SensorNode(LockStepNode):
         self.all_neighbours = sorted({j for net in my_nets for j in net.neighbours(i)})
         self.known_sensors = frozenset(sc.sensors)
         self.decode_consensus = Consensus.decoder(sc.n, frozenset(self.all_neighbours))
+        self.read_consensus = Consensus.reader(sc.n, frozenset(self.all_neighbours))
+        self.frame_consensus = Consensus.framer(sc.n)
+        self.frame_estimate = Estimate.framer(sc.n)
         # L of each task's network (a crash re-design keeps L), by epoch.
         self.rounds_in = {k: t.network.L for k, t in enumerate(sc.tasks, start=1)}
         # Per task epoch: my neighbours in that task's network (None: not a member).
@@ -152,8 +155,8 @@ class SensorNode(LockStepNode):
         self.neigh: tuple[int, ...] = ()
         self.meas: dict[int, Measurement] = {}
         self.handovers: dict[int, TaskMessage] = {}
-        # Consensus values by (configuration generation, step, round).
-        self.cons: dict[tuple[int, int, int], dict[int, Consensus]] = {}
+        # Consensus values (x_bar) by (configuration generation, step, round), sender.
+        self.cons: dict[tuple[int, int, int], dict[int, object]] = {}
         #: Configuration generation in force (crash reconfigurations applied).
         self.gen = 0
         # The start of each recent step begun: t -> (x_hat(t) after any hand-over, its
@@ -236,49 +239,59 @@ class SensorNode(LockStepNode):
             self._advance()
 
     def _on_consensus(self, msg: bytes) -> None:
-        # The hot path (L values per neighbour per step): per-task constants are looked up
-        # in dictionaries made at start-up.
-        try:
-            c = self.decode_consensus(msg)
-            if c.epoch not in self.rounds_in:
-                raise DecodeError('consensus', f'epoch {c.epoch} is not a task',
-                                  code='unexpected')
-        except DecodeError as exc:
-            self._reject(exc)
+        # The hot path (L values per neighbour per step): the fields of a well-formed frame
+        # without a message object; per-task constants from dictionaries made at start-up.
+        f = self.read_consensus(msg)
+        if f is None:
+            try:
+                c = self.decode_consensus(msg)  # raises, naming what is wrong
+            except DecodeError as exc:
+                self._reject(exc)
+                return
+            f = (c.t, c.rnd, c.sender, c.epoch, c.value, c.gen)
+        t, rnd, sender, epoch, value, gen = f
+        rounds = self.rounds_in.get(epoch)
+        if rounds is None:
+            self._reject(DecodeError('consensus', f'epoch {epoch} is not a task',
+                                     code='unexpected'))
             return
         # Keep it only if the sender is my neighbour in the network of its epoch (a sensor
         # that left the network, or that is not yet in it, drops it: protocol traffic, not a
         # rejection).
-        nb = self.neighbours_in.get(c.epoch)
-        if nb is None or c.sender not in nb:
+        nb = self.neighbours_in.get(epoch)
+        if nb is None or sender not in nb:
             return
-        if c.gen < self.gen:
+        me = self.gen
+        if gen < me:
             return  # computed before a reconfiguration: superseded (protocol traffic)
+        now, cur = self.t, self.round
         try:
-            if c.rnd >= self.rounds_in[c.epoch]:
-                raise DecodeError('consensus', f'round {c.rnd} >= L of task {c.epoch}',
+            if rnd >= rounds:
+                raise DecodeError('consensus', f'round {rnd} >= L of task {epoch}',
                                   code='unexpected')
-            if c.gen > self.gen + len(self.known_sensors):
-                raise DecodeError('consensus', f'configuration generation {c.gen} while at '
-                                  f'{self.gen}', code='future')
-            if c.gen == self.gen and (c.t < self.t or (c.t == self.t and self.round is not None
-                                                       and c.rnd < self.round - 1)):
-                raise DecodeError('consensus', f'(t={c.t}, l={c.rnd}) from sensor {c.sender} '
-                                  f'is done (at t={self.t}, round {self.round})', code='stale')
-            if self.est.active and c.t > self.t + self.window:
-                raise DecodeError('consensus', f't={c.t} is more than {self.window} steps '
-                                  f'ahead of step {self.t}', code='future')
-            got = self.cons.setdefault((c.gen, c.t, c.rnd), {})
-            if c.sender in got:
-                raise DecodeError('consensus', f'(t={c.t}, l={c.rnd}) from sensor {c.sender} '
+            if gen > me + len(self.known_sensors):
+                raise DecodeError('consensus', f'configuration generation {gen} while at '
+                                  f'{me}', code='future')
+            if gen == me and (t < now or (t == now and cur is not None and rnd < cur - 1)):
+                raise DecodeError('consensus', f'(t={t}, l={rnd}) from sensor {sender} '
+                                  f'is done (at t={now}, round {cur})', code='stale')
+            if t > now + self.window and self.est.active:
+                raise DecodeError('consensus', f't={t} is more than {self.window} steps '
+                                  f'ahead of step {now}', code='future')
+            key = (gen, t, rnd)
+            got = self.cons.get(key)
+            if got is None:
+                got = self.cons[key] = {}
+            elif sender in got:
+                raise DecodeError('consensus', f'(t={t}, l={rnd}) from sensor {sender} '
                                   'already received', code='duplicate')
         except DecodeError as exc:
             self._reject(exc)
             return
-        got[c.sender] = c
+        got[sender] = value
         # Only the last value of the round in progress lets the step go on.
-        if (self.round is not None and c.rnd == self.round - 1 and c.t == self.t
-                and c.gen == self.gen and len(got) >= len(self.neigh)):
+        if (cur is not None and rnd == cur - 1 and t == now and gen == me
+                and len(got) >= len(self.neigh)):
             self._advance()
 
     def _on_reconfig(self, msg: bytes) -> None:
@@ -424,11 +437,11 @@ class SensorNode(LockStepNode):
                 self._publish_consensus(0)
             else:
                 key = (self.gen, self.t, self.round - 1)
-                got = self.cons.get(key, {})
-                if len(got) < len(self.neigh):
+                got = self.cons.get(key)
+                if got is None or len(got) < len(self.neigh):
                     return
-                self.cons.pop(key, None)
-                self.value = est.consensus(self.value, [(j, got[j].value) for j in self.neigh])
+                del self.cons[key]
+                self.value = est.consensus(self.value, [(j, got[j]) for j in self.neigh])
                 if self.round < est.rounds:
                     self._publish_consensus(self.round)
                     self.round += 1
@@ -441,14 +454,13 @@ class SensorNode(LockStepNode):
 
     def _publish_consensus(self, rnd: int) -> None:
         if self.pub_cons is not None and self.neigh:
-            self.pub_cons.publish(Consensus.frame(self.t, rnd, self.sensor_id, self.est.eta,
-                                                  self.value, self.gen))
+            self.pub_cons.publish(self.frame_consensus(self.t, rnd, self.sensor_id,
+                                                       self.est.eta, self.value, self.gen))
         if self.crash_at is not None and self.crash_at[:2] == (self.t, rnd):
             self._crash()
 
     def _publish_estimate(self, t: int) -> None:
-        msg = Estimate(t=t, sender=self.sensor_id, epoch=self.est.eta,
-                       xhat=self.est.xhat, gen=self.gen).encode()
+        msg = self.frame_estimate(t, self.sensor_id, self.est.eta, self.est.xhat, self.gen)
         self.pub_est.publish(msg)
         if self.est.is_reporting:
             self.pub_report.publish(msg)

@@ -83,6 +83,7 @@ class RobotNode(LockStepNode):
         ids = sorted({i for t in sc.tasks for i in t.network.members})
         # Any sensor can become the reporting one after a crash fault.
         self.reporters = ids
+        self.decode_report = Estimate.decoder(sc.n, frozenset(ids))
         self.t = 1
         #: Configuration generation: reconfigurations that changed the network in force.
         self.gen = 0
@@ -130,11 +131,16 @@ class RobotNode(LockStepNode):
         self.start_gate(ROBOT, coordinate=[*ids, PLANT, RECORDER])
 
     def _on_report(self, msg: bytes) -> None:
-        if kind_of(msg) == 'progress':
-            self._on_progress(msg)
+        try:
+            e = self.decode_report(msg)
+        except DecodeError as exc:
+            # The topic's other kind: a halted sensor's answer.
+            if kind_of(msg) == 'progress':
+                self._on_progress(msg)
+            else:
+                self._reject(exc)
             return
         try:
-            e = Estimate.decode(msg, n=self.scenario.n, senders=self.reporters)
             if e.gen < self.gen:
                 return  # computed before the last reconfiguration: superseded, not an error
             want = self.controller.network.reporting
