@@ -130,6 +130,28 @@ def test_consensus_round_sums_neighbours_in_ascending_id():
     np.testing.assert_array_equal(consensus_round(own, nb[::-1], 0.25), got)
 
 
+def test_consensus_round_has_the_bits_of_numpys_elementwise_expression():
+    """The component-by-component round is numpy's ``own - alpha * sum_j (own - x_j)`` (zero
+    accumulator, ascending ids) to the bit, on arrays and tuples alike."""
+    rs = np.random.default_rng(5)
+    for k in range(3000):
+        n, deg = 1 + k % 6, k % 4
+        scale = 10.0 ** rs.integers(-200, 200)
+        own = rs.standard_normal(n) * scale
+        own[rs.random(n) < 0.1] = -0.0
+        nb = [(int(j), rs.standard_normal(n) * scale) for j in rs.permutation(9)[:deg]]
+        alpha = float(rs.uniform(0.01, 0.5))
+        acc = np.zeros(n)
+        for _, xj in sorted(nb, key=lambda p: p[0]):
+            acc = acc + (own - xj)
+        want = (own - alpha * acc).tobytes()
+        assert np.array(consensus_round(own, nb, alpha)).tobytes() == want
+        as_tuples = [(j, tuple(x.tolist())) for j, x in nb]
+        assert np.array(consensus_round(tuple(own.tolist()), as_tuples, alpha)).tobytes() == want
+    with pytest.raises(ValueError, match='3 components, expected 2'):
+        consensus_round((1.0, 2.0), [(1, (1.0, 2.0, 3.0))], 0.25)
+
+
 def test_vector_norm_has_the_bits_of_numpys_norm():
     rs = np.random.default_rng(3)
     for k in range(2000):

@@ -198,9 +198,14 @@ def test_framers_write_what_encode_writes():
     assert Estimate.framer(4)(9, 5, 3, X, 1) == e.encode()
     with pytest.raises(ValueError, match='3 doubles, expected 4'):
         Consensus.framer(4)(9, 4, 5, 1, X[:3], 2)
+    with pytest.raises(ValueError, match='1-D float64 array'):
+        Consensus.framer(4)(9, 4, 5, 1, np.ones(4, dtype=np.float32), 2)
     read = Consensus.reader(4, frozenset({5}))
     t, rnd, sender, epoch, value, gen = read(c.encode())
-    assert (t, rnd, sender, epoch, gen) == (9, 4, 5, 1, 2) and same_bits(value, X)
+    assert (t, rnd, sender, epoch, gen) == (9, 4, 5, 1, 2) and type(value) is tuple
+    assert same_bits(np.array(value), X)
+    # A value given as Python floats frames to the same bytes as the array.
+    assert Consensus.framer(4)(9, 4, 5, 1, value, 2) == c.encode()
     # Anything the fast reader does not accept is left to decode(), which names the reason.
     assert read(Consensus(t=9, rnd=4, sender=6, epoch=1, value=X).encode()) is None
     assert read(c.encode()[:-8]) is None and read(as_message(c.encode())) is None

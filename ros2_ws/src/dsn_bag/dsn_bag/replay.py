@@ -390,7 +390,7 @@ def verify(path: Path | str) -> VerifyReport:
                     if cm.epoch != dec.eta_next or not _same(cm.value, vals[i]):
                         raise _fail(topic, t, f'round l={rnd} (epoch, value)',
                                     (cm.epoch, cm.value.tolist()),
-                                    (dec.eta_next, vals[i].tolist()))
+                                    (dec.eta_next, np.asarray(vals[i]).tolist()))
                     checked['consensus'] += 1
             for i in net.members:
                 sensors[i].finish_step(vals[i])
@@ -399,7 +399,7 @@ def verify(path: Path | str) -> VerifyReport:
                 e = rec.get(rec.est, (i, t + 1), topic, t + 1)
                 if e.epoch != dec.eta_next or not _same(e.xhat, vals[i]):
                     raise _fail(topic, t + 1, '(epoch, x_hat)', (e.epoch, e.xhat.tolist()),
-                                (dec.eta_next, vals[i].tolist()))
+                                (dec.eta_next, np.asarray(vals[i]).tolist()))
                 checked['estimate'] += 1
             xhat_s = sensors[net.reporting].xhat
     except _Truncated:

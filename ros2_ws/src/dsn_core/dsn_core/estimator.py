@@ -45,20 +45,39 @@ def local_update(A: Array, B: Array, G_i: Array, C_i: Array, xhat: Array, u_hat:
 
 _first = itemgetter(0)
 
+#: A consensus value ``x_bar_{i,l}``: the state's ``n`` components as Python floats.
+Value = tuple[float, ...]
 
-def consensus_round(own: Array, neighbours: Sequence[tuple[int, Array]], alpha: float) -> Array:
-    """One round ``x_i <- x_i - alpha sum_j (x_i - x_j)``.
+
+def as_value(x: Array | Sequence[float]) -> Value:
+    """``x`` as a :data:`Value` (the same doubles)."""
+    return x if type(x) is tuple else tuple(np.asarray(x, dtype=np.float64).tolist())
+
+
+def consensus_round(own: Array | Value, neighbours: Sequence[tuple[int, Array | Value]],
+                    alpha: float) -> Value:
+    """One round ``x_i <- x_i - alpha sum_j (x_i - x_j)``, component by component.
 
     The sum runs over the neighbours in ascending id, accumulated left to right, so that every
-    implementation rounds identically (SPEC section 4).
+    implementation rounds identically (SPEC section 4). Values are :data:`Value` tuples (or
+    1-D arrays, converted): each component is the IEEE double operation numpy's elementwise
+    ``own - alpha * ((own - x_j1) + (own - x_j2) + ...)`` performs (the same bits, ``-0.0``
+    included: the sum starts as ``0 + d``), without numpy's per-call cost on an ``n = 4``
+    vector, ten times a step in every sensor.
     """
-    acc = None
+    own = as_value(own)
+    acc: list[float] | None = None
     for _, xj in sorted(neighbours, key=_first):
-        # 0 + d first (as from a zero accumulator: the same bits, -0.0 included), then on.
-        acc = (own - xj) + 0.0 if acc is None else acc + (own - xj)
+        xj = as_value(xj)
+        if len(xj) != len(own):
+            raise ValueError(f'a neighbour value of {len(xj)} components, expected {len(own)}')
+        if acc is None:
+            acc = [(o - x) + 0.0 for o, x in zip(own, xj, strict=True)]
+        else:
+            acc = [a + (o - x) for a, o, x in zip(acc, own, xj, strict=True)]
     if acc is None:
-        acc = np.zeros_like(own)
-    return own - alpha * acc
+        acc = [0.0] * len(own)
+    return tuple([o - alpha * a for o, a in zip(own, acc, strict=True)])
 
 
 @dataclass(frozen=True)
@@ -157,13 +176,14 @@ class SensorEstimator:
         return local_update(sc.A, sc.B, net.gains[self.id], sc.sensors[self.id].C, self.xhat,
                             u_hat, y)
 
-    def consensus(self, own: Array, neighbours: Sequence[tuple[int, Array]]) -> Array:
+    def consensus(self, own: Array | Value,
+                  neighbours: Sequence[tuple[int, Array | Value]]) -> Value:
         """One consensus round with the task's ``alpha``."""
         return consensus_round(own, neighbours, self.net.alpha)
 
-    def finish_step(self, xbar_L: Array) -> None:
+    def finish_step(self, xbar_L: Array | Value) -> None:
         """``x_hat_i(t+1) = x_bar_{i,L}``."""
-        self.xhat = xbar_L
+        self.xhat = np.array(xbar_L, dtype=np.float64)
 
     @property
     def net(self) -> Network:

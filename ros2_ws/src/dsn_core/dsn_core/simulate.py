@@ -274,7 +274,8 @@ def sensor_step(sc: Scenario, net: Network, sensors: dict[int, SensorEstimator],
     """The sensors' step ``t`` over network ``net``: measure ``x(t)``, local updates, ``L``
     consensus rounds (lossless, or Metropolis over the links used), ``x_hat(t + 1)``."""
     ys = {i: measure(sc.sensors[i].C, x, v[i][t - 1]) for i in net.members}
-    vals = {i: sensors[i].local_update(t, ys[i]) for i in net.members}
+    # Arrays, then consensus Values (lossless) or arrays (metropolis_round).
+    vals: dict[int, Any] = {i: sensors[i].local_update(t, ys[i]) for i in net.members}
     if loss is None:
         for _ in range(net.L):
             vals = {i: sensors[i].consensus(vals[i], [(j, vals[j]) for j in net.neighbours(i)])

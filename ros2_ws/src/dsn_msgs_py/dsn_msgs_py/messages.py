@@ -77,6 +77,7 @@ import os
 from pathlib import Path
 import stat
 import struct
+from typing import Any
 
 from builtin_interfaces.msg import Time
 import numpy as np
@@ -621,12 +622,14 @@ def _packed(value: int) -> bytes:
 
 @functools.lru_cache(maxsize=1024)
 def _fast_reader(kind: str, length: int, senders: frozenset[int], skip: int = 1,
-                 ) -> Callable[[Wire], tuple[int, int, int, int, tuple[float, ...], Array] | None]:
+                 view: bool = True,
+                 ) -> Callable[[Wire], tuple[int, int, int, int, tuple[float, ...], Any] | None]:
     """The hot path of :func:`_unframe` for ``kind`` frames with a ``length``-double payload
     from ``senders``: a function giving ``(t, l, sender, epoch, the payload as Python floats,
     a view of the payload after its first skip doubles)`` of a well-formed frame that passes
     every check :func:`_unframe` makes, else None (the caller then takes :func:`_unframe`,
-    which names what is wrong). Made once per topic kind."""
+    which names what is wrong). ``view=False``: None instead of the view (a caller that uses
+    the floats). Made once per topic kind."""
     start = _layout(kind)[3]
     size = start + 8 * (HEADER_LEN + length)
     lay = _fast_layout(kind, size)
@@ -648,24 +651,29 @@ def _fast_reader(kind: str, length: int, senders: frozenset[int], skip: int = 1,
         if (t != v[0] or rnd != v[1] or epoch != v[3] or t < 1 or rnd < 0 or epoch < 0
                 or max(t, rnd, epoch) > MAX_HEADER or v[2] not in senders):
             return None   # (a sender in ``senders`` is an integer id)
-        return t, rnd, int(v[2]), epoch, v[HEADER_LEN:], np.frombuffer(msg, f64, count, offset)
+        return (t, rnd, int(v[2]), epoch, v[HEADER_LEN:],
+                np.frombuffer(msg, f64, count, offset) if view else None)
     return read
 
 
 @functools.lru_cache(maxsize=64)
-def _gen_framer(kind: str, n: int) -> Callable[[int, int, int, int, Array, int], bytes]:
+def _gen_framer(kind: str, n: int) -> Callable[[int, int, int, int, Any, int], bytes]:
     """``frame(t, l, sender, epoch, x, gen)``: :func:`_frame` of a ``kind`` frame whose payload
-    is ``[gen, x]`` with ``x`` of ``n`` doubles (``consensus``, ``estimate``); the same bytes."""
+    is ``[gen, x]`` with ``x`` of ``n`` doubles (``consensus``, ``estimate``); the same bytes.
+    ``x`` is a 1-D float64 array or a sequence of Python floats."""
     prefix = _prefix(kind, HEADER_LEN + 1 + n)
-    head = struct.Struct(f'<{HEADER_LEN + 1}d').pack
-    size = 8 * n
-    f64 = np.float64
+    pack = struct.Struct(f'<{HEADER_LEN + 1 + n}d').pack
+    ndarray, f64 = np.ndarray, np.dtype(np.float64)
 
-    def frame(t: int, rnd: int, sender: int, epoch: int, x: Array, gen: int) -> bytes:
-        data = np.ascontiguousarray(x, dtype=f64).tobytes()
-        if len(data) != size:
-            raise ValueError(f'a {kind} of {len(data) // 8} doubles, expected {n}')
-        return prefix + head(t, rnd, sender, epoch, gen) + data
+    def frame(t: int, rnd: int, sender: int, epoch: int, x: Any, gen: int) -> bytes:
+        if type(x) is ndarray:
+            if x.dtype != f64 or x.ndim != 1:
+                raise ValueError(f'a {kind} value must be a 1-D float64 array, got {x.dtype} '
+                                 f'of shape {x.shape}')
+            x = x.tolist()
+        if len(x) != n:
+            raise ValueError(f'a {kind} of {len(x)} doubles, expected {n}')
+        return prefix + pack(t, rnd, sender, epoch, gen, *x)
     return frame
 
 
@@ -759,9 +767,9 @@ class Consensus:
         return _frame('consensus', t, rnd, sender, epoch, _packed(gen), value)
 
     @staticmethod
-    def framer(n: int) -> Callable[[int, int, int, int, Array, int], bytes]:
-        """:meth:`frame` for an ``n``-dimensional value, made once: the sensors' hot path (the
-        same bytes, without the per-call layout lookups)."""
+    def framer(n: int) -> Callable[[int, int, int, int, Any, int], bytes]:
+        """:meth:`frame` for an ``n``-dimensional value (array or floats), made once: the
+        sensors' hot path (the same bytes, without the per-call layout lookups)."""
         return _gen_framer('consensus', n)
 
     @staticmethod
@@ -772,17 +780,18 @@ class Consensus:
     @staticmethod
     @functools.lru_cache(maxsize=256)
     def reader(n: int, senders: frozenset[int],
-               ) -> Callable[[Wire], tuple[int, int, int, int, Array, int] | None]:
+               ) -> Callable[[Wire], tuple[int, int, int, int, tuple[float, ...], int] | None]:
         """The fields ``(t, rnd, sender, epoch, value, gen)`` of a well-formed frame that
-        :meth:`decode` accepts, without making the object; None for any other (then
-        :meth:`decode` names what is wrong). Made once per topic: the hot path of every
-        sensor (one call per value received)."""
-        read = _fast_reader('consensus', 1 + n, senders)
+        :meth:`decode` accepts, the value as a tuple of Python floats (what
+        :func:`~dsn_core.estimator.consensus_round` computes with), without making the
+        object; None for any other frame (then :meth:`decode` names what is wrong). Made once
+        per topic: the hot path of every sensor (one call per value received)."""
+        read = _fast_reader('consensus', 1 + n, senders, view=False)
 
-        def fields(msg: Wire) -> tuple[int, int, int, int, Array, int] | None:
+        def fields(msg: Wire) -> tuple[int, int, int, int, tuple[float, ...], int] | None:
             f = read(msg)
-            if f is not None and (gen := _fast_gen(f[4][0])) is not None:
-                return f[0], f[1], f[2], f[3], f[5], gen
+            if f is not None and (gen := _fast_gen((v := f[4])[0])) is not None:
+                return f[0], f[1], f[2], f[3], v[1:], gen
             return None
         return fields
 
@@ -790,12 +799,12 @@ class Consensus:
     @functools.lru_cache(maxsize=256)
     def decoder(n: int, senders: frozenset[int]) -> Callable[[Wire], Consensus]:
         """:meth:`decode` for one topic (``n``, ``senders`` fixed), made once."""
-        fields = Consensus.reader(n, senders)
+        read = _fast_reader('consensus', 1 + n, senders)
 
         def decode(msg: Wire) -> Consensus:
-            f = fields(msg)
-            if f is not None:
-                return Consensus(*f)
+            f = read(msg)
+            if f is not None and (gen := _fast_gen(f[4][0])) is not None:
+                return Consensus(f[0], f[1], f[2], f[3], f[5], gen)
             t, rnd, sender, epoch, pl = _unframe('consensus', msg, length=1 + n,
                                                  senders=senders)
             return Consensus(t=t, rnd=rnd, sender=sender, epoch=epoch, value=pl[1:],

@@ -46,7 +46,7 @@ import signal
 from std_msgs.msg import Float64MultiArray
 
 from dsn_core import rng
-from dsn_core.estimator import HandOver, Reconfiguration, SensorEstimator
+from dsn_core.estimator import as_value, HandOver, Reconfiguration, SensorEstimator
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import (
@@ -431,7 +431,7 @@ class SensorNode(LockStepNode):
                 del self.meas[self.t]
                 self.saved[self.t] = (est.xhat, m)
                 self.saved.pop(self.t - self.window, None)
-                self.value = est.local_update(self.t, m.y)
+                self.value = as_value(est.local_update(self.t, m.y))
                 self.neigh = est.neighbours
                 self.round = 1
                 self._publish_consensus(0)
