@@ -42,7 +42,9 @@ export ROS_DOMAIN_ID
 
 log "load: $(cut -d' ' -f1-3 /proc/loadavg) (1/5/15 min) on $(nproc) cores"
 # Best of INPROC_RUNS: on this shared VM noise only ever slows a run down (the same code
-# scatters by up to 1.5x within minutes), as bench_core.sh takes the best of 3 too.
+# scatters by up to 1.5x within minutes), as bench_core.sh takes the best of 3 too. Start it
+# on an idle machine: after a minute or two of load this VM runs ~25 % slower (measured:
+# docs/PERFORMANCE.md), so back-to-back benchmarks read low.
 INPROC_RUNS=3
 log "in-process runs of ${SCENARIO} (executor ${DSN_EXECUTOR:-events}), best of ${INPROC_RUNS}"
 INPROC_ALL=()
