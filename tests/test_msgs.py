@@ -193,7 +193,7 @@ def test_the_fast_path_decodes_like_the_full_checks(msg, decode):
 
 def test_framers_write_what_encode_writes():
     c = Consensus(t=9, rnd=4, sender=5, epoch=1, value=X, gen=2)
-    assert Consensus.framer(4)(9, 4, 5, 1, X, 2) == c.encode() == Consensus.frame(9, 4, 5, 1, X, 2)
+    assert Consensus.framer(4)(9, 4, 5, 1, X, 2) == c.encode()
     e = Estimate(t=9, sender=5, epoch=3, xhat=X, gen=1)
     assert Estimate.framer(4)(9, 5, 3, X, 1) == e.encode()
     with pytest.raises(ValueError, match='3 doubles, expected 4'):

@@ -120,6 +120,9 @@ _DIAG_VALUES = struct.Struct(f'<{_DIAG_LEN}d')
 # Low-level framing
 
 
+#: The CDR encapsulation header every serialized message starts with (little endian).
+_CDR_LE = b'\x00\x01\x00\x00'
+
 #: What travels: the CDR serialization of a ``std_msgs/Float64MultiArray`` (what nodes publish
 #: and what raw subscriptions deliver), or the message object itself (tools and tests).
 Wire = bytes | Float64MultiArray
@@ -146,7 +149,7 @@ def _layout(kind: str) -> tuple[int, int, int, int]:
     length to 8 before the doubles. Serializers need not zero padding (rclpy's does not), so
     frames are compared without it.
     """
-    buf = bytearray(b'\x00\x01\x00\x00')            # CDR little endian
+    buf = bytearray(_CDR_LE)
     buf += struct.pack('<I', 1)                      # layout.dim: one dimension
     label = (LABEL_PREFIX + kind).encode('utf-8') + b'\0'
     buf += struct.pack('<I', len(label)) + label
@@ -170,7 +173,7 @@ def _prefix(kind: str, size: int) -> bytes:
     against rclpy's own deserializer.
     """
     p1, p1e, p2, start = _layout(kind)
-    buf = bytearray(b'\x00\x01\x00\x00')
+    buf = bytearray(_CDR_LE)
     buf += struct.pack('<I', 1)
     label = (LABEL_PREFIX + kind).encode('utf-8') + b'\0'
     buf += struct.pack('<I', len(label)) + label
@@ -252,7 +255,7 @@ def _sealed_layout(kind: str) -> tuple[tuple[tuple[int, int], ...], int, int, in
     """Byte layout of an authenticated ``kind`` frame: ``(compared, tag_start, tag_end,
     start)``; ``compared`` are the ``[a, b)`` spans that are fixed per kind and size (all but
     the padding and the tag), ``start`` the offset of the doubles."""
-    buf = bytearray(b'\x00\x01\x00\x00') + _DIMS2
+    buf = bytearray(_CDR_LE) + _DIMS2
     label = (LABEL_PREFIX + kind).encode('utf-8') + b'\0'
     buf += struct.pack('<I', len(label)) + label
     p1 = len(buf)
@@ -278,7 +281,7 @@ def _sealed_prefix(kind: str, size: int) -> bytes:
     """The bytes before the doubles of an authenticated frame (tag all zeros), checked once
     against rclpy's deserializer like :func:`_prefix`."""
     _, ts, te, start = _sealed_layout(kind)
-    buf = bytearray(b'\x00\x01\x00\x00') + _DIMS2
+    buf = bytearray(_CDR_LE) + _DIMS2
     label = (LABEL_PREFIX + kind).encode('utf-8') + b'\0'
     buf += struct.pack('<I', len(label)) + label
     _align(buf, 4)
@@ -759,16 +762,13 @@ class Consensus:
 
     def encode(self) -> bytes:
         """Serialized (CDR ``Float64MultiArray``)."""
-        return Consensus.frame(self.t, self.rnd, self.sender, self.epoch, self.value, self.gen)
-
-    @staticmethod
-    def frame(t: int, rnd: int, sender: int, epoch: int, value: Array, gen: int) -> bytes:
-        """:meth:`encode` of these fields without making the object (the sensors' hot path)."""
-        return _frame('consensus', t, rnd, sender, epoch, _packed(gen), value)
+        return _frame('consensus', self.t, self.rnd, self.sender, self.epoch,
+                      _packed(self.gen), self.value)
 
     @staticmethod
     def framer(n: int) -> Callable[[int, int, int, int, Any, int], bytes]:
-        """:meth:`frame` for an ``n``-dimensional value (array or floats), made once: the
+        """``frame(t, rnd, sender, epoch, value, gen)``: :meth:`encode` of these fields for an
+        ``n``-dimensional value (array or floats) without making the object, made once: the
         sensors' hot path (the same bytes, without the per-call layout lookups)."""
         return _gen_framer('consensus', n)
 
@@ -1210,7 +1210,6 @@ def encode_clock(t: int, dt: float) -> Clock:
 
 
 _CLOCK = struct.Struct('<4siI')   # CDR encapsulation, builtin_interfaces/Time sec, nanosec
-_CDR_LE = b'\x00\x01\x00\x00'
 
 
 def clock_frame(t: int, dt: float) -> bytes:
