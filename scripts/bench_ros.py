@@ -29,8 +29,8 @@ from std_msgs.msg import Float64MultiArray
 
 from dsn_msgs_py import topics
 from dsn_msgs_py.messages import Consensus
-from dsn_msgs_py.runtime import make_executor, spin_until
-from dsn_plant_sim.inprocess import system
+from dsn_runtime.runtime import make_executor, spin_until
+from dsn_system.inprocess import system
 
 PING, PONG = 'bench/ping', 'bench/pong'
 

@@ -118,7 +118,7 @@ if ! SENSORS="$("${PY}" - "${SCENARIO}" "${DSN_SCENARIO_CACHE}" 2>&1 <<'PYEOF'
 import sys
 
 from dsn_core.errors import DsnCoreError
-from dsn_msgs_py.runtime import cached_scenario, write_scenario_cache
+from dsn_runtime.runtime import cached_scenario, write_scenario_cache
 
 try:
     write_scenario_cache(sys.argv[2], sys.argv[1])
@@ -229,7 +229,7 @@ if ((AUTH)); then log "authentication: HMAC-SHA256, per-run key ${KEY_FILE} (mod
 else log 'authentication: OFF (--no-auth): forged messages cannot be told apart'; fi
 log "starting $((${#SENSOR_IDS[@]} + 3)) node processes (logs in ${OUT}/logs/)"
 common=(-p "scenario:=${SCENARIO}" "${RECORDED[@]}")
-start recorder recorder_node dsn_plant_sim "${common[@]}" -p "seed:=${SEED}" \
+start recorder recorder_node dsn_bag "${common[@]}" -p "seed:=${SEED}" \
   -p "bounds:=${BOUNDS}" -p "out_dir:=${OUT}" -p "wall_clock_origin:=${T0}" \
   "${BAG_ARGS[@]}"
 for i in "${SENSOR_IDS[@]}"; do

@@ -1,7 +1,7 @@
-"""The one-process system builder (it lives in dsn_plant_sim.inprocess; re-exported here)."""
+"""The one-process system builder (it lives in dsn_system.inprocess; re-exported here)."""
 
 from __future__ import annotations
 
-from dsn_plant_sim.inprocess import params, System, system
+from dsn_system.inprocess import params, System, system
 
 __all__ = ['System', 'params', 'system']

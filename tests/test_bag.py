@@ -210,7 +210,7 @@ def test_play_delivers_every_message_in_order(run, ros_context):
     from dsn_bag.reader import RunBag
     from dsn_bag.recorder import reader_qos
     from dsn_msgs_py import topics as tp
-    from dsn_msgs_py.runtime import make_executor
+    from dsn_runtime.runtime import make_executor
 
     bag = run / 'bag'
     played = ['/ground_truth', '/control', '/task', '/sensor_5/consensus', '/sensor_5/estimate']

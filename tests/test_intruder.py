@@ -35,7 +35,7 @@ from dsn_msgs_py.messages import (
     Start,
     TaskMessage,
 )
-from dsn_msgs_py.runtime import Rejections
+from dsn_runtime.runtime import Rejections
 
 from helpers import finish, launch, PAPER, raw, wait_for_run_start
 
@@ -198,7 +198,7 @@ def test_a_forged_start_cannot_start_a_node(ros_context, tmp_path):
 def _intruder(*args: str) -> subprocess.Popen[str]:
     env = dict(os.environ)
     env.pop('DSN_AUTH_KEY_FILE', None)
-    return subprocess.Popen([sys.executable, '-m', 'dsn_plant_sim.intruder', *args],
+    return subprocess.Popen([sys.executable, '-m', 'dsn_system.intruder', *args],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=env, start_new_session=True)
 

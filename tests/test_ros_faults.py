@@ -62,7 +62,7 @@ def _same_as_simulate(out: Path, summary: dict) -> None:
     got = load_trajectory(out / 'trajectory.npz')
     want = {k: v.copy() for k, v in ref.arrays.items()}
     ids = list(want['sensor_ids'])
-    # An estimate a killed sensor computed but never sent (dsn_msgs_py.rows): NaN in the
+    # An estimate a killed sensor computed but never sent (dsn_bag.rows): NaN in the
     # distributed run, so the row's est_error is over the others; everything else is equal.
     for lost in summary['estimates_lost']:
         k, q = lost['t'] - 1, ids.index(lost['sensor'])

@@ -15,6 +15,8 @@ from rclpy.parameter import Parameter
 from ros_system import params, system
 from std_msgs.msg import Float64MultiArray
 
+from dsn_bag.recorder_node import DEFAULTS as RECORDER_DEFAULTS
+from dsn_bag.recorder_node import RecorderNode
 from dsn_core import rng
 from dsn_core.estimator import HandOver, SensorEstimator
 from dsn_core.scenario import load_scenario
@@ -22,8 +24,6 @@ from dsn_msgs_py import topics
 from dsn_msgs_py.messages import Consensus, Estimate, Measurement, TaskMessage
 from dsn_plant_sim.plant_node import DEFAULTS as PLANT_DEFAULTS
 from dsn_plant_sim.plant_node import PlantNode
-from dsn_plant_sim.recorder_node import DEFAULTS as RECORDER_DEFAULTS
-from dsn_plant_sim.recorder_node import RecorderNode
 from dsn_sensor_node.sensor_node import DEFAULTS as SENSOR_DEFAULTS
 from dsn_sensor_node.sensor_node import SensorNode
 from robot_controller_node.robot_node import DEFAULTS as ROBOT_DEFAULTS
@@ -190,7 +190,7 @@ def test_params_file_sets_parameters(ros_domain_id, tmp_path: Path):
     ('dsn_sensor_node', 'sensor_node', SensorNode, SENSOR_DEFAULTS),
     ('robot_controller_node', 'robot_node', RobotNode, ROBOT_DEFAULTS),
     ('dsn_plant_sim', 'plant_node', PlantNode, PLANT_DEFAULTS),
-    ('dsn_plant_sim', 'recorder_node', RecorderNode, RECORDER_DEFAULTS),
+    ('dsn_bag', 'recorder_node', RecorderNode, RECORDER_DEFAULTS),
 ])
 def test_shipped_params_yaml_is_installed_and_matches_the_defaults(ros_domain_id, pkg, exe,
                                                                    cls, defaults):

@@ -1,11 +1,11 @@
-"""dsn_msgs_py.rows: how the collector (live and replayed) puts a row together."""
+"""dsn_bag.rows: how the collector (live and replayed) puts a row together."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from dsn_msgs_py import rows
+from dsn_bag import rows
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import Diagnostics, Estimate, ReconfigMessage
 

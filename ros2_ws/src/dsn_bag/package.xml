@@ -10,9 +10,14 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>dsn_core</exec_depend>
   <exec_depend>dsn_msgs_py</exec_depend>
+  <exec_depend>dsn_runtime</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-mcap-pip</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -25,7 +25,6 @@ setup(
     entry_points={
         'console_scripts': [
             'plant_node = dsn_plant_sim.plant_node:main',
-            'recorder_node = dsn_plant_sim.recorder_node:main',
         ],
     },
 )

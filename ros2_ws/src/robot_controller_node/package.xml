@@ -10,6 +10,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>dsn_core</exec_depend>
   <exec_depend>dsn_msgs_py</exec_depend>
+  <exec_depend>dsn_runtime</exec_depend>
   <exec_depend>std_msgs</exec_depend>
 
   <test_depend>ament_copyright</test_depend>

@@ -1,7 +1,7 @@
 """Sent vs received: merge the publishers' counts into a run's ``summary.json``.
 
 Every node process writes the messages it published per topic to ``DIR/counts/<node>.json``
-at shutdown (:func:`dsn_msgs_py.runtime.write_sent_counts`); the collector's summary already
+at shutdown (:func:`dsn_runtime.runtime.write_sent_counts`); the collector's summary already
 has what the bag received per topic (``bag_message_counts``). :func:`merge` adds
 ``message_counts_sent`` (summed over the nodes) and ``bag_lost`` (per topic, sent minus
 recorded, only where they differ: empty when nothing was lost).

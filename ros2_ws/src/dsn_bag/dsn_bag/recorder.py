@@ -1,10 +1,10 @@
 """The bag recorder: raw subscriptions to every topic of the run, written into the bag.
 
-It lives inside the collector node (``dsn_plant_sim.recorder_node``, parameter ``bag_dir``)
+It lives inside the collector node (``dsn_bag.recorder_node``, parameter ``bag_dir``)
 rather than in a process of its own: the collector is already the sink of the start-up barrier
 (its ``ready`` means its subscriptions, these included, have matched every writer), already
 knows the scenario, seed and bound mode, and already has the shutdown path that runs on the
-mission end, on SIGINT and on SIGTERM (``close()`` in :func:`dsn_msgs_py.runtime.run`), where
+mission end, on SIGINT and on SIGTERM (``close()`` in :func:`dsn_runtime.runtime.run`), where
 the bag is finalized. The subscriptions are ``raw=True``: the CDR bytes go into the bag as they
 came off the wire; KEEP_ALL on the reader side so a slow disk throttles writers instead of
 dropping samples (the offered QoS of the publishers is what the bag records).
@@ -41,7 +41,7 @@ def reader_qos(offered: QoSProfile) -> QoSProfile:
 class BagRecorder:
     """Record every topic of a run of ``scenario`` into a new bag at ``path``, via ``node``.
 
-    Call before the node's :meth:`~dsn_msgs_py.runtime.LockStepNode.start_gate`: the
+    Call before the node's :meth:`~dsn_runtime.runtime.LockStepNode.start_gate`: the
     subscriptions join the node's start-up gate (each must see its publishers).
     """
 

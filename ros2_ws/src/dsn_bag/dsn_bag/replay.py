@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from dsn_bag import layout
+from dsn_bag import rows as collect
 from dsn_bag.errors import VerifyError
 from dsn_bag.reader import RunBag, wire
 from dsn_core import rng
@@ -29,7 +30,6 @@ from dsn_core.controller import TaskSwitchController
 from dsn_core.estimator import SensorEstimator
 from dsn_core.simulate import RunResult, write_run
 from dsn_msgs_py import messages as m
-from dsn_msgs_py import rows as collect
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 

@@ -138,7 +138,7 @@ class Recorder:
         ``xhat`` maps sensor id to ``x_hat_i(t)`` and holds every member of the network in
         force (``members``; default: task ``eta``'s network) — other entries are ignored, the
         trajectory has NaN for them. A member missing from ``xhat`` (an estimate a crashed
-        sensor never sent, :mod:`dsn_msgs_py.rows`) is NaN and left out of ``est_error``.
+        sensor never sent, :mod:`dsn_bag.rows`) is NaN and left out of ``est_error``.
         """
         sc = self.scenario
         n = sc.n

@@ -25,7 +25,7 @@ from dsn_core.simulate import plant_step
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import clock_frame, Control, GroundTruth, Measurement, MissionEnd, PLANT
-from dsn_msgs_py.runtime import (
+from dsn_runtime.runtime import (
     cached_scenario,
     existing_scenario,
     LockStepNode,

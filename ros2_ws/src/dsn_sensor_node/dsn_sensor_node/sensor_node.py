@@ -18,7 +18,7 @@ that arrive early (a neighbour one round ahead, ``M`` before the measurement) ar
 ``(t, l, sender)``. Every message is checked against the protocol before it is buffered:
 a step (or round) already done is ``stale``, a second copy ``duplicate``, a step further ahead
 than the protocol lets a writer run ``future``; each is dropped and counted (see
-:class:`~dsn_msgs_py.runtime.Rejections`).
+:class:`~dsn_runtime.runtime.Rejections`).
 
 Crash faults (docs/RELIABILITY.md): on the robot's ``halt`` a member of the network in force
 stops where it is and answers with the first step it has not completed (``Progress``, on the
@@ -57,7 +57,7 @@ from dsn_msgs_py.messages import (
     ReconfigMessage,
     TaskMessage,
 )
-from dsn_msgs_py.runtime import (
+from dsn_runtime.runtime import (
     cached_scenario,
     existing_scenario,
     LockStepNode,

@@ -43,7 +43,7 @@ from dsn_msgs_py.messages import (
     ROBOT,
     TaskMessage,
 )
-from dsn_msgs_py.runtime import (
+from dsn_runtime.runtime import (
     cached_scenario,
     choice,
     existing_scenario,

@@ -21,9 +21,9 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from dsn_msgs_py.runtime import cached_scenario, make_executor, spin_until
+from dsn_bag.recorder_node import RecorderNode
 from dsn_plant_sim.plant_node import PlantNode
-from dsn_plant_sim.recorder_node import RecorderNode
+from dsn_runtime.runtime import cached_scenario, make_executor, spin_until
 from dsn_sensor_node.sensor_node import SensorNode
 from robot_controller_node.robot_node import RobotNode
 

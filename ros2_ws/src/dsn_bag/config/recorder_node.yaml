@@ -1,4 +1,4 @@
-# Parameters of dsn_plant_sim/recorder_node (the collector writing summary.json and
+# Parameters of dsn_bag/recorder_node (the collector writing summary.json and
 # trajectory.npz in the simulator's format).
 # Load with: recorder_node --ros-args --params-file <this file> -p out_dir:=out/launch
 # Every parameter is read-only: it defines the run and is fixed at start-up.

@@ -2,7 +2,7 @@
 
 Run as a separate process on the run's ``ROS_DOMAIN_ID`` (it holds no key)::
 
-    python -m dsn_plant_sim.intruder --scenario scenarios/paper.yaml --out counts.json
+    python -m dsn_system.intruder --scenario scenarios/paper.yaml --out counts.json
 
 It subscribes to every topic of the scenario (the contract's topic functions), waits until the
 run is in progress (a first ``control`` frame), creates a publisher per topic with the topic's
@@ -59,7 +59,7 @@ from dsn_msgs_py.messages import (
     Start,
     TaskMessage,
 )
-from dsn_msgs_py.runtime import cached_scenario, make_executor, scenario_path
+from dsn_runtime.runtime import cached_scenario, make_executor, scenario_path
 
 
 def _topics(sc: Any) -> dict[str, str]:

@@ -14,7 +14,7 @@ SIGTERM) :meth:`close` writes what it has: the longest complete prefix of rows.
 Crash faults (docs/RELIABILITY.md): the recorder keeps the robot's ``reconfig`` announcements
 (``faults``, ``dead_sensors`` in the summary) and ends the run when the robot stops the mission
 (``stop_reason``: the survivors cannot go on) or when the robot's or the plant's liveliness is
-lost (``stop_reason``: that process died); rows are assembled by :mod:`dsn_msgs_py.rows`.
+lost (``stop_reason``: that process died); rows are assembled by :mod:`dsn_bag.rows`.
 """
 
 from __future__ import annotations
@@ -27,11 +27,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from std_msgs.msg import Float64MultiArray
 
+from dsn_bag import rows as collect
 from dsn_core.bounds import BOUND_MODES, NO_RECONFIGURATION
 from dsn_core.errors import ReconfigurationError
 from dsn_core.faults import survivor_network
 from dsn_core.simulate import RunResult, write_run
-from dsn_msgs_py import rows as collect
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import (
@@ -43,7 +43,7 @@ from dsn_msgs_py.messages import (
     ReconfigMessage,
     RECORDER,
 )
-from dsn_msgs_py.runtime import (
+from dsn_runtime.runtime import (
     cached_scenario,
     choice,
     existing_scenario,
@@ -106,7 +106,7 @@ class RecorderNode(LockStepNode):
         self.collected = collect.Collected(truth=self.truth, controls=self.controls,
                                            diags=self.diags, estimates=self.estimates)
         #: Crash faults announced by the robot: ``{'t', 'sensor', 'recovery', 'redo',
-        #: 'announced_wall'}`` (:meth:`dsn_msgs_py.rows.Collected.note_reconfig`).
+        #: 'announced_wall'}`` (:meth:`dsn_bag.rows.Collected.note_reconfig`).
         self.faults: list[dict[str, Any]] = self.collected.faults
         #: Why the run ended early (mission stopped, robot or plant died), and the last row.
         self.stop_reason: str | None = None

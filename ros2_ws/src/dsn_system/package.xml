@@ -1,0 +1,30 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>dsn_system</name>
+  <version>0.1.0</version>
+  <description>dsn_nav run wiring: one definition of the nodes of a run, the in-process harness and the intruder tool.</description>
+  <maintainer email="maintainers@users.noreply.dsnnav.example">dsn_nav maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>dsn_core</exec_depend>
+  <exec_depend>dsn_msgs_py</exec_depend>
+  <exec_depend>dsn_runtime</exec_depend>
+  <exec_depend>dsn_sensor_node</exec_depend>
+  <exec_depend>robot_controller_node</exec_depend>
+  <exec_depend>dsn_plant_sim</exec_depend>
+  <exec_depend>dsn_bag</exec_depend>
+
+  <test_depend>ament_copyright</test_depend>
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

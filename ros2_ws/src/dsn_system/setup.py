@@ -1,0 +1,23 @@
+from setuptools import find_packages, setup
+
+package_name = 'dsn_system'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='dsn_nav maintainers',
+    maintainer_email='maintainers@users.noreply.dsnnav.example',
+    description=('dsn_nav run wiring: one definition of the nodes of a run, '
+                 'the in-process harness and the intruder tool.'),
+    license='Apache-2.0',
+    extras_require={
+        'test': ['pytest'],
+    },
+)
