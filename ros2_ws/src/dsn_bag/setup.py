@@ -26,5 +26,8 @@ setup(
         'console_scripts': [
             'recorder_node = dsn_bag.recorder_node:main',
         ],
+        'dsn_nav.commands': [
+            'replay = dsn_bag.cli:register',
+        ],
     },
 )

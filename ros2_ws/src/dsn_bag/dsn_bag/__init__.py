@@ -7,5 +7,8 @@
 ``reader``    :class:`~dsn_bag.reader.RunBag`, reading a bag back (``rosbags.highlevel``);
 ``replay``    ``info``, ``analyze``, ``verify`` (``dsn-nav replay ...``);
 ``play``      republishing a bag on a live ROS graph with ``/clock``;
-``counts``    merging the publishers' sent counts into the run's summary.
+``counts``    merging the publishers' sent counts into the run's summary;
+``cli``       the ``dsn-nav replay`` command (a ``dsn_nav.commands`` plugin);
+``recorder_node`` the collector node (summary.json, trajectory.npz, the bag), its rows
+              assembled by ``rows``.
 """

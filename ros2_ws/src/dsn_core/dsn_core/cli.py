@@ -1,8 +1,13 @@
 """``dsn-nav``: the command line of the ROS-free core.
 
-Commands: ``certify``, ``simulate``, ``montecarlo``, ``compare``, ``losssweep`` and ``replay``
-(``info``, ``analyze``, ``verify``, ``play`` on a recorded bag; the only command that needs ROS:
-``dsn_bag`` is imported inside its handler). Bad input (a scenario that fails validation, a bad
+Commands: ``certify``, ``simulate``, ``montecarlo``, ``compare``, ``losssweep``, and those of
+the installed plugins: every entry point of group :data:`PLUGIN_GROUP` (``dsn_nav.commands``) is
+a callable ``register(sub)`` that adds its subparser to ``sub`` (the subparsers action; its
+``parser_class`` makes errors one line) and sets ``handler=`` (``args -> exit status``) with
+``set_defaults``. The core imports no plugin package: ``replay`` (``info``, ``analyze``,
+``verify``, ``play`` on a recorded bag, the only command that needs ROS) is registered by
+``dsn_bag`` (``dsn_bag.cli``); without it, ``dsn-nav replay`` says that it needs ``dsn_bag``.
+Bad input (a scenario that fails validation, a bad
 flag, an unwritable output directory, a path that is not a run's bag) prints one line
 ``dsn-nav: error: ...`` and exits with status 2, never a traceback; ``replay verify`` exits 1
 naming the first recorded message the core does not reproduce.
@@ -11,8 +16,9 @@ naming the first recorded message the core does not reproduce.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 import csv
+from importlib.metadata import entry_points
 import json
 from pathlib import Path
 import sys
@@ -30,6 +36,11 @@ from dsn_core.sweep import DEFAULT_PROBABILITIES
 
 EXIT_USAGE = 2
 EXIT_MISMATCH = 1
+#: Entry-point group of the plugin commands (see the module docstring).
+PLUGIN_GROUP = 'dsn_nav.commands'
+#: Plugin commands the documentation promises: name -> (providing package, help).
+KNOWN_PLUGINS = {'replay': ('dsn_bag', 'a recorded run (rosbag2 MCAP bag, scripts/launch.sh '
+                            'DIR/bag): info, analyze, verify, play')}
 
 
 class UsageError(Exception):
@@ -96,7 +107,7 @@ def _fault(text: str) -> Fault:
     return f
 
 
-def _out_dir(path: Path) -> Path:
+def out_dir(path: Path) -> Path:
     if path.exists() and not path.is_dir():
         raise UsageError(f'--out {path}: exists and is not a directory')
     try:
@@ -168,31 +179,45 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument('--horizon', type=_positive_int, default=None)
     w.add_argument('--out', type=Path, default=Path('out/losssweep'))
 
-    r = sub.add_parser('replay', help='a recorded run (rosbag2 MCAP bag, scripts/launch.sh '
-                       'DIR/bag): info, analyze, verify, play')
-    rs = r.add_subparsers(dest='replay_command', required=True, parser_class=_Parser)
-    ri = rs.add_parser('info', help='topics, types, counts, sim-time span, scenario and seed')
-    ri.add_argument('bag', type=Path)
-    ri.add_argument('--json', action='store_true', help='print JSON instead of text')
-    ra = rs.add_parser('analyze', help='summary.json and trajectory.npz from the bag alone')
-    ra.add_argument('bag', type=Path)
-    ra.add_argument('--out', type=Path, default=Path('out/analyze'))
-    rv = rs.add_parser('verify', help='recompute every estimate, control and switch from the '
-                       'recorded measurements; exit 1 at the first difference')
-    rv.add_argument('bag', type=Path)
-    rp = rs.add_parser('play', help='republish the bag on the ROS graph with /clock')
-    rp.add_argument('bag', type=Path)
-    rp.add_argument('--rate', type=_positive_float, default=1.0,
-                    help='sim-time speed-up (default 1: real time)')
-    rp.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
-                    help='play only these topics (default: all)')
-    rp.add_argument('--loop', action='store_true', help='start over at the end')
-    rp.add_argument('--wait', type=float, default=5.0, metavar='S',
-                    help='wait up to S seconds for a subscriber on every topic (default 5)')
+    _add_plugins(sub)
     return p
 
 
-def _positive_float(text: str) -> float:
+def _add_plugins(sub: Any) -> None:
+    """Let every installed ``dsn_nav.commands`` entry point add its subcommand to ``sub``.
+
+    A plugin that cannot be loaded (its package or ROS missing) is left out; a command of
+    :data:`KNOWN_PLUGINS` that no plugin added gets a stand-in that says what to install.
+    """
+    missing: dict[str, str] = {}
+    for ep in sorted(entry_points(group=PLUGIN_GROUP), key=lambda e: e.name):
+        try:
+            register: Callable[[Any], None] = ep.load()
+        except ImportError as exc:
+            missing[ep.name] = str(exc)
+            continue
+        register(sub)
+    for name, (package, help_text) in KNOWN_PLUGINS.items():
+        if name not in sub.choices:
+            _add_stand_in(sub, name, package, help_text, missing.get(name))
+
+
+def _add_stand_in(sub: Any, name: str, package: str, help_text: str,
+                  why: str | None) -> None:
+    """``dsn-nav NAME ...`` when the plugin package providing ``NAME`` is not installed."""
+    msg = (f'{name} needs the {package} package, which cannot be loaded: {why}' if why else
+           f'{name} needs the {package} package, which is not installed (no '
+           f'{PLUGIN_GROUP} entry point {name!r}; scripts/setup.sh installs it)')
+
+    def handler(args: argparse.Namespace) -> int:
+        raise UsageError(msg)
+
+    stand_in = sub.add_parser(name, help=help_text, add_help=False)
+    stand_in.add_argument('rest', nargs=argparse.REMAINDER)
+    stand_in.set_defaults(handler=handler)
+
+
+def positive_float(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
@@ -234,7 +259,7 @@ def cmd_certify(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from dsn_core.simulate import simulate
     sc = load_scenario(args.scenario)
-    out = _out_dir(args.out)
+    out = out_dir(args.out)
     seed = sc.seed if args.seed is None else args.seed
     t0 = time.perf_counter()
     loss = None if args.loss is None else LossModel(args.loss, seed)
@@ -311,7 +336,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     from dsn_core import figures
     from dsn_core.montecarlo import run_montecarlo
     sc = load_scenario(args.scenario)
-    out = _out_dir(args.out)
+    out = out_dir(args.out)
     seed = sc.seed if args.seed is None else args.seed
     t0 = time.perf_counter()
     loss = None if args.loss is None else LossModel(args.loss, seed)
@@ -348,7 +373,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from dsn_core import figures
     from dsn_core.baselines import compare_task1
     sc = load_scenario(args.scenario)
-    out = _out_dir(args.out)
+    out = out_dir(args.out)
     seed = sc.seed if args.seed is None else args.seed
     curves = compare_task1(sc, args.runs, seed=seed, steps=args.steps)
     cols: dict[str, np.ndarray[Any, Any]] = {'t': np.arange(1, args.steps + 1)}
@@ -370,7 +395,7 @@ def cmd_losssweep(args: argparse.Namespace) -> int:
     from dsn_core import figures
     from dsn_core.sweep import loss_sweep, sweep_table
     sc = load_scenario(args.scenario)
-    out = _out_dir(args.out)
+    out = out_dir(args.out)
     seed = sc.seed if args.seed is None else args.seed
 
     def report(q: float) -> None:
@@ -409,61 +434,17 @@ def cmd_losssweep(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_replay(args: argparse.Namespace) -> int:
-    try:
-        from dsn_bag import replay
-        from dsn_bag.errors import BagError, VerifyError
-    except ImportError as exc:  # pragma: no cover - dsn_bag is part of the workspace
-        raise UsageError(f'replay needs the dsn_bag package and ROS: {exc}') from None
-    cmd = args.replay_command
-    try:
-        if cmd == 'info':
-            rep = replay.info(args.bag)
-            print(json.dumps(rep, indent=2) if args.json else replay.format_info(rep))
-        elif cmd == 'analyze':
-            out = _out_dir(args.out)
-            res = replay.analyze(args.bag, out)
-            s = res.summary()
-            print(f"{s['scenario']} seed {s['seed']} bounds {s['bounds']} (from {args.bag}): "
-                  f"{s['steps']} steps, switches at {s['switch_times']}, mission complete: "
-                  f"{s['mission_complete']}, bound violations {s['bound_violations']}")
-            from dsn_core.figures import run_figures
-            made = run_figures(res.scenario, res.arrays, out,
-                               title=f"{s['scenario']} seed {s['seed']} ({s['bounds']})")
-            print(f'wrote {out / "summary.json"}, {out / "trajectory.npz"} and '
-                  + ', '.join(p.name for p in made))
-        elif cmd == 'verify':
-            try:
-                v = replay.verify(args.bag)
-            except VerifyError as exc:
-                print(f'dsn-nav: verify: FAILED: {exc}', file=sys.stderr)
-                return EXIT_MISMATCH
-            n = sum(v.checked.values())
-            print(f'verify: OK: {n} recorded messages checked over {v.steps} steps '
-                  f'({", ".join(f"{k} {c}" for k, c in v.checked.items())}): every report, '
-                  'control, diagnostics, task message, consensus value and estimate is what '
-                  'the core computes from the recorded measurements, bit for bit; switches at '
-                  f'{v.switch_times}' + ('; the bag ends mid-run' if v.truncated else ''))
-        else:
-            from dsn_bag.play import play
-            sent = play(args.bag, rate=args.rate, topics=args.topics, loop=args.loop,
-                        wait=args.wait, log=lambda m: print(f'play: {m}', file=sys.stderr))
-            print(f'play: published {sum(sent.values())} messages on {len(sent)} topics '
-                  f'(/clock: {sent.get("/clock", 0)})')
-    except BagError as exc:
-        raise UsageError(str(exc)) from None
-    return 0
-
-
 COMMANDS = {'certify': cmd_certify, 'simulate': cmd_simulate, 'montecarlo': cmd_montecarlo,
-            'compare': cmd_compare, 'losssweep': cmd_losssweep, 'replay': cmd_replay}
+            'compare': cmd_compare, 'losssweep': cmd_losssweep}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     try:
         args = build_parser().parse_args(argv)
-        return COMMANDS[args.command](args)
+        handler: Callable[[argparse.Namespace], int] = \
+            getattr(args, 'handler', None) or COMMANDS[args.command]
+        return handler(args)
     except UsageError as exc:
         print(f'dsn-nav: error: {exc}', file=sys.stderr)
         return EXIT_USAGE
@@ -476,4 +457,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    # Run the imported module, not this __main__ copy: plugins raise dsn_core.cli.UsageError.
+    from dsn_core.cli import main as _main
+    sys.exit(_main())

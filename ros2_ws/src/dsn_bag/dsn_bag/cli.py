@@ -1,0 +1,95 @@
+"""``dsn-nav replay``: the ``dsn_nav.commands`` plugin of ``dsn_bag`` (see :mod:`dsn_core.cli`).
+
+:func:`register` adds ``replay`` (``info``, ``analyze``, ``verify``, ``play`` on a recorded bag)
+to the ``dsn-nav`` parser. This module imports only the core at load time, so ``dsn-nav`` starts
+without ROS; the bag modules (rclpy, rosbags) are imported when ``replay`` runs. A path that is
+not a finalized dsn_nav bag is bad input (one line, exit 2); ``verify`` exits 1 naming the first
+recorded message the core does not reproduce.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+import sys
+from typing import Any
+
+from dsn_core.cli import EXIT_MISMATCH, KNOWN_PLUGINS, out_dir, positive_float, UsageError
+
+
+def register(sub: Any) -> None:
+    """Add ``replay`` and its subcommands to ``sub`` (the ``dsn-nav`` subparsers action)."""
+    r = sub.add_parser('replay', help=KNOWN_PLUGINS['replay'][1])
+    r.set_defaults(handler=cmd_replay)
+    rs = r.add_subparsers(dest='replay_command', required=True, parser_class=type(r))
+    ri = rs.add_parser('info', help='topics, types, counts, sim-time span, scenario and seed')
+    ri.add_argument('bag', type=Path)
+    ri.add_argument('--json', action='store_true', help='print JSON instead of text')
+    ra = rs.add_parser('analyze', help='summary.json and trajectory.npz from the bag alone')
+    ra.add_argument('bag', type=Path)
+    ra.add_argument('--out', type=Path, default=Path('out/analyze'))
+    rv = rs.add_parser('verify', help='recompute every estimate, control and switch from the '
+                       'recorded measurements; exit 1 at the first difference')
+    rv.add_argument('bag', type=Path)
+    rp = rs.add_parser('play', help='republish the bag on the ROS graph with /clock')
+    rp.add_argument('bag', type=Path)
+    rp.add_argument('--rate', type=positive_float, default=1.0,
+                    help='sim-time speed-up (default 1: real time)')
+    rp.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
+                    help='play only these topics (default: all)')
+    rp.add_argument('--loop', action='store_true', help='start over at the end')
+    rp.add_argument('--wait', type=float, default=5.0, metavar='S',
+                    help='wait up to S seconds for a subscriber on every topic (default 5)')
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """Run ``dsn-nav replay <command>``; returns the exit status."""
+    try:
+        from dsn_bag import replay
+        from dsn_bag.errors import BagError, VerifyError
+    except ImportError as exc:  # pragma: no cover - ROS is part of the workspace
+        raise UsageError(f'replay needs the dsn_bag package and ROS: {exc}') from None
+    cmd = args.replay_command
+    try:
+        if cmd == 'info':
+            rep = replay.info(args.bag)
+            print(json.dumps(rep, indent=2) if args.json else replay.format_info(rep))
+        elif cmd == 'analyze':
+            _analyze(args)
+        elif cmd == 'verify':
+            try:
+                v = replay.verify(args.bag)
+            except VerifyError as exc:
+                print(f'dsn-nav: verify: FAILED: {exc}', file=sys.stderr)
+                return EXIT_MISMATCH
+            n = sum(v.checked.values())
+            print(f'verify: OK: {n} recorded messages checked over {v.steps} steps '
+                  f'({", ".join(f"{k} {c}" for k, c in v.checked.items())}): every report, '
+                  'control, diagnostics, task message, consensus value and estimate is what '
+                  'the core computes from the recorded measurements, bit for bit; switches at '
+                  f'{v.switch_times}' + ('; the bag ends mid-run' if v.truncated else ''))
+        else:
+            from dsn_bag.play import play
+            sent = play(args.bag, rate=args.rate, topics=args.topics, loop=args.loop,
+                        wait=args.wait, log=lambda m: print(f'play: {m}', file=sys.stderr))
+            print(f'play: published {sum(sent.values())} messages on {len(sent)} topics '
+                  f'(/clock: {sent.get("/clock", 0)})')
+    except BagError as exc:
+        raise UsageError(str(exc)) from None
+    return 0
+
+
+def _analyze(args: argparse.Namespace) -> None:
+    from dsn_bag import replay
+    from dsn_core.figures import run_figures
+    out = out_dir(args.out)
+    res = replay.analyze(args.bag, out)
+    s = res.summary()
+    print(f"{s['scenario']} seed {s['seed']} bounds {s['bounds']} (from {args.bag}): "
+          f"{s['steps']} steps, switches at {s['switch_times']}, mission complete: "
+          f"{s['mission_complete']}, bound violations {s['bound_violations']}")
+    made = run_figures(res.scenario, res.arrays, out,
+                       title=f"{s['scenario']} seed {s['seed']} ({s['bounds']})")
+    print(f'wrote {out / "summary.json"}, {out / "trajectory.npz"} and '
+          + ', '.join(p.name for p in made))
