@@ -96,10 +96,6 @@ rm -f "${OUT}/summary.json" "${OUT}/trajectory.npz" "${OUT}/nodes.json" "${OUT}"
 # A new bag every run (the writer never overwrites) and fresh per-node sent counts.
 rm -rf "${OUT}/bag" "${OUT}/counts"
 export DSN_COUNTS_DIR="${OUT}/counts"
-BAG_ARGS=()
-# Every node's start-up gate must also wait for the bag's reader on its topics.
-RECORDED=(-p "recorded:=false")
-if ((RECORD)); then BAG_ARGS=(-p "bag_dir:=${OUT}/bag"); RECORDED=(-p "recorded:=true"); fi
 # The per-run authentication key: the nodes get the file's path, never the key itself.
 KEY_FILE=''
 if ((AUTH)); then
@@ -114,21 +110,7 @@ fi
 # Validate the scenario, design it once into a pickle cache the nodes load instead of
 # designing it again (saves ~0.9 s of imports per process), and list the sensors its tasks use.
 export DSN_SCENARIO_CACHE="${OUT}/.scenario_cache"
-if ! SENSORS="$("${PY}" - "${SCENARIO}" "${DSN_SCENARIO_CACHE}" 2>&1 <<'PYEOF'
-import sys
-
-from dsn_core.errors import DsnCoreError
-from dsn_runtime.runtime import cached_scenario, write_scenario_cache
-
-try:
-    write_scenario_cache(sys.argv[2], sys.argv[1])
-    sc = cached_scenario(sys.argv[1])
-except DsnCoreError as exc:
-    print(exc)
-    raise SystemExit(2) from None
-print(' '.join(str(i) for i in sorted({i for t in sc.tasks for i in t.network.members})))
-PYEOF
-)"; then
+if ! SENSORS="$("${PY}" -m dsn_system.launch prepare "${SCENARIO}" "${DSN_SCENARIO_CACHE}" 2>&1)"; then
   usage_error "invalid scenario: ${SENSORS}"
 fi
 for i in "${!CRASH_AT[@]}"; do
@@ -203,8 +185,8 @@ on_signal() {
   stop_children
   ORDER=()
   if [[ -f "${OUT}/summary.json" ]]; then
-    "${PY}" -c 'import pathlib, sys; from dsn_bag.counts import merge; merge(pathlib.Path(sys.argv[1]))' \
-      "${OUT}" || log 'could not merge the sent counts into summary.json'
+    "${PY}" -m dsn_system.launch merge-counts "${OUT}" ||
+      log 'could not merge the sent counts into summary.json'
   fi
   exit "${code}"
 }
@@ -213,11 +195,10 @@ trap 'on_signal TERM 143' TERM
 trap 'stop_children' EXIT
 
 start() {
-  # start NAME EXECUTABLE PKG -- ROS ARGS...
-  local name="$1" exe="$2" pkg="$3"
-  shift 3
-  "${VENV}/bin/${exe}" --ros-args --params-file "${VENV}/share/${pkg}/config/${exe}.yaml" \
-    -r "__node:=${name}" "$@" >"${OUT}/logs/${name}.log" 2>&1 &
+  # start NAME ARGV...
+  local name="$1"
+  shift
+  "$@" >"${OUT}/logs/${name}.log" 2>&1 &
   PIDS[${name}]=$!
   ORDER+=("${name}")
 }
@@ -227,22 +208,28 @@ log "scenario ${SCENARIO} (sensors: ${SENSORS}), seed ${SEED}, bounds ${BOUNDS}"
 log "ROS_DOMAIN_ID=${ROS_DOMAIN_ID}; executor ${DSN_EXECUTOR:-events}; output ${OUT}"
 if ((AUTH)); then log "authentication: HMAC-SHA256, per-run key ${KEY_FILE} (mode 0600)"
 else log 'authentication: OFF (--no-auth): forged messages cannot be told apart'; fi
+# The run's nodes and their command lines come from its one definition (dsn_system.run):
+# per node its name, then its argv, each field NUL-terminated, and an empty field after it.
+# Recorded runs (not --no-record) tell every node's start-up gate to wait for the bag's reader
+# too, and the recorder writes DIR/bag.
+NODES_ARGS=(--scenario "${SCENARIO}" --seed "${SEED}" --bounds "${BOUNDS}" --out "${OUT}"
+  --wall-clock-origin "${T0}" --prefix "${VENV}")
+((RECORD)) || NODES_ARGS+=(--no-record)
+for i in "${!CRASH_AT[@]}"; do NODES_ARGS+=(--crash-at "${i}:${CRASH_AT[${i}]}"); done
+"${PY}" -m dsn_system.launch nodes "${NODES_ARGS[@]}" >"${OUT}/.nodes"
+mapfile -d '' -t FIELDS <"${OUT}/.nodes"
+rm -f "${OUT}/.nodes"
 log "starting $((${#SENSOR_IDS[@]} + 3)) node processes (logs in ${OUT}/logs/)"
-common=(-p "scenario:=${SCENARIO}" "${RECORDED[@]}")
-start recorder recorder_node dsn_bag "${common[@]}" -p "seed:=${SEED}" \
-  -p "bounds:=${BOUNDS}" -p "out_dir:=${OUT}" -p "wall_clock_origin:=${T0}" \
-  "${BAG_ARGS[@]}"
-for i in "${SENSOR_IDS[@]}"; do
-  crash=()
-  if [[ -n "${CRASH_AT[${i}]:-}" ]]; then
-    crash=(-p "crash_at:=${CRASH_AT[${i}]}")
-    log "fault injection: sensor_${i} crash_at ${CRASH_AT[${i}]} (step:round[:hang])"
+argv=()
+for f in "${FIELDS[@]}"; do
+  if [[ -n "${f}" ]]; then argv+=("${f}"); continue; fi
+  name="${argv[0]}"
+  if [[ "${name}" == sensor_* && -n "${CRASH_AT[${name#sensor_}]:-}" ]]; then
+    log "fault injection: ${name} crash_at ${CRASH_AT[${name#sensor_}]} (step:round[:hang])"
   fi
-  start "sensor_${i}" sensor_node dsn_sensor_node "${common[@]}" -p "sensor_id:=${i}" \
-    -p "seed:=${SEED}" "${crash[@]}"
+  start "${argv[@]}"
+  argv=()
 done
-start robot robot_node robot_controller_node "${common[@]}" -p "bounds:=${BOUNDS}"
-start plant plant_node dsn_plant_sim "${common[@]}" -p "seed:=${SEED}"
 
 {
   printf '{'
@@ -256,8 +243,7 @@ log "processes up (${OUT}/nodes.json); waiting for the mission to end (timeout $
 alive() { kill -0 "$1" 2>/dev/null && [[ "$(ps -o stat= -p "$1" 2>/dev/null)" != Z* ]]; }
 
 stop_reason() {
-  "${PY}" -c 'import json, sys; print(json.load(open(sys.argv[1])).get("stop_reason") or "no reason recorded")' \
-    "${OUT}/summary.json" 2>/dev/null || echo 'no summary.json'
+  "${PY}" -m dsn_system.launch stop-reason "${OUT}" 2>/dev/null || echo 'no summary.json'
 }
 
 rc=0
@@ -333,43 +319,7 @@ trap - EXIT
 WALL="$(awk -v t0="${T0}" -v t1="$(date +%s.%N)" 'BEGIN { printf "%.2f", t1 - t0 }')"
 
 if [[ -f "${OUT}/summary.json" ]]; then
-  "${PY}" - "${OUT}" <<'PYEOF'
-from pathlib import Path
-import sys
-
-from dsn_bag.counts import merge
-
-s = merge(Path(sys.argv[1]))
-sps = s.get('steps_per_second')
-print(f"[launch] {s['scenario']} seed {s['seed']} bounds {s['bounds']}: {s['steps']} steps, "
-      f"switch times {s['switch_times']}, mission complete: {s['mission_complete']}")
-if s.get('max_estimation_error') is not None:
-    print(f"[launch] max estimation error {s['max_estimation_error']:.4g}, max tracking error "
-          f"{s['max_tracking_error']:.4g}, bound violations {s['bound_violations']}")
-for f in s.get('faults', []):
-    print(f"[launch] crash fault: sensor {f['sensor']} found dead while the robot waited for "
-          f"x_hat({f['t']})")
-if s.get('stop_reason'):
-    print(f"[launch] stopped: {s['stop_reason']}")
-print(f"[launch] wall {s['wall_seconds']:.2f} s (incl. start-up), mission "
-      f"{s['mission_wall_seconds']:.2f} s, {sps if sps is None else round(sps, 1)} steps/s, "
-      f"{s['messages_total']} messages recorded")
-if 'bag' in s:
-    lost = s['bag_lost']
-    print(f"[launch] bag {s['bag']}: {s['bag_messages_total']} messages of "
-          f"{s['messages_sent_total']} sent"
-          + (', none lost' if not lost else f', MISSING per topic: {lost}'))
-try:
-    from dsn_core.figures import run_figures
-    from dsn_core.scenario import load_scenario
-    from dsn_core.simulate import load_trajectory
-    made = run_figures(load_scenario(s['scenario_file']),
-                       load_trajectory(Path(sys.argv[1]) / 'trajectory.npz'), Path(sys.argv[1]),
-                       title=f"{s['scenario']} seed {s['seed']} ({s['bounds']}, ROS)")
-    print(f"[launch] figures: {', '.join(p.name for p in made)}")
-except Exception as exc:  # noqa: BLE001 - figures are a convenience; the run files are written
-    print(f'[launch] could not draw the figures: {exc}')
-PYEOF
+  "${PY}" -m dsn_system.launch summary "${OUT}"
 else
   log "no summary.json was written (see ${OUT}/logs/)"
 fi

@@ -1,6 +1,7 @@
 """Build and run the whole distributed system in one process (one Context, one executor).
 
-Every node is the same class the node processes run; only the executor is shared. Used by the
+Every node is the same class the node processes run, with the names and parameters of the run's
+one definition (:func:`dsn_system.run.run_nodes`); only the executor is shared. Used by the
 ROS integration tests and by ``scripts/bench_ros.sh`` (in-process part)::
 
     with system(context, 'scenarios/paper.yaml') as sysm:
@@ -10,12 +11,12 @@ ROS integration tests and by ``scripts/bench_ros.sh`` (in-process part)::
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 import time
-from typing import Any
+from typing import Any, TypeVar
 
 from rclpy.context import Context
 from rclpy.node import Node
@@ -23,9 +24,15 @@ from rclpy.parameter import Parameter
 
 from dsn_bag.recorder_node import RecorderNode
 from dsn_plant_sim.plant_node import PlantNode
-from dsn_runtime.runtime import cached_scenario, make_executor, spin_until
+from dsn_runtime.runtime import cached_scenario, LockStepNode, make_executor, spin_until
 from dsn_sensor_node.sensor_node import SensorNode
+from dsn_system.run import NodeSpec, run_nodes
 from robot_controller_node.robot_node import RobotNode
+
+#: The node class each executable of a run runs (each takes ``node_name=`` and Node's options).
+NODE_CLASSES: dict[str, Callable[..., LockStepNode]] = {
+    'recorder_node': RecorderNode, 'plant_node': PlantNode, 'robot_node': RobotNode,
+    'sensor_node': SensorNode}
 
 
 def params(**kw: Any) -> list[Parameter]:
@@ -78,30 +85,26 @@ def system(context: Context, scenario: Path | str, *, seed: int = -1, bounds: st
     (empty: ``$DSN_AUTH_KEY_FILE`` if set, else no authentication).
     """
     path = str(scenario)
-    sc = cached_scenario(path)
-    ids = sorted({i for t in sc.tasks for i in t.network.members})
+    specs = run_nodes(path, cached_scenario(path), seed=seed, bounds=bounds, horizon=horizon,
+                      auth_key_file=auth_key_file)
     created: list[Node] = []
     ex = make_executor(executor, context=context)
     try:
-        kw: dict[str, Any] = {'context': context, 'namespace': namespace}
-        key = {'auth_key_file': auth_key_file}
-        rec = RecorderNode(parameter_overrides=params(scenario=path, seed=seed, bounds=bounds,
-                                                      **key),
-                           **kw)
-        created.append(rec)
-        plant = PlantNode(parameter_overrides=params(scenario=path, seed=seed,
-                                                      horizon=horizon, **key), **kw)
-        created.append(plant)
-        robot = RobotNode(parameter_overrides=params(scenario=path, bounds=bounds, **key), **kw)
-        created.append(robot)
-        sensors = {}
-        for i in ids:
-            sensors[i] = SensorNode(node_name=f'sensor_{i}', parameter_overrides=params(
-                scenario=path, sensor_id=i, seed=seed, **key), **kw)
-            created.append(sensors[i])
+        # Created recorder, plant, robot, then the sensors (the order this harness always had).
+        by_name = {spec.name: spec for spec in specs}
+        order = ['recorder', 'plant', 'robot'] + [s.name for s in specs
+                                                  if s.name.startswith('sensor_')]
+        nodes: dict[str, LockStepNode] = {}
+        for name in order:
+            nodes[name] = _create(by_name[name], context, namespace)
+            created.append(nodes[name])
         for n in created:
             ex.add_node(n)
-        sysm = System(recorder=rec, plant=plant, robot=robot, sensors=sensors, extra=[],
+        sensors = {int(name.split('_')[1]): n for name, n in nodes.items()
+                   if name.startswith('sensor_')}
+        sysm = System(recorder=_as(nodes['recorder'], RecorderNode),
+                      plant=_as(nodes['plant'], PlantNode), robot=_as(nodes['robot'], RobotNode),
+                      sensors={i: _as(n, SensorNode) for i, n in sensors.items()}, extra=[],
                       executor=ex)
         yield sysm
         created.extend(sysm.extra)
@@ -110,3 +113,20 @@ def system(context: Context, scenario: Path | str, *, seed: int = -1, bounds: st
             ex.remove_node(n)
             n.destroy_node()
         ex.shutdown(timeout_sec=1.0)
+
+
+def _create(spec: NodeSpec, context: Context, namespace: str) -> LockStepNode:
+    """The node of ``spec`` in ``context`` (its parameters as overrides, its remaps as args)."""
+    cls = NODE_CLASSES[spec.executable]
+    return cls(node_name=spec.name, context=context, namespace=namespace,
+               parameter_overrides=params(**spec.params), cli_args=spec.cli_args() or None)
+
+
+_N = TypeVar('_N', bound=LockStepNode)
+
+
+def _as(node: LockStepNode, cls: type[_N]) -> _N:
+    if not isinstance(node, cls):  # pragma: no cover - NODE_CLASSES maps names to classes
+        msg = f'{node.get_name()} is a {type(node).__name__}, not a {cls.__name__}'
+        raise TypeError(msg)
+    return node

@@ -60,11 +60,13 @@ from dsn_msgs_py.messages import (
     TaskMessage,
 )
 from dsn_runtime.runtime import cached_scenario, make_executor, scenario_path
+from dsn_system.run import sensor_ids
 
 
 def _topics(sc: Any) -> dict[str, str]:
-    """Every Float64MultiArray topic of the run -> its QoS kind."""
-    ids = sorted({i for t in sc.tasks for i in t.network.members})
+    """Every Float64MultiArray topic of the run -> its QoS kind (the run's sensors:
+    :func:`dsn_system.run.sensor_ids`, the nodes :func:`~dsn_system.run.run_nodes` starts)."""
+    ids = sensor_ids(sc)
     out = {name: name for name in (topics.TASK, topics.REPORT, topics.CONTROL,
                                    topics.DIAGNOSTICS, topics.GROUND_TRUTH, topics.MISSION_END,
                                    topics.READY, topics.START, topics.RECONFIG)}

@@ -1,0 +1,167 @@
+"""The Python steps of ``scripts/launch.sh``; the script keeps only the process management.
+
+    python -m dsn_system.launch prepare SCENARIO CACHE     # validate, design into CACHE,
+                                                            # print the sensor ids (exit 2: bad)
+    python -m dsn_system.launch nodes --scenario FILE --seed N --bounds B --out DIR
+        --wall-clock-origin T0 [--no-record] [--crash-at SENSOR:T:L[:hang]] --prefix VENV
+                                                            # each node of the run: its name,
+                                                            # then its argv, NUL-terminated
+                                                            # fields, an empty field after each
+    python -m dsn_system.launch merge-counts DIR            # sent counts into DIR/summary.json
+    python -m dsn_system.launch stop-reason DIR             # the summary's stop_reason
+    python -m dsn_system.launch summary DIR                 # merge, print the run, draw figures
+
+The nodes of a run are :func:`dsn_system.run.run_nodes`, the same definition the in-process
+harness uses.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+import json
+from pathlib import Path
+import sys
+from typing import Any
+
+from dsn_core.bounds import BOUND_MODES
+from dsn_core.errors import DsnCoreError
+from dsn_runtime.runtime import cached_scenario, write_scenario_cache
+from dsn_system.run import run_nodes, sensor_ids
+
+
+def prepare(scenario: str, cache: str) -> int:
+    """Validate ``scenario``, design it once into ``cache`` and print its sensor ids.
+
+    The nodes load the cache instead of designing the scenario again (saves ~0.9 s of imports
+    per process). A scenario that fails validation prints the error, exit status 2.
+    """
+    try:
+        write_scenario_cache(cache, scenario)
+        sc = cached_scenario(scenario)
+    except DsnCoreError as exc:
+        print(exc)
+        return 2
+    print(' '.join(str(i) for i in sensor_ids(sc)))
+    return 0
+
+
+def _crash(text: str) -> tuple[int, str]:
+    sensor, _, rest = text.partition(':')
+    if not sensor.isdigit() or not rest:
+        msg = f'expected SENSOR:T:L[:hang], got {text!r}'
+        raise argparse.ArgumentTypeError(msg)
+    return int(sensor), rest
+
+
+def nodes(args: argparse.Namespace) -> int:
+    """Write every node of the run: name, argv..., each field NUL-terminated, then an empty one."""
+    specs = run_nodes(args.scenario, cached_scenario(args.scenario), seed=args.seed,
+                      bounds=args.bounds, record=args.record, out_dir=args.out,
+                      bag_dir=str(Path(args.out) / 'bag'),
+                      wall_clock_origin=args.wall_clock_origin, crash_at=dict(args.crash_at))
+    out = sys.stdout.buffer
+    for spec in specs:
+        for f in [spec.name, *spec.argv(Path(args.prefix))]:
+            out.write(f.encode() + b'\0')
+        out.write(b'\0')
+    out.flush()
+    return 0
+
+
+def stop_reason(out: Path) -> str:
+    """The summary's ``stop_reason`` (or what is missing)."""
+    try:
+        s = json.loads((out / 'summary.json').read_text(encoding='utf-8'))
+    except (OSError, ValueError):
+        return 'no summary.json'
+    return str(s.get('stop_reason') or 'no reason recorded')
+
+
+def summary(out: Path) -> int:
+    """Merge the sent counts into ``out/summary.json``, print the run, draw its figures."""
+    from dsn_bag.counts import merge
+    s = merge(out)
+    for line in summary_lines(s):
+        print(f'[launch] {line}')
+    try:
+        from dsn_core.figures import run_figures
+        from dsn_core.scenario import load_scenario
+        from dsn_core.simulate import load_trajectory
+        made = run_figures(load_scenario(s['scenario_file']),
+                           load_trajectory(out / 'trajectory.npz'), out,
+                           title=f"{s['scenario']} seed {s['seed']} ({s['bounds']}, ROS)")
+        print(f"[launch] figures: {', '.join(p.name for p in made)}")
+    except Exception as exc:  # noqa: BLE001 - figures are a convenience; the run files are written
+        print(f'[launch] could not draw the figures: {exc}')
+    return 0
+
+
+def summary_lines(s: dict[str, Any]) -> list[str]:
+    """What ``launch.sh`` prints about a finished run (without the ``[launch]`` prefix)."""
+    sps = s.get('steps_per_second')
+    lines = [f"{s['scenario']} seed {s['seed']} bounds {s['bounds']}: {s['steps']} steps, "
+             f"switch times {s['switch_times']}, mission complete: {s['mission_complete']}"]
+    if s.get('max_estimation_error') is not None:
+        lines.append(f"max estimation error {s['max_estimation_error']:.4g}, max tracking "
+                     f"error {s['max_tracking_error']:.4g}, bound violations "
+                     f"{s['bound_violations']}")
+    for f in s.get('faults', []):
+        lines.append(f"crash fault: sensor {f['sensor']} found dead while the robot waited "
+                     f"for x_hat({f['t']})")
+    if s.get('stop_reason'):
+        lines.append(f"stopped: {s['stop_reason']}")
+    lines.append(f"wall {s['wall_seconds']:.2f} s (incl. start-up), mission "
+                 f"{s['mission_wall_seconds']:.2f} s, "
+                 f"{sps if sps is None else round(sps, 1)} steps/s, "
+                 f"{s['messages_total']} messages recorded")
+    if 'bag' in s:
+        lost = s['bag_lost']
+        lines.append(f"bag {s['bag']}: {s['bag_messages_total']} messages of "
+                     f"{s['messages_sent_total']} sent"
+                     + (', none lost' if not lost else f', MISSING per topic: {lost}'))
+    return lines
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog='python -m dsn_system.launch',
+                                 description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest='command', required=True)
+    p = sub.add_parser('prepare', help='validate and cache the scenario; print its sensors')
+    p.add_argument('scenario')
+    p.add_argument('cache')
+    n = sub.add_parser('nodes', help="the run's nodes as NUL-separated command lines")
+    n.add_argument('--scenario', required=True)
+    n.add_argument('--seed', type=int, default=-1)
+    n.add_argument('--bounds', choices=BOUND_MODES, default='tight')
+    n.add_argument('--out', required=True)
+    n.add_argument('--wall-clock-origin', type=float, default=None)
+    n.add_argument('--no-record', dest='record', action='store_false')
+    n.add_argument('--crash-at', type=_crash, action='append', default=[])
+    n.add_argument('--prefix', default=sys.prefix, help='install prefix (default: this venv)')
+    for name, what in (('merge-counts', 'merge the sent counts into DIR/summary.json'),
+                       ('stop-reason', "print DIR/summary.json's stop_reason"),
+                       ('summary', 'merge, print the run and draw its figures')):
+        sub.add_parser(name, help=what).add_argument('out', type=Path)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    args = _parser().parse_args(argv)
+    if args.command == 'prepare':
+        return prepare(args.scenario, args.cache)
+    if args.command == 'nodes':
+        return nodes(args)
+    if args.command == 'merge-counts':
+        from dsn_bag.counts import merge
+        merge(args.out)
+        return 0
+    if args.command == 'stop-reason':
+        print(stop_reason(args.out))
+        return 0
+    return summary(args.out)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

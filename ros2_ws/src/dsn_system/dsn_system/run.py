@@ -1,0 +1,128 @@
+"""The one definition of a dsn_nav run: which nodes, their names, parameters and remaps.
+
+:func:`run_nodes` lists the nodes of a run as :class:`NodeSpec` s. The in-process harness
+(:mod:`dsn_system.inprocess`) creates them in one process, ``scripts/launch.sh`` starts each as
+its own process from :meth:`NodeSpec.argv` (printed by ``python -m dsn_system.launch nodes``),
+and the intruder tool (:mod:`dsn_system.intruder`) attacks the topics of the same sensors
+(:func:`sensor_ids`). A parameter left at its node's default is not listed, so a spec says only
+what this run sets.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dsn_core.scenario import Scenario
+
+#: Name, package and executable of the nodes every run has, in start order (recorder first:
+#: it is the barrier's sink; the sensors come between it and the robot).
+RECORDER = ('recorder', 'dsn_bag', 'recorder_node')
+ROBOT = ('robot', 'robot_controller_node', 'robot_node')
+PLANT = ('plant', 'dsn_plant_sim', 'plant_node')
+SENSOR = ('dsn_sensor_node', 'sensor_node')
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of a run.
+
+    ``name`` is the node name (``__node:=``); ``package`` and ``executable`` the console script
+    and its ``share/<package>/config/<executable>.yaml``; ``params`` the parameters this run sets
+    (on top of that YAML); ``remaps`` topic remappings ``from -> to``.
+    """
+
+    name: str
+    package: str
+    executable: str
+    params: dict[str, Any]
+    remaps: dict[str, str] = field(default_factory=dict)
+
+    def ros_args(self) -> list[str]:
+        """``-r __node:=NAME``, then ``-p KEY:=VALUE`` per parameter, ``-r FROM:=TO`` per remap."""
+        out = ['-r', f'__node:={self.name}']
+        for key, value in self.params.items():
+            out += ['-p', f'{key}:={_ros_value(value)}']
+        for src, dst in self.remaps.items():
+            out += ['-r', f'{src}:={dst}']
+        return out
+
+    def params_file(self, prefix: Path) -> Path:
+        """The node's shipped parameter file under the install ``prefix``."""
+        return prefix / 'share' / self.package / 'config' / f'{self.executable}.yaml'
+
+    def argv(self, prefix: Path) -> list[str]:
+        """The command line starting this node from the install ``prefix`` (the venv)."""
+        return [str(prefix / 'bin' / self.executable), '--ros-args', '--params-file',
+                str(self.params_file(prefix)), *self.ros_args()]
+
+    def cli_args(self) -> list[str]:
+        """The remaps as rclpy ``Node(cli_args=...)`` (parameters go as overrides)."""
+        out = ['--ros-args']
+        for src, dst in self.remaps.items():
+            out += ['-r', f'{src}:={dst}']
+        return out if self.remaps else []
+
+
+def _ros_value(value: Any) -> str:
+    """A parameter value as ``-p`` text (``true``/``false`` for booleans)."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    return str(value)
+
+
+def sensor_ids(sc: Scenario) -> list[int]:
+    """The sensors the scenario's tasks use, ascending: one ``sensor_<id>`` node each."""
+    return sorted({i for t in sc.tasks for i in t.network.members})
+
+
+def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str = 'tight',
+              record: bool | None = None, out_dir: str = '', bag_dir: str = '',
+              wall_clock_origin: float | None = None, horizon: int = 0,
+              crash_at: Mapping[int, str] | None = None,
+              auth_key_file: str = '') -> list[NodeSpec]:
+    """Every node of a run of scenario file ``scenario`` (designed: ``sc``), in start order.
+
+    Parameters
+    ----------
+    seed, bounds
+        The run's seed (-1: the scenario file's) and bound mode.
+    record
+        Whether the collector records a bag: every node gets ``recorded`` (its start-up gate
+        waits for the bag's reader too). ``None``: the parameter is not set (in-process runs).
+    out_dir, bag_dir, wall_clock_origin
+        The collector's output directory, bag directory (only when ``record``) and the wall
+        time (s since the epoch) the run was started at; empty / None: not set.
+    horizon
+        The plant's step limit (0: the scenario's horizon).
+    crash_at
+        Fault injection: sensor id -> ``T:L`` or ``T:L:hang`` (the sensor's ``crash_at``).
+    auth_key_file
+        Every node's HMAC key file (empty: not set; the nodes then read ``$DSN_AUTH_KEY_FILE``).
+    """
+    common: dict[str, Any] = {'scenario': str(scenario)}
+    if record is not None:
+        common['recorded'] = record
+    key: dict[str, Any] = {'auth_key_file': auth_key_file} if auth_key_file else {}
+    rec: dict[str, Any] = {**common, 'seed': seed, 'bounds': bounds}
+    if out_dir:
+        rec['out_dir'] = out_dir
+    if wall_clock_origin is not None:
+        rec['wall_clock_origin'] = wall_clock_origin
+    if record and bag_dir:
+        rec['bag_dir'] = bag_dir
+    nodes = [NodeSpec(*RECORDER, {**rec, **key})]
+    crashes = dict(crash_at or {})
+    for i in sensor_ids(sc):
+        p: dict[str, Any] = {**common, 'sensor_id': i, 'seed': seed}
+        if i in crashes:
+            p['crash_at'] = crashes[i]
+        nodes.append(NodeSpec(f'sensor_{i}', *SENSOR, {**p, **key}))
+    nodes.append(NodeSpec(*ROBOT, {**common, 'bounds': bounds, **key}))
+    plant: dict[str, Any] = {**common, 'seed': seed}
+    if horizon:
+        plant['horizon'] = horizon
+    nodes.append(NodeSpec(*PLANT, {**plant, **key}))
+    return nodes
