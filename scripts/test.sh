@@ -27,13 +27,15 @@ else
 fi
 
 header 'mypy'
+# Every workspace package (ros2_ws/src/<pkg>/<pkg>/ with Python modules); dsn_core under the
+# stricter override in pyproject.toml.
 mypy_paths=()
-core=ros2_ws/src/dsn_core/dsn_core
-if [[ -n "$(find "${core}" -name '*.py' -print -quit 2>/dev/null)" ]]; then
-  mypy_paths+=("${core}")
-else
-  echo "note: ${core} has no modules yet; not type-checking it"
-fi
+for pkg_dir in ros2_ws/src/*/; do
+  mod="${pkg_dir}$(basename "${pkg_dir}")"
+  if [[ -n "$(find "${mod}" -name '*.py' -print -quit 2>/dev/null)" ]]; then
+    mypy_paths+=("${mod}")
+  fi
+done
 mypy_paths+=(scripts/link_ament_data_files.py)
 echo "+ mypy ${mypy_paths[*]}"
 "${PY}" -m mypy "${mypy_paths[@]}" || failed+=('mypy')

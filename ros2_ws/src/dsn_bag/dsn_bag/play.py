@@ -14,7 +14,7 @@ every played topic has a subscriber, and at the end until every subscriber has a
 
 from __future__ import annotations
 
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
 import time
 
@@ -115,7 +115,7 @@ def layout_type(msgtype: str) -> type:
         raise BagError(f'cannot play type {msgtype}: no such message class') from None
 
 
-def _play_once(rb: RunBag, pubs: dict[str, object], clock_pub: object, rate: float,
+def _play_once(rb: RunBag, pubs: Mapping[str, object], clock_pub: object, rate: float,
                sent: dict[str, int], ctx: Context | None) -> None:
     start_wall = time.monotonic()
     first: int | None = None

@@ -15,6 +15,8 @@ are those of :func:`dsn_core.simulate.simulate`.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
@@ -34,7 +36,7 @@ from dsn_runtime.runtime import (
 )
 
 #: Parameter defaults (see config/plant_node.yaml).
-DEFAULTS = {'scenario': '', 'seed': -1, 'horizon': 0}
+DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'horizon': 0}
 
 
 class PlantNode(LockStepNode):

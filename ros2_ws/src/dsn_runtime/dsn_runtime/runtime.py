@@ -17,7 +17,7 @@ import os
 from pathlib import Path
 import pickle
 import time
-from typing import Any
+from typing import Any, TypeVar
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
@@ -29,12 +29,13 @@ from rcl_interfaces.msg import (
 import rclpy
 from rclpy.event_handler import QoSLivelinessChangedInfo, SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.task import Future
+from rclpy.timer import Timer
 from std_msgs.msg import Float64MultiArray
 
 from dsn_core import faults
@@ -60,12 +61,15 @@ MATCH_PERIOD = 0.01
 #: count changed, so a clean run sends none).
 REJECTIONS_PERIOD = 0.5
 
+#: A parameter's value type (:meth:`LockStepNode.param` returns the type of its default).
+_Value = TypeVar('_Value', bool, int, float, str)
+
 #: The seed scenario, found next to the workspace in a source checkout.
 _REPO_SCENARIOS = Path(__file__).resolve().parents[4] / 'scenarios'
 
 
 def make_executor(kind: str | None = None, *, context: rclpy.context.Context | None = None,
-                  ) -> EventsExecutor | SingleThreadedExecutor:
+                  ) -> Executor:
     """The executor ``kind`` (default: ``$DSN_EXECUTOR`` or ``events``)."""
     kind = kind or os.environ.get(EXECUTOR_ENV, 'events')
     if kind == 'events':
@@ -76,7 +80,7 @@ def make_executor(kind: str | None = None, *, context: rclpy.context.Context | N
     raise ValueError(msg)
 
 
-def spin_until(executor: EventsExecutor | SingleThreadedExecutor, future: Future, *,
+def spin_until(executor: Executor, future: Future, *,
                context: rclpy.context.Context | None = None,
                deadline: float | None = None) -> bool:
     """Spin ``executor`` until ``future`` is done, the context shuts down or the monotonic
@@ -292,7 +296,7 @@ class LockStepNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         #: Rejected messages by reason (reported on ``rejections``, written at shutdown).
         self.rejections = Rejections(self.get_logger())
-        self._rejections_timer = None
+        self._rejections_timer: Timer | None = None
         self._pub_rejections = None
         key_file = str(self.param(
             'auth_key_file', '', 'file holding the per-run HMAC-SHA256 key (mode 0600); '
@@ -311,10 +315,10 @@ class LockStepNode(Node):
         self._pub_rejections = self.create_publisher(DiagnosticArray, topics.REJECTIONS,
                                                      topics.QOS[topics.REJECTIONS])
         self._endpoints: list[tuple[Callable[[], int], int, str]] = []
-        self._gate = None
+        self._gate: Timer | None = None
         self._matched = False
         self._expect: frozenset[int] | None = None
-        self._heard = set()
+        self._heard: set[int] = set()
         self._created = time.monotonic()
         #: Roles whose liveliness was lost (:meth:`watch_alive`), with the wall time.
         self.lost: dict[str, float] = {}
@@ -402,11 +406,12 @@ class LockStepNode(Node):
         return sub
 
     # -- parameters ---------------------------------------------------------------------
-    def param(self, name: str, default: object, description: str, *,
+    def param(self, name: str, default: _Value, description: str, *,
               int_range: tuple[int, int] | None = None,
               float_range: tuple[float, float] | None = None,
-              validate: Callable[[object], str | None] | None = None) -> object:
-        """Declare read-only parameter ``name`` with a descriptor and return its value."""
+              validate: Callable[[object], str | None] | None = None) -> _Value:
+        """Declare read-only parameter ``name`` with a descriptor and return its value (of the
+        default's type: ROS refuses a value of another type)."""
         desc = ParameterDescriptor(description=description, read_only=True)
         if int_range is not None:
             desc.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1],
@@ -478,7 +483,7 @@ class LockStepNode(Node):
         """
         self._sender_id = sender_id
         self._expect = frozenset(coordinate) if coordinate is not None else None
-        self._heard: set[int] = set()
+        self._heard = set()
         if self._expect is not None:
             self._pub_start = self.create_publisher(Float64MultiArray, topics.START,
                                                     topics.QOS[topics.START])

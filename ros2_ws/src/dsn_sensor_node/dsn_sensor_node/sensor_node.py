@@ -40,8 +40,10 @@ only the robot's round timeout finds it).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 import os
 import signal
+from typing import Any
 
 from std_msgs.msg import Float64MultiArray
 
@@ -66,7 +68,7 @@ from dsn_runtime.runtime import (
 )
 
 #: Parameter defaults (see config/sensor_node.yaml).
-DEFAULTS = {'sensor_id': 1, 'scenario': '', 'seed': -1, 'crash_at': ''}
+DEFAULTS: dict[str, Any] = {'sensor_id': 1, 'scenario': '', 'seed': -1, 'crash_at': ''}
 
 
 def parse_crash_at(value: object) -> tuple[int, int, bool] | None:
@@ -374,7 +376,7 @@ class SensorNode(LockStepNode):
                                f'{list(rc.members)} (reporting {rc.reporting}); redoing the '
                                f'steps from {rc.redo} on')
 
-    def _check_step(self, kind: str, t: int, buffer: dict[int, object]) -> None:
+    def _check_step(self, kind: str, t: int, buffer: Mapping[int, object]) -> None:
         """Raise unless step ``t`` is one this sensor can still use and has not buffered."""
         if t in buffer:
             raise DecodeError(kind, f'step {t} already received', code='duplicate')

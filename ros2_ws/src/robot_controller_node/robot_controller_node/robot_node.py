@@ -21,7 +21,9 @@ reporting sensor of the configuration in force; no step is decided during a reco
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 import time
+from typing import Any
 
 from std_msgs.msg import Float64MultiArray
 
@@ -53,7 +55,8 @@ from dsn_runtime.runtime import (
 )
 
 #: Parameter defaults (see config/robot_node.yaml).
-DEFAULTS = {'scenario': '', 'bounds': 'tight', 'probe_after': 2.0, 'answer_timeout': 1.0}
+DEFAULTS: dict[str, Any] = {'scenario': '', 'bounds': 'tight', 'probe_after': 2.0,
+                            'answer_timeout': 1.0}
 
 
 class RobotNode(LockStepNode):
@@ -173,7 +176,8 @@ class RobotNode(LockStepNode):
         self.truth[g.t] = g
         self._advance()
 
-    def _check_step(self, kind: str, t: int, buffer: dict[int, object], *, ahead: int) -> None:
+    def _check_step(self, kind: str, t: int, buffer: Mapping[int, object], *,
+                    ahead: int) -> None:
         """Raise unless step ``t`` is between the current step and ``ahead`` steps later and
         not buffered yet."""
         if t < self.t or self.controller.done or self.stop_reason is not None:
