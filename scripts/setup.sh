@@ -15,6 +15,10 @@ log() { printf '[setup] %s\n' "$*"; }
 trap 'log "FAILED (line ${LINENO}); the stamp was not written, rerun after fixing."' ERR
 
 shopt -s nullglob
+# The ament_cmake interface package (rosidl messages), built with CMake into the venv prefix.
+IFACE_DIR=ros2_ws/src/dsn_interfaces
+IFACE_BUILD="${VENV}/build/dsn_interfaces"
+IFACE_LOG="${VENV}/build/dsn_interfaces.log"
 PKG_DIRS=()
 for setup_py in ros2_ws/src/*/setup.py; do
   PKG_DIRS+=("$(dirname "${setup_py}")")
@@ -25,7 +29,10 @@ done
 compute_hash() {
   {
     "${BASE_PYTHON}" --version 2>&1
-    sha256sum requirements.txt constraints.txt scripts/setup.sh scripts/link_ament_data_files.py
+    sha256sum requirements.txt constraints.txt scripts/setup.sh scripts/link_ament_data_files.py \
+      scripts/fix_rosidl_py_exports.py "${IFACE_DIR}/CMakeLists.txt" "${IFACE_DIR}/package.xml"
+    find "${IFACE_DIR}" -type f \( -name '*.msg' -o -name '*.srv' -o -name '*.action' \) \
+      -print0 | sort -z | xargs -0 -r sha256sum
     local d f
     for d in "${PKG_DIRS[@]}"; do
       for f in "${d}/setup.py" "${d}/setup.cfg" "${d}/package.xml"; do
@@ -42,6 +49,18 @@ if [[ -x "${PY}" && -f "${STAMP}" && "$(cat "${STAMP}")" == "${want}" ]]; then
   exit 0
 fi
 
+# Build tools for dsn_interfaces: checked before anything is changed, one line if any is missing.
+missing='' apt_pkgs=''
+for tool in cmake:cmake ninja:ninja-build "${CC:-cc}":gcc "${CXX:-c++}":g++; do
+  if ! command -v "${tool%%:*}" >/dev/null 2>&1; then
+    missing+="${missing:+, }${tool%%:*}" apt_pkgs+=" ${tool##*:}"
+  fi
+done
+if [[ -n "${missing}" ]]; then
+  log "error: ${missing} not found (needed to build ${IFACE_DIR}); install with: apt-get install${apt_pkgs}" >&2
+  exit 1
+fi
+
 if [[ ! -x "${PY}" ]]; then
   log "creating venv ${VENV} with ${BASE_PYTHON}"
   "${BASE_PYTHON}" -m venv "${VENV}"
@@ -52,6 +71,41 @@ rm -f "${STAMP}"
 
 log 'installing pinned requirements (requirements.txt + constraints.txt) and setuptools'
 "${PY}" -m pip install --quiet -r requirements.txt -c constraints.txt setuptools
+
+# run_logged STEP CMD...: runs CMD with its output appended to ${IFACE_LOG}; on failure shows
+# the log's tail and stops.
+run_logged() {
+  local step="$1"
+  shift
+  if ! "$@" >>"${IFACE_LOG}" 2>&1; then
+    log "error: ${IFACE_DIR}: ${step} failed; last lines of ${IFACE_LOG}:" >&2
+    tail -n 40 "${IFACE_LOG}" >&2
+    log "FAILED; the stamp was not written, rerun after fixing." >&2
+    exit 1
+  fi
+}
+
+# The wheels' exported CMake targets name the wheel build machine's Python/numpy include dirs.
+log "pointing the wheels' rosidl_generator_py CMake exports at this venv's include dirs"
+"${PY}" scripts/fix_rosidl_py_exports.py "${VENV}"
+
+log "building ${IFACE_DIR} (cmake + ninja in ${IFACE_BUILD}, log ${IFACE_LOG})"
+mkdir -p "${IFACE_BUILD}"
+: >"${IFACE_LOG}"
+run_logged 'cmake configure' cmake -S "${IFACE_DIR}" -B "${IFACE_BUILD}" -G Ninja \
+  -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF \
+  -DCMAKE_INSTALL_PREFIX="${VENV}" -DCMAKE_PREFIX_PATH="${VENV}" \
+  -DPython3_EXECUTABLE="${PY}" -DPYTHON_EXECUTABLE="${PY}"
+run_logged 'cmake --build' cmake --build "${IFACE_BUILD}"
+# Remove what the previous install put in the venv, so a deleted .msg leaves nothing behind.
+if [[ -f "${IFACE_BUILD}/install_manifest.txt" ]]; then
+  while IFS= read -r f; do rm -f -- "${f}"; done <"${IFACE_BUILD}/install_manifest.txt"
+fi
+log "installing dsn_interfaces into ${VENV}"
+run_logged 'cmake --install' cmake --install "${IFACE_BUILD}"
+log 'checking that dsn_interfaces.msg imports in the venv'
+"${PY}" -c 'import dsn_interfaces.msg, ament_index_python.packages as a
+print("[setup]   dsn_interfaces.msg OK;", a.get_package_share_directory("dsn_interfaces"))'
 
 if ((${#PKG_DIRS[@]})); then
   log "installing workspace packages editable (--no-deps --no-build-isolation): ${PKG_DIRS[*]}"
