@@ -15,7 +15,7 @@
 # run as a rosbag2 bag (MCAP, CDR; finalized at the mission end and on SIGINT/SIGTERM), for
 # `dsn-nav replay info|analyze|verify|play DIR/bag`.
 # Every dsn_nav message is authenticated (HMAC-SHA256 with a fresh per-run key in
-# DIR/.auth_key, mode 0600, handed to the nodes as DSN_AUTH_KEY_FILE and deleted at the end);
+# DIR/.auth_key, mode 0600, handed to the nodes as DSN_AUTH_KEY_FILE and kept for `dsn-nav replay verify --key`);
 # --no-auth turns that off (docs/RELIABILITY.md, "Bad input and intruders").
 #
 # Crash faults (docs/RELIABILITY.md): once the run has started, a sensor process that dies is
@@ -110,7 +110,16 @@ fi
 # Validate the scenario, design it once into a pickle cache the nodes load instead of
 # designing it again (saves ~0.9 s of imports per process), and list the sensors its tasks use.
 export DSN_SCENARIO_CACHE="${OUT}/.scenario_cache"
-if ! SENSORS="$("${PY}" -m dsn_system.launch prepare "${SCENARIO}" "${DSN_SCENARIO_CACHE}" 2>&1)"; then
+# The same call writes the run's nodes and their command lines, from its one definition
+# (dsn_system.run), into DIR/.nodes: per node its name, then its argv, each field
+# NUL-terminated, and an empty field after it. Recorded runs (not --no-record) tell every
+# node's start-up gate to wait for the bag's reader too, and the recorder writes DIR/bag.
+NODES_ARGS=(--nodes-out "${OUT}/.nodes" --seed "${SEED}" --bounds "${BOUNDS}" --out "${OUT}"
+  --wall-clock-origin "${T0}" --prefix "${VENV}")
+((RECORD)) || NODES_ARGS+=(--no-record)
+for i in "${!CRASH_AT[@]}"; do NODES_ARGS+=(--crash-at "${i}:${CRASH_AT[${i}]}"); done
+if ! SENSORS="$("${PY}" -m dsn_system.launch prepare "${SCENARIO}" "${DSN_SCENARIO_CACHE}" \
+  "${NODES_ARGS[@]}" 2>&1)"; then
   usage_error "invalid scenario: ${SENSORS}"
 fi
 for i in "${!CRASH_AT[@]}"; do
@@ -175,7 +184,7 @@ stop_children() {
   done
   if [[ -n "${HOLDER_PID}" ]]; then kill "${HOLDER_PID}" 2>/dev/null || true; wait "${HOLDER_PID}" 2>/dev/null || true; fi
   HOLDER_PID=''
-  if [[ -n "${KEY_FILE}" ]]; then rm -f "${KEY_FILE}"; fi
+  # The key stays (mode 0600): `dsn-nav replay verify --key DIR/.auth_key` checks the bag's tags.
 }
 
 on_signal() {
@@ -208,15 +217,6 @@ log "scenario ${SCENARIO} (sensors: ${SENSORS}), seed ${SEED}, bounds ${BOUNDS}"
 log "ROS_DOMAIN_ID=${ROS_DOMAIN_ID}; executor ${DSN_EXECUTOR:-events}; output ${OUT}"
 if ((AUTH)); then log "authentication: HMAC-SHA256, per-run key ${KEY_FILE} (mode 0600)"
 else log 'authentication: OFF (--no-auth): forged messages cannot be told apart'; fi
-# The run's nodes and their command lines come from its one definition (dsn_system.run):
-# per node its name, then its argv, each field NUL-terminated, and an empty field after it.
-# Recorded runs (not --no-record) tell every node's start-up gate to wait for the bag's reader
-# too, and the recorder writes DIR/bag.
-NODES_ARGS=(--scenario "${SCENARIO}" --seed "${SEED}" --bounds "${BOUNDS}" --out "${OUT}"
-  --wall-clock-origin "${T0}" --prefix "${VENV}")
-((RECORD)) || NODES_ARGS+=(--no-record)
-for i in "${!CRASH_AT[@]}"; do NODES_ARGS+=(--crash-at "${i}:${CRASH_AT[${i}]}"); done
-"${PY}" -m dsn_system.launch nodes "${NODES_ARGS[@]}" >"${OUT}/.nodes"
 mapfile -d '' -t FIELDS <"${OUT}/.nodes"
 rm -f "${OUT}/.nodes"
 log "starting $((${#SENSOR_IDS[@]} + 3)) node processes (logs in ${OUT}/logs/)"

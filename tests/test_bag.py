@@ -27,6 +27,8 @@ from dsn_bag.replay import ANALYZE_KEYS, LIVE_ONLY_KEYS
 from dsn_core.cli import main as cli
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory
+from dsn_msgs_py import codec
+from dsn_msgs_py.messages import step_of, TYPES
 
 from helpers import finish, launch, MIXED, PAPER, wait_for_run_start
 
@@ -55,10 +57,15 @@ def test_every_sent_message_is_in_the_bag(run):
     got = summary['bag_message_counts']
     assert set(got) == _expected_topics(PAPER)
     assert set(sent) <= set(got)  # every topic any node publishes is recorded ...
-    # ... and every message (a topic may have no publisher, e.g. rejections in a clean run).
-    assert {k: n for k, n in sent.items() if n} == {k: n for k, n in got.items() if n}
+    # ... and every message (a topic may have no publisher, e.g. rejections in a clean run),
+    # but for the nodes' wall-clock status, which goes on after the bag is closed.
+    status = '/diagnostics'
+    assert {k: n for k, n in sent.items() if n and k != status} == \
+        {k: n for k, n in got.items() if n and k != status}
     assert summary['bag_lost'] == {}
-    assert summary['messages_sent_total'] == summary['bag_messages_total'] > 30000
+    assert summary['bag_unrecorded_status'].get(status, 0) == sent[status] - got[status] >= 0
+    assert got[status] >= 16  # every one of the 16 nodes reported at least once
+    assert summary['bag_messages_total'] > 30000
     # The collector's own counts agree with the bag's on the topics it subscribes.
     for topic, n in summary['message_counts'].items():
         assert got['/' + topic] == n, topic
@@ -73,7 +80,12 @@ def test_bag_opens_with_rosbags_anyreader(run):
         assert {c.topic: c.msgcount for c in reader.connections} == \
             summary['bag_message_counts']
         assert conns['/clock'].msgtype == 'rosgraph_msgs/msg/Clock'
-        assert conns['/control'].msgtype == 'std_msgs/msg/Float64MultiArray'
+        assert conns['/control'].msgtype == 'dsn_interfaces/msg/Control'
+        assert conns['/diagnostics'].msgtype == 'diagnostic_msgs/msg/DiagnosticArray'
+        assert not [c for c in conns.values() if 'Float64MultiArray' in c.msgtype]
+        # The types come from the bag's own schemas (no type registration by this reader).
+        assert 'float64[] x_hat' in conns['/report'].msgdef.data
+        assert 'MSG: std_msgs/Header' in conns['/report'].msgdef.data
         qos = conns['/ready'].ext.offered_qos_profiles[0]
         assert qos.durability.name == 'TRANSIENT_LOCAL' and qos.history.name == 'KEEP_ALL'
         cons = conns['/sensor_1/consensus'].ext.offered_qos_profiles[0]
@@ -82,9 +94,10 @@ def test_bag_opens_with_rosbags_anyreader(run):
         ts = []
         for conn, stamp, raw in reader.messages(connections=[conns['/ground_truth']]):
             msg = reader.deserialize(raw, conn.msgtype)
-            assert msg.layout.dim[0].label == 'dsn_nav/ground_truth'
-            assert stamp == round(msg.data[0] * dt * 1e9)  # log time = header t * dt
-            ts.append(int(msg.data[0]))
+            assert stamp == round(msg.step * dt * 1e9)  # log time = step t * dt
+            assert stamp == msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            assert len(msg.x) == 4 and len(msg.auth_tag) == 32
+            ts.append(msg.step)
         assert ts == list(range(1, summary['steps'] + 1))
         assert reader.start_time == round(dt * 1e9)
     meta = yaml.safe_load((run / 'bag' / 'metadata.yaml').read_text())
@@ -111,8 +124,9 @@ def test_bag_opens_with_the_mcap_reader_and_ros2_decoder(run):
             if channel.topic == '/clock':
                 assert decoded.clock.sec * 10**9 + decoded.clock.nanosec == message.log_time
             elif channel.topic == '/mission_end':
-                assert decoded.layout.dim[0].label == 'dsn_nav/mission_end'
-                assert list(decoded.data[4:]) == [1.0, summary['steps']]
+                assert decoded.mission_complete and decoded.steps == summary['steps']
+            elif channel.topic == '/trigger_status':
+                assert decoded.step * 10**7 == message.log_time and decoded.f >= 0
     assert counts == {k: n for k, n in summary['bag_message_counts'].items() if n}
 
 
@@ -164,11 +178,36 @@ def test_verify_passes_on_the_clean_bag(run, capsys):
     assert cli(['replay', 'verify', str(run / 'bag')]) == 0
     out = capsys.readouterr().out
     assert out.startswith('verify: OK') and 'switches at [407, 626, 1033]' in out
+    assert 'tags not checked' in out
+    key = run / '.auth_key'
+    assert key.stat().st_mode & 0o077 == 0
+    assert cli(['replay', 'verify', str(run / 'bag'), '--key', str(key)]) == 0
+    out = capsys.readouterr().out
+    n = json.loads((run / 'summary.json').read_text())['bag_messages_total']
+    tags = int(out.split('; ')[-1].split()[0])
+    assert out.rstrip().endswith('authentication tags verify') and 30000 < tags < n
+
+
+def test_verify_key_errors_are_one_line_exit_2(run, tmp_path, capsys):
+    open_key = tmp_path / 'key'
+    open_key.write_bytes(b'k' * 32)
+    open_key.chmod(0o644)
+    for bad in (tmp_path / 'missing', open_key):
+        assert cli(['replay', 'verify', str(run / 'bag'), '--key', str(bad)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith('dsn-nav: error: --key'), err
+    other = tmp_path / 'other'
+    other.write_bytes(b'k' * 32)
+    other.chmod(0o600)
+    assert cli(['replay', 'verify', str(run / 'bag'), '--key', str(other)]) == 1
+    err = capsys.readouterr().err
+    assert 'authentication tag (bad_signature)' in err and 't=1' in err
 
 
 def _copy_with_one_estimate_altered(src: Path, dst: Path, topic: str, t: int) -> None:
     """Copy bag ``src`` to ``dst`` with the first state component of ``topic``'s estimate of
-    step ``t`` moved by one ulp (everything else, metadata included, unchanged)."""
+    step ``t`` moved by one ulp (everything else, metadata and the frame's tag included,
+    unchanged)."""
     meta = yaml.safe_load((src / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     altered = 0
     with Reader(src) as rd, Writer(dst, version=Writer.VERSION_LATEST,
@@ -180,10 +219,9 @@ def _copy_with_one_estimate_altered(src: Path, dst: Path, topic: str, t: int) ->
                                          offered_qos_profiles=c.ext.offered_qos_profiles)
                  for c in rd.connections}
         for conn, stamp, raw in rd.messages():
-            if conn.topic == topic and layout.cdr_header_t(raw) == t:
+            if conn.topic == topic and step_of('estimate', raw) == t:
                 buf = bytearray(raw)
-                # The payload is the last n doubles: x_hat[0] is the n-th from the end.
-                off = len(buf) - 8 * load_scenario(PAPER).n
+                off = codec.codec(TYPES['estimate'], (0, load_scenario(PAPER).n)).offsets['x_hat']
                 x0 = np.frombuffer(bytes(buf[off:off + 8]), '<f8')[0]
                 buf[off:off + 8] = np.nextafter(x0, np.inf).astype('<f8').tobytes()
                 raw = bytes(buf)
@@ -199,13 +237,18 @@ def test_verify_fails_on_a_bag_with_one_estimate_altered(run, tmp_path, capsys):
     assert cli(['replay', 'verify', str(bad)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and 'first difference: sensor_6/estimate t=500' in err[0], err
+    assert '(epoch, x_hat)' in err[0]
+    # With the key, the tag names it first: the frame was changed after it was sealed.
+    assert cli(['replay', 'verify', str(bad), '--key', str(run / '.auth_key')]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'first difference: sensor_6/estimate t=500: authentication ' \
+        'tag (bad_signature)' in err[0], err
 
 
 @pytest.mark.timeout(120)
 def test_play_delivers_every_message_in_order(run, ros_context):
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64MultiArray
 
     from dsn_bag.reader import RunBag
     from dsn_bag.recorder import reader_qos
@@ -226,8 +269,8 @@ def test_play_delivers_every_message_in_order(run, ros_context):
     proc = None
     try:
         for t in played:
-            kind = t.rsplit('/', 1)[-1] if t.startswith('/sensor_') else t[1:]
-            node.create_subscription(Float64MultiArray, t,
+            kind = tp.kind_of_topic(t)
+            node.create_subscription(tp.TYPES[kind], t,
                                      lambda raw, t=t: got[t].append(raw),
                                      reader_qos(tp.QOS[kind]), raw=True)
         node.create_subscription(Clock, '/clock', lambda c: clock.append(

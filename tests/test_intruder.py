@@ -22,18 +22,18 @@ from dsn_core.simulate import load_trajectory, simulate
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import AuthError, DecodeError, REASONS
 from dsn_msgs_py.messages import (
-    as_message,
     Auth,
     Consensus,
     Control,
-    Diagnostics,
     Estimate,
     GroundTruth,
     Measurement,
     MissionEnd,
     Ready,
     Start,
-    TaskMessage,
+    TaskSwitch,
+    TriggerStatus,
+    TYPES,
 )
 from dsn_runtime.runtime import Rejections
 
@@ -42,66 +42,76 @@ from helpers import finish, launch, PAPER, raw, wait_for_run_start
 X = np.array([1.0 / 3.0, -2.5e-17, 1e300, -0.0])
 KEY = b'0123456789abcdef0123456789abcdef'
 
+DT = 0.01
+
+#: One plain frame of every kind (topic kind -> frame).
 FRAMES = {
-    'measurement': Measurement(t=7, epoch=2, sensor=3, y=X[:2]),
-    'consensus': Consensus(t=9, rnd=4, sender=5, epoch=1, value=X),
-    'estimate': Estimate(t=1, sender=12, epoch=3, xhat=X),
-    'task': TaskMessage(t=407, eta=2, reporting=5, recipients=(1, 2, 5), xhat=X),
-    'control': Control(t=3, eta_next=2, u=X[:2], mission_complete=False),
-    'diagnostics': Diagnostics(t=5, eta=1, eta_next=2, m=4, f=1.0, h_e=2.0, h_c=0.25, g_e=1.0,
-                               g_c=3.0, hbar_e=1.0, hbar_c=1e10, dwell=2, hit=True,
-                               mission_complete=False, r=X),
-    'ground_truth': GroundTruth(t=11, x=X),
-    'mission_end': MissionEnd(t=1033, mission_complete=True, steps=1033),
-    'ready': Ready(sender=-3),
-    'start': Start(nodes=15),
+    'measurement': Measurement(t=7, epoch=2, sensor=3, y=X[:2]).encode(DT),
+    'consensus': Consensus(t=9, rnd=4, sender=5, epoch=1, value=X).encode(),
+    'estimate': Estimate(t=1, sender=12, epoch=3, xhat=X).encode(DT),
+    'report': Estimate(t=1, sender=12, epoch=3, xhat=X).encode_report(DT),
+    'task': TaskSwitch(t=407, eta=2, reporting=5, recipients=(1, 2, 5), xhat=X).encode(),
+    'control': Control(t=3, eta_next=2, u=X[:2], mission_complete=False).encode(DT),
+    'trigger_status': TriggerStatus(t=5, eta=1, eta_next=2, m=4, f=1.0, h_e=2.0, h_c=0.25,
+                                    g_e=1.0, g_c=3.0, hbar_e=1.0, hbar_c=1e10, dwell=2, hit=True,
+                                    mission_complete=False, r=X).encode(DT),
+    'ground_truth': GroundTruth(t=11, x=X).encode(DT),
+    'mission_end': MissionEnd(t=1033, mission_complete=True, steps=1033).encode(),
+    'ready': Ready(sender=-3).encode(),
+    'start': Start(nodes=15).encode(),
 }
 
 
+def _fields(msg: object) -> dict[str, object]:
+    from dsn_msgs_py import codec
+    return dict(zip(type(msg).get_fields_and_field_types(), codec.values_of(msg), strict=True))
+
+
 @pytest.mark.parametrize('kind', sorted(FRAMES))
-def test_sealed_frames_open_to_the_same_bytes_and_stay_float64multiarrays(kind):
+def test_sealed_frames_keep_their_type_and_fields_and_open_to_themselves(kind):
+    from rclpy.serialization import deserialize_message, serialize_message
     auth = Auth(KEY)
-    plain = FRAMES[kind].encode()
-    sealed = auth.seal('/run/x', plain)
-    msg = as_message(sealed)  # any tool sees an ordinary Float64MultiArray
-    assert msg.layout.dim[0].label == 'dsn_nav/' + kind
-    assert msg.layout.dim[1].label.startswith('hmac-sha256:') and msg.layout.dim[1].size == 0
-    assert list(msg.data) == list(as_message(plain).data)
-    assert auth.open('/run/x', sealed) == plain
+    cls = TYPES[kind]
+    plain = FRAMES[kind]
+    sealed = auth.seal('/run/x', cls, plain)
+    msg, orig = deserialize_message(sealed, cls), deserialize_message(plain, cls)
+    got, want = _fields(msg), _fields(orig)  # any tool sees the typed message, tag set
+    assert got.pop('auth_tag') != want.pop('auth_tag') == bytes(32) and got == want
+    assert auth.open('/run/x', cls, sealed) == sealed
     # serialized by rclpy (padding not zeroed): the slow path verifies it too
-    from rclpy.serialization import serialize_message
-    assert auth.open('/run/x', serialize_message(msg)) == plain
+    assert auth.open('/run/x', cls, serialize_message(msg)) == sealed
 
 
 def _code(auth: Auth, topic: str, wire: bytes) -> str:
     with pytest.raises(DecodeError) as info:
-        auth.open(topic, wire)
+        auth.open(topic, TYPES['consensus'], wire)
     return info.value.code
 
 
 def test_what_does_not_verify_is_refused_with_its_reason():
     auth = Auth(KEY)
-    plain = FRAMES['consensus'].encode()
-    sealed = auth.seal('/sensor_5/consensus', plain)
+    cls = TYPES['consensus']
+    plain = FRAMES['consensus']
+    sealed = auth.seal('/sensor_5/consensus', cls, plain)
     assert _code(auth, '/sensor_6/consensus', sealed) == 'bad_signature'  # other topic
-    assert _code(auth, '/sensor_5/consensus', Auth(b'k' * 32).seal('/sensor_5/consensus',
+    assert _code(auth, '/sensor_5/consensus', Auth(b'k' * 32).seal('/sensor_5/consensus', cls,
                                                                    plain)) == 'bad_signature'
     tampered = bytearray(sealed)
-    tampered[-3] ^= 1  # one bit of the value
+    tampered[-40] ^= 1  # one bit of the value (the 32 bytes after it are the tag)
     assert _code(auth, '/sensor_5/consensus', bytes(tampered)) == 'bad_signature'
     assert _code(auth, '/sensor_5/consensus', plain) == 'unauthenticated'
     assert _code(auth, '/sensor_5/consensus', b'\x00\x01\x00\x00garbage') == 'malformed'
     assert _code(auth, '/sensor_5/consensus', b'') == 'malformed'
-    # without auth a sealed frame is not a plain one
-    with pytest.raises(DecodeError) as info:
-        Consensus.decode(sealed, n=4, senders=(5,))
-    assert info.value.code == 'malformed'
+    # a reader without the key still reads the fields of a sealed frame
+    assert Consensus.decode(sealed, n=4, senders=(5,)).t == 9
 
 
 def test_auth_off_passes_frames_through():
-    plain = FRAMES['control'].encode()
+    plain = FRAMES['control']
     off = Auth(None)
-    assert not off.enabled and off.seal('/c', plain) == plain and off.open('/c', plain) == plain
+    cls = TYPES['control']
+    assert not off.enabled and off.seal('/c', cls, plain) == plain
+    assert off.open('/c', cls, plain) == plain
 
 
 def test_key_file_must_be_private_and_long_enough(tmp_path, monkeypatch):
@@ -146,8 +156,8 @@ def test_nodes_drop_stale_duplicate_and_future_messages(ros_context):
     plant = PlantNode(context=ros_context, parameter_overrides=params(scenario=str(PAPER)))
     try:
         s = sc.task(1).network.reporting
-        rep = [Estimate(t=t, sender=s, epoch=1, xhat=X).encode() for t in (1, 2, 3)]
-        robot._on_report(Estimate(t=1, sender=s, epoch=2, xhat=X).encode())
+        rep = [Estimate(t=t, sender=s, epoch=1, xhat=X).encode_report(DT) for t in (1, 2, 3)]
+        robot._on_report(Estimate(t=1, sender=s, epoch=2, xhat=X).encode_report(DT))
         robot._on_report(rep[0])  # buffered (the run has not started)
         robot._on_report(rep[0])
         robot._on_report(rep[1])
@@ -156,12 +166,13 @@ def test_nodes_drop_stale_duplicate_and_future_messages(ros_context):
         assert robot.rejections.as_dict() == {'stale': 1, 'duplicate': 1, 'future': 1,
                                               'unexpected': 1}
         assert list(robot.reports) == [1]
-        ctl = [Control(t=t, eta_next=1, u=X[:2], mission_complete=False).encode()
+        ctl = [Control(t=t, eta_next=1, u=X[:2], mission_complete=False).encode(DT)
                for t in (1, 2)]
         plant._on_control(ctl[0])  # kept for the start
         plant._on_control(ctl[0])
         plant._on_control(ctl[1])
-        plant._on_control(Control(t=1, eta_next=9, u=X[:2], mission_complete=False).encode())
+        plant._on_control(Control(t=1, eta_next=9, u=X[:2], mission_complete=False)
+                          .encode(DT))
         plant.t = 2
         plant._on_control(ctl[0])
         assert plant.rejections.as_dict() == {'content': 1, 'stale': 1, 'duplicate': 1,
@@ -183,13 +194,14 @@ def test_a_forged_start_cannot_start_a_node(ros_context, tmp_path):
         assert node.auth.enabled
         start = node._sub_start.callback  # the authenticating wrapper around _on_start_msg
         topic = node._sub_start.topic_name
+        cls = TYPES['start']
         start(Start(nodes=15).encode())
-        start(Auth(b'x' * 32).seal(topic, Start(nodes=15).encode()))
-        start(Auth(KEY).seal('/elsewhere', Start(nodes=15).encode()))
+        start(Auth(b'x' * 32).seal(topic, cls, Start(nodes=15).encode()))
+        start(Auth(KEY).seal('/elsewhere', cls, Start(nodes=15).encode()))
         assert not node.ready
         assert node.rejections.as_dict() == {'unauthenticated': 1, 'bad_signature': 2}
         node._matched = True  # as if every endpoint had matched: a genuine start now starts
-        start(Auth(KEY).seal(topic, Start(nodes=15).encode()))
+        start(Auth(KEY).seal(topic, cls, Start(nodes=15).encode()))
         assert node.ready
     finally:
         node.destroy_node()
@@ -261,7 +273,8 @@ def test_intruder_cannot_change_an_authenticated_multiprocess_run(tmp_path, ros_
     assert not {'length', 'non_finite', 'header', 'sender', 'content'} & set(total)
     assert '/recorder' in summary['rejections']
     assert 'authentication: HMAC-SHA256' in log
-    assert not (out / '.auth_key').exists()  # the per-run key is gone with the run
+    # the per-run key stays with the run, private (for `replay verify --key`)
+    assert (out / '.auth_key').stat().st_mode & 0o077 == 0
 
 
 @pytest.mark.ros

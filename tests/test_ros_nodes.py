@@ -13,7 +13,6 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from ros_system import params, system
-from std_msgs.msg import Float64MultiArray
 
 from dsn_bag.recorder_node import DEFAULTS as RECORDER_DEFAULTS
 from dsn_bag.recorder_node import RecorderNode
@@ -21,7 +20,7 @@ from dsn_core import rng
 from dsn_core.estimator import HandOver, SensorEstimator
 from dsn_core.scenario import load_scenario
 from dsn_msgs_py import topics
-from dsn_msgs_py.messages import Consensus, Estimate, Measurement, TaskMessage
+from dsn_msgs_py.messages import Consensus, Estimate, Measurement, TaskSwitch
 from dsn_plant_sim.plant_node import DEFAULTS as PLANT_DEFAULTS
 from dsn_plant_sim.plant_node import PlantNode
 from dsn_sensor_node.sensor_node import DEFAULTS as SENSOR_DEFAULTS
@@ -43,24 +42,24 @@ class Probe(Node):
         self.cons: list[Consensus] = []
         self.est: list[Estimate] = []
         self.meas: dict[tuple[int, int], Measurement] = {}
-        self.tasks: list[TaskMessage] = []
+        self.tasks: list[TaskSwitch] = []
         self.subs = []
         for i in ids:
             self.subs.append(self.create_subscription(
-                Float64MultiArray, topics.consensus_topic(i),
+                topics.TYPES['consensus'], topics.consensus_topic(i),
                 lambda m, i=i: self.cons.append(Consensus.decode(m, n=n, senders=(i,))),
                 topics.QOS['consensus']))
             self.subs.append(self.create_subscription(
-                Float64MultiArray, topics.estimate_topic(i),
+                topics.TYPES['estimate'], topics.estimate_topic(i),
                 lambda m, i=i: self.est.append(Estimate.decode(m, n=n, senders=(i,))),
                 topics.QOS['estimate']))
             self.subs.append(self.create_subscription(
-                Float64MultiArray, topics.measurement_topic(i),
+                topics.TYPES['measurement'], topics.measurement_topic(i),
                 lambda m, i=i: self._on_meas(Measurement.decode(m, sensor=i, rows=rows[i])),
                 topics.QOS['measurement']))
         self.subs.append(self.create_subscription(
-            Float64MultiArray, topics.TASK,
-            lambda m: self.tasks.append(TaskMessage.decode(m, n=n, sensors=ids)),
+            topics.TYPES[topics.TASK], topics.TASK,
+            lambda m: self.tasks.append(TaskSwitch.decode(m, n=n, sensors=ids)),
             topics.QOS[topics.TASK]))
 
     def _on_meas(self, m: Measurement) -> None:
@@ -225,7 +224,7 @@ def test_plant_holds_a_control_that_arrives_before_its_gate_opens(ros_context):
         assert not plant.ready  # alone: no sensor, robot or recorder to match
         x1 = plant.x.copy()
         plant._on_control(Control(t=1, eta_next=1, u=np.zeros(2),
-                                  mission_complete=False).encode())
+                                  mission_complete=False).encode(plant.scenario.dt))
         assert plant.t == 1 and plant.early is not None and plant.x.tobytes() == x1.tobytes()
     finally:
         plant.destroy_node()

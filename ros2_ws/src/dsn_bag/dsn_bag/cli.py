@@ -32,6 +32,10 @@ def register(sub: Any) -> None:
     rv = rs.add_parser('verify', help='recompute every estimate, control and switch from the '
                        'recorded measurements; exit 1 at the first difference')
     rv.add_argument('bag', type=Path)
+    rv.add_argument('--key', type=Path, default=None, metavar='FILE',
+                    help="the run's authentication key file (launch.sh keeps it as "
+                         "OUT/.auth_key, mode 0600): check every recorded frame's HMAC-SHA256 "
+                         'tag too (default: tags are not checked)')
     rp = rs.add_parser('play', help='republish the bag on the ROS graph with /clock')
     rp.add_argument('bag', type=Path)
     rp.add_argument('--rate', type=positive_float, default=1.0,
@@ -58,17 +62,21 @@ def cmd_replay(args: argparse.Namespace) -> int:
         elif cmd == 'analyze':
             _analyze(args)
         elif cmd == 'verify':
+            key = _key(args.key) if args.key is not None else None
             try:
-                v = replay.verify(args.bag)
+                v = replay.verify(args.bag, key=key)
             except VerifyError as exc:
                 print(f'dsn-nav: verify: FAILED: {exc}', file=sys.stderr)
                 return EXIT_MISMATCH
             n = sum(v.checked.values())
             print(f'verify: OK: {n} recorded messages checked over {v.steps} steps '
                   f'({", ".join(f"{k} {c}" for k, c in v.checked.items())}): every report, '
-                  'control, diagnostics, task message, consensus value and estimate is what '
-                  'the core computes from the recorded measurements, bit for bit; switches at '
-                  f'{v.switch_times}' + ('; the bag ends mid-run' if v.truncated else ''))
+                  'control, trigger status, task message, consensus value and estimate is '
+                  'what the core computes from the recorded measurements, bit for bit; '
+                  f'switches at {v.switch_times}'
+                  + ('; the bag ends mid-run' if v.truncated else '')
+                  + (f'; {v.tags_checked} authentication tags verify' if key is not None
+                     else '; authentication tags not checked (no --key)'))
         else:
             from dsn_bag.play import play
             sent = play(args.bag, rate=args.rate, topics=args.topics, loop=args.loop,
@@ -78,6 +86,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
     except BagError as exc:
         raise UsageError(str(exc)) from None
     return 0
+
+
+def _key(path: Path) -> bytes:
+    """The key in file ``path`` (bad input: one line, exit 2)."""
+    from dsn_msgs_py.errors import AuthError
+    from dsn_msgs_py.messages import Auth
+    try:
+        key = Auth.from_file(path).key
+    except AuthError as exc:
+        raise UsageError(f'--key: {exc}') from None
+    assert key is not None
+    return key
 
 
 def _analyze(args: argparse.Namespace) -> None:

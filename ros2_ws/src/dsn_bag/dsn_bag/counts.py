@@ -5,6 +5,10 @@ at shutdown (:func:`dsn_runtime.runtime.write_sent_counts`); the collector's sum
 has what the bag received per topic (``bag_message_counts``). :func:`merge` adds
 ``message_counts_sent`` (summed over the nodes) and ``bag_lost`` (per topic, sent minus
 recorded, only where they differ: empty when nothing was lost).
+
+``/diagnostics`` is left out of ``bag_lost``: it is every node's wall-clock status (1 Hz), not
+part of the lock-step record, and a node keeps sending it after the collector has closed the
+bag at the end of the run; the difference is reported as ``bag_unrecorded_status``.
 """
 
 from __future__ import annotations
@@ -12,6 +16,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 from typing import Any
+
+#: Wall-clock status topics (absolute names), sent until the nodes stop: not in ``bag_lost``.
+STATUS_TOPICS = ('/diagnostics',)
 
 
 def sent_counts(counts_dir: Path) -> dict[str, int]:
@@ -33,8 +40,11 @@ def merge(out: Path) -> dict[str, Any]:
     got = summary.get('bag_message_counts')
     if got is not None:
         topics = sorted(set(sent) | set(got))
-        summary['bag_lost'] = {t: sent.get(t, 0) - got.get(t, 0) for t in topics
-                               if sent.get(t, 0) != got.get(t, 0)}
+        diff = {t: sent.get(t, 0) - got.get(t, 0) for t in topics
+                if sent.get(t, 0) != got.get(t, 0)}
+        status = {t: d for t, d in diff.items() if t.endswith(STATUS_TOPICS)}
+        summary['bag_lost'] = {t: d for t, d in diff.items() if t not in status}
+        summary['bag_unrecorded_status'] = status
     tmp = path.with_suffix('.json.tmp')
     tmp.write_text(json.dumps(summary, indent=2) + '\n', encoding='utf-8')
     tmp.replace(path)

@@ -3,35 +3,40 @@
 A run's bag is a rosbag2 directory (``metadata.yaml`` + one ``.mcap``, ROS 2 CDR, ``ros2msg``
 schemas embedded) with one connection per topic of the system (docs/PROTOCOL.md):
 
-============================  ============================  =====================================
-topic (relative)              type                          log time
-============================  ============================  =====================================
-``sensor_<i>/measurement``    ``std_msgs/Float64MultiArray`` ``t * dt`` of the message header
-``sensor_<i>/consensus``      ``std_msgs/Float64MultiArray`` (the same for every protocol
-``sensor_<i>/estimate``       ``std_msgs/Float64MultiArray`` message: ``[t, l, sender, epoch]``
-``report``, ``task``,         ``std_msgs/Float64MultiArray`` starts ``data``)
-``control``, ``diagnostics``,
-``ground_truth``,
-``mission_end``, ``ready``,
-``start``
-``/clock``                    ``rosgraph_msgs/Clock``        its own stamp (``t * dt``)
-============================  ============================  =====================================
+============================  ====================================  =============================
+topic (relative)              type                                  log time
+============================  ====================================  =============================
+``sensor_<i>/measurement``    ``dsn_interfaces/msg/Measurement``    ``t * dt``, ``t`` = the
+``sensor_<i>/consensus``      ``dsn_interfaces/msg/Consensus``      message's ``step`` field
+``sensor_<i>/estimate``       ``dsn_interfaces/msg/Estimate``
+``report``                    ``dsn_interfaces/msg/Report``
+``task``                      ``dsn_interfaces/msg/TaskSwitch``
+``control``                   ``dsn_interfaces/msg/Control``
+``trigger_status``            ``dsn_interfaces/msg/TriggerStatus``
+``ground_truth``              ``dsn_interfaces/msg/GroundTruth``
+``mission_end``               ``dsn_interfaces/msg/MissionEnd``
+``reconfiguration``           ``dsn_interfaces/msg/Reconfiguration``
+``ready``, ``start``          ``dsn_interfaces/msg/Ready``, ``Start`` step 1
+``/clock``                    ``rosgraph_msgs/msg/Clock``           its own stamp (``t * dt``)
+``/diagnostics``,             ``diagnostic_msgs/msg/DiagnosticArray`` the latest log time
+``rejections``                                                      written before them
+============================  ====================================  =============================
+
+Every frame is recorded as it was on the wire: sealed (its ``auth_tag`` field holds the
+HMAC-SHA256 of the run's key; ``dsn-nav replay verify --key FILE`` checks every tag).
 
 The run is described by ``metadata.yaml``'s ``custom_data`` (also in the MCAP's ``rosbag2``
 metadata record): :data:`META_SCENARIO_YAML` (the scenario file's text), :data:`META_SEED`,
 :data:`META_BOUNDS`, ... so a bag is self-describing.
 
-Messages of other types (``rejections``: ``diagnostic_msgs/DiagnosticArray``) carry no step
-header; they are logged at the latest log time written before them.
-
-This module needs only ``rclpy.qos`` (the QoS profiles of :mod:`dsn_msgs_py.topics`).
+The bag embeds every type's ``ros2msg`` schema (the ``.msg`` text of ``dsn_interfaces`` and of
+the standard types they use), so a reader needs no type registration of its own.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 import importlib
-import struct
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import (
@@ -46,10 +51,7 @@ from rosbags.interfaces import (
 from dsn_bag.errors import BagError
 from dsn_core.scenario import Scenario
 from dsn_msgs_py import topics
-
-FLOAT64_MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
-CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
-DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
+from dsn_msgs_py.messages import clock_ns, type_name
 
 #: ``custom_data`` keys of ``metadata.yaml``.
 META_FORMAT = 'dsn_nav.format'
@@ -62,7 +64,7 @@ META_DT = 'dsn_nav.dt'
 META_NAMESPACE = 'dsn_nav.namespace'
 META_FINISHED = 'dsn_nav.run_finished'
 #: Version of this layout (bump when a bag written by older code cannot be read).
-FORMAT = '1'
+FORMAT = '2'
 
 
 @dataclass(frozen=True)
@@ -85,24 +87,22 @@ def has_consensus(sc: Scenario, i: int) -> bool:
     return any(t.network.neighbours(i) for t in sc.tasks if i in t.network.members)
 
 
+def _spec(name: str, kind: str) -> TopicSpec:
+    return TopicSpec(name, kind, type_name(topics.TYPES[kind]), topics.QOS[kind])
+
+
 def topic_specs(sc: Scenario) -> list[TopicSpec]:
     """Every topic of a run of ``sc`` (the order the bag's connections are made in)."""
     fixed = [topics.READY, topics.START, topics.TASK, topics.REPORT, topics.CONTROL,
-             topics.DIAGNOSTICS, topics.GROUND_TRUTH, topics.MISSION_END, topics.RECONFIG]
-    out = [TopicSpec(topics.CLOCK, 'clock', CLOCK_TYPE, topics.QOS[topics.CLOCK])]
-    out += [TopicSpec(name, name, FLOAT64_MULTI_ARRAY, topics.QOS[name]) for name in fixed]
-    rejections = getattr(topics, 'REJECTIONS', None)
-    if rejections is not None:
-        # Every node's rejected-message counts (published only when they change).
-        out.append(TopicSpec(rejections, rejections, DIAGNOSTIC_ARRAY, topics.QOS[rejections]))
+             topics.TRIGGER_STATUS, topics.GROUND_TRUTH, topics.MISSION_END, topics.RECONFIG,
+             topics.REJECTIONS, topics.DIAGNOSTICS]
+    out = [_spec(topics.CLOCK, topics.CLOCK)]
+    out += [_spec(name, name) for name in fixed]
     for i in sensor_ids(sc):
-        out.append(TopicSpec(topics.measurement_topic(i), 'measurement', FLOAT64_MULTI_ARRAY,
-                             topics.QOS['measurement']))
+        out.append(_spec(topics.measurement_topic(i), 'measurement'))
         if has_consensus(sc, i):
-            out.append(TopicSpec(topics.consensus_topic(i), 'consensus', FLOAT64_MULTI_ARRAY,
-                                 topics.QOS['consensus']))
-        out.append(TopicSpec(topics.estimate_topic(i), 'estimate', FLOAT64_MULTI_ARRAY,
-                             topics.QOS['estimate']))
+            out.append(_spec(topics.consensus_topic(i), 'consensus'))
+        out.append(_spec(topics.estimate_topic(i), 'estimate'))
     return out
 
 
@@ -115,8 +115,8 @@ def resolve(name: str, namespace: str) -> str:
 
 
 def relative(name: str, namespace: str) -> str:
-    """Inverse of :func:`resolve` (``/clock`` stays absolute)."""
-    if name == topics.CLOCK:
+    """Inverse of :func:`resolve` (``/clock`` and ``/diagnostics`` stay absolute)."""
+    if name in (topics.CLOCK, topics.DIAGNOSTICS):
         return name
     ns = namespace.rstrip('/') + '/'
     if name.startswith(ns):
@@ -152,38 +152,9 @@ def step_time_ns(t: int, dt: float) -> int:
     return round(t * dt * 1e9)
 
 
-def cdr_header_t(raw: bytes | memoryview) -> int:
-    """The step ``t`` (``data[0]``) of a CDR-serialized ``Float64MultiArray``, without
-    deserializing it. Raises :class:`BagError` if ``raw`` is not one."""
-    try:
-        fmt = '<' if raw[1] & 1 else '>'
-        pos = 4
-        (ndims,) = struct.unpack_from(fmt + 'I', raw, pos)
-        pos += 4
-        for _ in range(ndims):
-            (slen,) = struct.unpack_from(fmt + 'I', raw, pos)
-            pos += 4 + slen
-            pos += -(pos - 4) % 4
-            pos += 8  # size, stride
-        pos += 4  # data_offset
-        (count,) = struct.unpack_from(fmt + 'I', raw, pos)
-        pos += 4
-        pos += -(pos - 4) % 8
-        if count < 1:
-            raise BagError('empty Float64MultiArray: no header')
-        (t,) = struct.unpack_from(fmt + 'd', raw, pos)
-    except (struct.error, IndexError) as exc:
-        raise BagError(f'not a CDR Float64MultiArray: {exc}') from None
-    if not t == t or t < 0 or t != int(t):
-        raise BagError(f'header t = {t!r} is not a step')
-    return int(t)
-
-
 def cdr_clock_ns(raw: bytes | memoryview) -> int:
     """The stamp (ns) of a CDR-serialized ``rosgraph_msgs/Clock``."""
-    try:
-        fmt = '<' if raw[1] & 1 else '>'
-        sec, nsec = struct.unpack_from(fmt + 'iI', raw, 4)
-    except (struct.error, IndexError) as exc:
-        raise BagError(f'not a CDR Clock: {exc}') from None
-    return sec * 1_000_000_000 + nsec
+    ns = clock_ns(bytes(raw))
+    if ns is None:
+        raise BagError(f'not a CDR Clock ({len(raw)} bytes)')
+    return ns

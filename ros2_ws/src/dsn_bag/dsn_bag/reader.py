@@ -21,17 +21,6 @@ from dsn_bag import layout
 from dsn_bag.errors import BagError
 from dsn_core.errors import DsnCoreError
 from dsn_core.scenario import Scenario, scenario_from_yaml
-from dsn_msgs_py import messages
-
-
-def wire(raw: bytes) -> Any:
-    """What ``messages.X.decode`` takes: the CDR bytes themselves when the contract decodes
-    bytes (raw wire format), else the deserialized ``Float64MultiArray``."""
-    if hasattr(messages, 'as_message'):
-        return raw
-    from rclpy.serialization import deserialize_message
-    from std_msgs.msg import Float64MultiArray
-    return deserialize_message(raw, Float64MultiArray)
 
 
 @dataclass(frozen=True)

@@ -5,8 +5,9 @@ rather than in a process of its own: the collector is already the sink of the st
 (its ``ready`` means its subscriptions, these included, have matched every writer), already
 knows the scenario, seed and bound mode, and already has the shutdown path that runs on the
 mission end, on SIGINT and on SIGTERM (``close()`` in :func:`dsn_runtime.runtime.run`), where
-the bag is finalized. The subscriptions are ``raw=True``: the CDR bytes go into the bag as they
-came off the wire; KEEP_ALL on the reader side so a slow disk throttles writers instead of
+the bag is finalized. The subscriptions are raw: the CDR bytes go into the bag as they came off
+the wire, sealed (with authentication on, only frames whose tag verifies: the node's
+``subscribe``); KEEP_ALL on the reader side so a slow disk throttles writers instead of
 dropping samples (the offered QoS of the publishers is what the bag records).
 """
 
@@ -17,7 +18,6 @@ from pathlib import Path
 import time
 from typing import Any
 
-from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
 
 from dsn_bag import layout
@@ -25,6 +25,7 @@ from dsn_bag.errors import BagError
 from dsn_bag.writer import run_metadata, RunBagWriter
 from dsn_core.scenario import Scenario
 from dsn_msgs_py import topics
+from dsn_runtime.runtime import LockStepNode
 
 #: After the run is complete, wait until no message has arrived for this long (s) ...
 DRAIN_QUIET = 0.3
@@ -45,7 +46,7 @@ class BagRecorder:
     subscriptions join the node's start-up gate (each must see its publishers).
     """
 
-    def __init__(self, node: Node, path: Path | str, scenario: Scenario, *, seed: int,
+    def __init__(self, node: LockStepNode, path: Path | str, scenario: Scenario, *, seed: int,
                  bounds: str) -> None:
         self.node = node
         self.scenario = scenario
@@ -61,21 +62,18 @@ class BagRecorder:
         ids = layout.sensor_ids(scenario)
         reporters = {t.network.reporting for t in scenario.tasks}
         # How many publishers each topic must have matched before the run may start.
-        need = {topics.READY: len(ids) + 2, topics.REPORT: len(reporters)}
-        rejections = getattr(topics, 'REJECTIONS', None)
-        if rejections is not None:
-            need[rejections] = 0  # optional: a node may create this publisher late
+        # Every node (sensors, plant, robot, this one) has a /diagnostics status publisher.
+        need = {topics.READY: len(ids) + 2, topics.REPORT: len(reporters),
+                topics.DIAGNOSTICS: len(ids) + 3, topics.REJECTIONS: 0}
         self.subs = []
         for spec in specs:
-            msg_type = layout.message_class(spec.msgtype)
-            sub = node.create_subscription(msg_type, spec.name,
-                                           self._writer_of(layout.resolve(spec.name, ns)),
-                                           reader_qos(spec.qos), raw=True)
+            msg_type = topics.TYPES[spec.kind]
+            sub = node.subscribe(msg_type, spec.name,
+                                 self._writer_of(layout.resolve(spec.name, ns)),
+                                 reader_qos(spec.qos))
             self.subs.append(sub)
-            require = getattr(node, 'require', None)
-            if require is not None:
-                require(sub.get_publisher_count, need.get(spec.name, 1),
-                        f'{sub.topic_name} publisher (bag)')
+            node.require(sub.get_publisher_count, need.get(spec.name, 1),
+                         f'{sub.topic_name} publisher (bag)')
 
     @property
     def path(self) -> Path:

@@ -1,7 +1,7 @@
 """The collector: records a distributed run into the simulator's file format.
 
-Subscribes to the ground truth, every sensor's estimate, the control, the diagnostics and the
-mission end (and, for message counts only, the task topic;
+Subscribes to the ground truth, every sensor's estimate, the control, the trigger status and
+the mission end (and, for message counts only, the task topic;
 the report is the reporting sensor's estimate, so it is not subscribed twice), and builds
 ``trajectory.npz`` / ``summary.json`` with the core's own :class:`~dsn_core.simulate.Recorder`
 and :func:`~dsn_core.simulate.write_run`, so the format is that of the ROS-free simulator.
@@ -25,7 +25,6 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
-from std_msgs.msg import Float64MultiArray
 
 from dsn_bag import rows as collect
 from dsn_core.bounds import BOUND_MODES, NO_RECONFIGURATION
@@ -36,12 +35,12 @@ from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import (
     Control,
-    Diagnostics,
     Estimate,
     GroundTruth,
     MissionEnd,
     ReconfigMessage,
     RECORDER,
+    TriggerStatus,
 )
 from dsn_runtime.runtime import (
     cached_scenario,
@@ -100,7 +99,7 @@ class RecorderNode(LockStepNode):
         self.ids = sorted({i for t in sc.tasks for i in t.network.members})
         self.truth: dict[int, np.ndarray] = {}
         self.controls: dict[int, Control] = {}
-        self.diags: dict[int, Diagnostics] = {}
+        self.diags: dict[int, TriggerStatus] = {}
         self.estimates: collect.EstimateStore = {}
         self.end: MissionEnd | None = None
         self.collected = collect.Collected(truth=self.truth, controls=self.controls,
@@ -121,13 +120,13 @@ class RecorderNode(LockStepNode):
 
         def sub(topic: str, callback: Any, qos_kind: str) -> Any:
             self.counts[topic] = 0
-            return self.create_subscription(Float64MultiArray, topic, callback,
-                                            topics.QOS[qos_kind], raw=True)
+            return self.subscribe(topics.TYPES[qos_kind], topic, callback,
+                                  topics.QOS[qos_kind])
 
         self.subs = [
             sub(topics.GROUND_TRUTH, self._on_truth, topics.GROUND_TRUTH),
             sub(topics.CONTROL, self._on_control, topics.CONTROL),
-            sub(topics.DIAGNOSTICS, self._on_diag, topics.DIAGNOSTICS),
+            sub(topics.TRIGGER_STATUS, self._on_trigger, topics.TRIGGER_STATUS),
             sub(topics.MISSION_END, self._on_end, topics.MISSION_END),
             sub(topics.TASK, self._counter(topics.TASK), topics.TASK),
             sub(topics.RECONFIG, self._on_reconfig, topics.RECONFIG),
@@ -219,14 +218,14 @@ class RecorderNode(LockStepNode):
         if self.first_step_time is None:
             self.first_step_time = time.time()
 
-    def _on_diag(self, msg: bytes) -> None:
-        self.counts[topics.DIAGNOSTICS] += 1
+    def _on_trigger(self, msg: bytes) -> None:
+        self.counts[topics.TRIGGER_STATUS] += 1
         try:
-            d = Diagnostics.decode(msg, n=self.scenario.n)
+            d = TriggerStatus.decode(msg, n=self.scenario.n)
         except DecodeError as exc:
             self._reject(exc)
             return
-        if not self._keep_first('diagnostics', d.t, self.diags):
+        if not self._keep_first('trigger_status', d.t, self.diags):
             return
         self.diags[d.t] = d
         self._check_done()

@@ -8,7 +8,7 @@
   (:class:`~dsn_core.estimator.SensorEstimator`,
   :class:`~dsn_core.controller.TaskSwitchController`,
   the consensus rounds in the order of the lock-step protocol) and checks that every recorded
-  report, control, diagnostics, task message, consensus value, estimate and switching time is
+  report, control, trigger status, task message, consensus value, estimate and switching time is
   reproduced bit for bit; raises :class:`~dsn_bag.errors.VerifyError` naming the first
   differing message (in step order).
 """
@@ -24,7 +24,7 @@ import numpy as np
 from dsn_bag import layout
 from dsn_bag import rows as collect
 from dsn_bag.errors import VerifyError
-from dsn_bag.reader import RunBag, wire
+from dsn_bag.reader import RunBag
 from dsn_core import rng
 from dsn_core.controller import TaskSwitchController
 from dsn_core.estimator import SensorEstimator
@@ -37,7 +37,7 @@ from dsn_msgs_py.errors import DecodeError
 #: recorded messages: ``analyze`` does not reproduce them.
 LIVE_ONLY_KEYS = ('wall_seconds', 'mission_wall_seconds', 'steps_per_second', 'bag',
                   'bag_message_counts', 'bag_messages_total', 'message_counts_sent',
-                  'messages_sent_total', 'bag_lost',
+                  'messages_sent_total', 'bag_lost', 'bag_unrecorded_status',
                   # what every node rejected, reported by the live nodes (issue 5)
                   'rejections')
 #: Keys only ``analyze`` writes.
@@ -110,12 +110,12 @@ def _collect(rb: RunBag) -> _Parts:
     sc = rb.scenario
     ids = layout.sensor_ids(sc)
     est_topics = {topics.estimate_topic(i): i for i in ids}
-    wanted = {topics.GROUND_TRUTH, topics.CONTROL, topics.DIAGNOSTICS, topics.MISSION_END,
+    wanted = {topics.GROUND_TRUTH, topics.CONTROL, topics.TRIGGER_STATUS, topics.MISSION_END,
               topics.TASK, topics.RECONFIG, *est_topics}
     parts = _Parts(counts={k: 0 for k in sorted(wanted)})
     for topic, _, raw in rb.messages(wanted):
         parts.counts[topic] += 1
-        msg = wire(raw)
+        msg = raw
         try:
             if topic == topics.GROUND_TRUTH:
                 g = m.GroundTruth.decode(msg, n=sc.n)
@@ -123,8 +123,8 @@ def _collect(rb: RunBag) -> _Parts:
             elif topic == topics.CONTROL:
                 c = m.Control.decode(msg, p=sc.p)
                 parts.controls[c.t] = c
-            elif topic == topics.DIAGNOSTICS:
-                d = m.Diagnostics.decode(msg, n=sc.n)
+            elif topic == topics.TRIGGER_STATUS:
+                d = m.TriggerStatus.decode(msg, n=sc.n)
                 parts.diags[d.t] = d
             elif topic == topics.MISSION_END:
                 parts.end = m.MissionEnd.decode(msg)
@@ -179,6 +179,8 @@ class VerifyReport:
     checked: dict[str, int]
     mission_complete: bool
     truncated: bool
+    #: Frames whose authentication tag was checked (``verify(key=...)``; 0 without a key).
+    tags_checked: int = 0
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -194,7 +196,7 @@ class _Truncated(Exception):
 class _Recorded:
     """Every recorded protocol message, keyed by what identifies it in the protocol."""
 
-    def __init__(self, rb: RunBag) -> None:
+    def __init__(self, rb: RunBag, auth: m.Auth | None = None) -> None:
         sc = rb.scenario
         ids = layout.sensor_ids(sc)
         known = frozenset(sc.sensors)
@@ -205,21 +207,37 @@ class _Recorded:
         self.cons: dict[tuple[int, int, int], m.Consensus] = {}
         self.est: dict[tuple[int, int], m.Estimate] = {}
         self.report: dict[int, m.Estimate] = {}
-        self.task: dict[int, m.TaskMessage] = {}
+        self.task: dict[int, m.TaskSwitch] = {}
         self.control: dict[int, m.Control] = {}
-        self.diag: dict[int, m.Diagnostics] = {}
+        self.diag: dict[int, m.TriggerStatus] = {}
+        #: Frames whose authentication tag was checked (with ``auth``).
+        self.tags = 0
         self.truth: dict[int, np.ndarray] = {}
         self.end: m.MissionEnd | None = None
         self.duplicates: list[str] = []
         rows = {i: sc.sensors[i].C.shape[0] for i in ids}
-        for topic, _, raw in rb.messages():
-            kind = topic.rsplit('/', 1)[-1]
-            if kind in ('clock', 'rejections', topics.READY, topics.START):
+        decode_report = m.Estimate.report_decoder(sc.n, frozenset(reporters))
+        openers: dict[str, Any] = {}
+        for topic, stamp, raw in rb.messages():
+            kind = topics.kind_of_topic(topic)
+            if auth is not None and kind in m.TYPES:
+                if topic not in openers:
+                    openers[topic] = auth.opener(layout.resolve(topic, rb.namespace),
+                                                 m.TYPES[kind])
+                try:
+                    openers[topic](raw)
+                except DecodeError as exc:
+                    t = round(stamp * 1e-9 / sc.dt)
+                    raise VerifyError(f'first difference: {topic} t={t}: authentication tag '
+                                      f'({exc.code}): {exc}') from None
+                self.tags += 1
+            if kind in (topics.CLOCK, topics.DIAGNOSTICS, topics.REJECTIONS, topics.READY,
+                        topics.START):
                 continue
             if kind == topics.RECONFIG:
                 self.reconfigs += 1
                 continue
-            msg = wire(raw)
+            msg = raw
             if kind == topics.REPORT and m.kind_of(msg) == 'progress':
                 continue  # a sensor's answer in a crash recovery (the reconfigs refuse the run)
             try:
@@ -234,16 +252,16 @@ class _Recorded:
                     e = m.Estimate.decode(msg, n=sc.n, senders=(_sensor_of(topic),))
                     self._put(self.est, (e.sender, e.t), e, topic)
                 elif kind == topics.REPORT:
-                    e = m.Estimate.decode(msg, n=sc.n, senders=reporters)
+                    e = decode_report(msg)
                     self._put(self.report, e.t, e, topic)
                 elif kind == topics.TASK:
-                    k = m.TaskMessage.decode(msg, n=sc.n, sensors=known)
+                    k = m.TaskSwitch.decode(msg, n=sc.n, sensors=known)
                     self._put(self.task, k.t, k, topic)
                 elif kind == topics.CONTROL:
                     c2 = m.Control.decode(msg, p=sc.p)
                     self._put(self.control, c2.t, c2, topic)
-                elif kind == topics.DIAGNOSTICS:
-                    d = m.Diagnostics.decode(msg, n=sc.n)
+                elif kind == topics.TRIGGER_STATUS:
+                    d = m.TriggerStatus.decode(msg, n=sc.n)
                     self._put(self.diag, d.t, d, topic)
                 elif kind == topics.GROUND_TRUTH:
                     g = m.GroundTruth.decode(msg, n=sc.n)
@@ -273,13 +291,17 @@ def _fail(topic: str, t: int, what: str, recorded: Any, computed: Any) -> Verify
                        f'computed {computed!r}')
 
 
-def verify(path: Path | str) -> VerifyReport:
+def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
     """Recompute the run from the bag's measurements; raise :class:`VerifyError` at the first
     recorded message the core does not reproduce bit for bit.
 
+    With the run's authentication ``key``, every recorded dsn_interfaces frame's ``auth_tag``
+    is checked first (the bag holds the sealed frames as they were on the wire): a frame
+    changed after it was sealed, or not sealed with that key, is named (in log-time order).
+
     Inputs taken from the bag: the seed (initial estimates, checked against the recorded
     ``x_hat_i(1)``), every measurement ``y_i(t)`` and, in ``oracle`` mode, the ground truth.
-    Everything else is computed and compared: report, control, diagnostics, task message (and
+    Everything else is computed and compared: report, control, trigger status, task message (and
     that there is none where the core does not switch), each consensus value of each round,
     each estimate, and the switching times.
     """
@@ -287,7 +309,7 @@ def verify(path: Path | str) -> VerifyReport:
         sc = rb.scenario
         seed = rb.seed
         bounds = rb.bounds
-        rec = _Recorded(rb)
+        rec = _Recorded(rb, m.Auth(key) if key is not None else None)
     if rec.reconfigs:
         raise VerifyError(f'{path}: the run has {rec.reconfigs} crash-fault announcement(s) on '
                           f'{topics.RECONFIG!r}; verify recomputes fault-free runs only (use '
@@ -295,7 +317,7 @@ def verify(path: Path | str) -> VerifyReport:
                           "faults of the run's summary.json)")
     if rec.duplicates:
         raise VerifyError(f'duplicate recorded message: {rec.duplicates[0]}')
-    checked = dict.fromkeys(('report', 'control', 'diagnostics', 'task', 'measurement',
+    checked = dict.fromkeys(('report', 'control', 'trigger_status', 'task', 'measurement',
                              'consensus', 'estimate'), 0)
     robot = TaskSwitchController(sc, bounds=bounds)
     sensors = {i: SensorEstimator(sc, i, rng.initial_estimate(sc, seed, i))
@@ -327,7 +349,7 @@ def verify(path: Path | str) -> VerifyReport:
             if bounds == 'oracle' and x_true is None:
                 rec.get({}, t, topics.GROUND_TRUTH, t)
             c = rec.get(rec.control, t, topics.CONTROL, t)
-            d = rec.get(rec.diag, t, topics.DIAGNOSTICS, t)
+            d = rec.get(rec.diag, t, topics.TRIGGER_STATUS, t)
             dec = robot.step(t, xhat_s, x_true=x_true)
             steps = t
             if c.eta_next != dec.eta_next or c.mission_complete != dec.mission_complete \
@@ -343,9 +365,9 @@ def verify(path: Path | str) -> VerifyReport:
                    d.hbar_c, d.dwell, d.hit, d.mission_complete)
             if not _same(np.array(got, dtype=float), np.array(want, dtype=float)) \
                     or not _same(d.r, dec.r_eval):
-                raise _fail(topics.DIAGNOSTICS, t, '(eta, eta_next, m, f, h_e, h_c, g_e, g_c, '
-                            'hbar_e, hbar_c, dwell, hit, mission_complete)', got, want)
-            checked['diagnostics'] += 1
+                raise _fail(topics.TRIGGER_STATUS, t, '(eta, eta_next, m, f, h_e, h_c, g_e, '
+                            'g_c, hbar_e, hbar_c, dwell, hit, mission_complete)', got, want)
+            checked['trigger_status'] += 1
             if d.eta_next != d.eta or d.mission_complete:
                 recorded_switches.append(t)
             k = rec.task.pop(t, None)
@@ -409,11 +431,11 @@ def verify(path: Path | str) -> VerifyReport:
                           f'computed {list(robot.switch_times)}')
     if rec.finished:
         stores: list[tuple[str, dict[Any, Any]]] = [
-            (topics.CONTROL, rec.control), (topics.DIAGNOSTICS, rec.diag),
+            (topics.CONTROL, rec.control), (topics.TRIGGER_STATUS, rec.diag),
             (topics.TASK, rec.task), (topics.REPORT, rec.report), ('estimate', rec.est),
             ('consensus', rec.cons), ('measurement', rec.meas)]
         extra = [(name, sorted(store)[0]) for name, store in stores if store]
         if extra:
             raise VerifyError(f'recorded message(s) the core does not produce: {extra[0]}')
     return VerifyReport(steps=steps, switch_times=recorded_switches, checked=checked,
-                        mission_complete=robot.done, truncated=truncated)
+                        mission_complete=robot.done, truncated=truncated, tags_checked=rec.tags)

@@ -2,9 +2,9 @@
 ``dsn-nav replay analyze`` share this, so both build the same trajectory).
 
 Row ``t`` is complete when the diagnostics, the ground truth and the control of ``t`` are in
-and every member of the network in force at the decision (``Diagnostics.members``, or the
+and every member of the network in force at the decision (``TriggerStatus.members``, or the
 task's own network) has sent ``x_hat_i(t)`` *of the configuration generation in force*
-(``Diagnostics.gen``): after a crash reconfiguration the survivors send the steps they redo
+(``TriggerStatus.gen``): after a crash reconfiguration the survivors send the steps they redo
 again, computed by the re-designed network; those values belong to the rows decided after it.
 
 Estimates that never come (*lost*; NaN in the trajectory, left out of ``est_error``, listed in
@@ -29,7 +29,7 @@ import numpy as np
 from dsn_core.scenario import Scenario
 from dsn_core.simulate import Recorder
 from dsn_msgs_py.errors import DecodeError
-from dsn_msgs_py.messages import Control, Diagnostics, Estimate, ReconfigMessage
+from dsn_msgs_py.messages import Control, Estimate, ReconfigMessage, TriggerStatus
 
 #: ``x_hat_i(t)`` by step, then sensor, then configuration generation.
 EstimateStore = dict[int, dict[int, dict[int, np.ndarray]]]
@@ -59,7 +59,7 @@ class Recovery:
     dead: frozenset[int]
     progress: dict[int, int]
 
-    def may_be_lost(self, d: Diagnostics, sensor: int) -> bool:
+    def may_be_lost(self, d: TriggerStatus, sensor: int) -> bool:
         """Whether ``x_hat_sensor(d.t)`` of row ``d`` may never come because of this one."""
         if d.t >= self.t or d.gen != self.gen:
             return False
@@ -70,12 +70,12 @@ class Recovery:
         return done is not None and d.t > done
 
 
-def members(sc: Scenario, d: Diagnostics) -> tuple[int, ...]:
+def members(sc: Scenario, d: TriggerStatus) -> tuple[int, ...]:
     """The members of the network in force at the decision ``d``."""
     return d.members or sc.task(d.eta).network.members
 
 
-def row_estimates(sc: Scenario, d: Diagnostics, store: EstimateStore,
+def row_estimates(sc: Scenario, d: TriggerStatus, store: EstimateStore,
                   recoveries: list[Recovery] | None = None) -> dict[int, np.ndarray] | None:
     """The row's ``{i: x_hat_i(t)}`` of the generation in force, None while incomplete
     (estimates that may be lost, see above, are not waited for)."""
@@ -91,7 +91,7 @@ def row_estimates(sc: Scenario, d: Diagnostics, store: EstimateStore,
     return out
 
 
-def lost_estimates(sc: Scenario, d: Diagnostics, est: dict[int, np.ndarray]) -> list[int]:
+def lost_estimates(sc: Scenario, d: TriggerStatus, est: dict[int, np.ndarray]) -> list[int]:
     """Members of row ``d`` whose estimate is missing from ``est`` (lost, see above)."""
     return [i for i in members(sc, d) if i not in est]
 
@@ -103,7 +103,7 @@ class Collected:
 
     truth: dict[int, np.ndarray] = field(default_factory=dict)
     controls: dict[int, Control] = field(default_factory=dict)
-    diags: dict[int, Diagnostics] = field(default_factory=dict)
+    diags: dict[int, TriggerStatus] = field(default_factory=dict)
     estimates: EstimateStore = field(default_factory=dict)
     #: The robot's crash recoveries that were decided (``go`` / ``stop``).
     recoveries: list[Recovery] = field(default_factory=list)

@@ -1,7 +1,9 @@
 """Write a run's bag: rosbags' rosbag2 ``Writer`` with the MCAP storage plugin.
 
-Messages arrive as CDR bytes (raw subscriptions) and go into the bag unchanged; the log time is
-the simulated time of the step the message header carries (:func:`~dsn_bag.layout.step_time_ns`).
+Messages arrive as CDR bytes (raw subscriptions) and go into the bag unchanged (sealed, as they
+were on the wire); the log time is the simulated time of the step the message's ``step`` field
+names (:func:`~dsn_bag.layout.step_time_ns`). The bag's schemas are the ``.msg`` text of every
+type (``dsn_interfaces`` included, :func:`dsn_msgs_py.schemas.register`).
 """
 
 from __future__ import annotations
@@ -16,9 +18,11 @@ from rosbags.typesys import get_typestore, Stores
 from dsn_bag import layout
 from dsn_bag.errors import BagError
 from dsn_core.scenario import Scenario
+from dsn_msgs_py import messages, schemas, topics
 
-#: Type definitions written into the bag (the Jazzy message definitions, as ros2msg text).
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+#: Type definitions written into the bag (the Jazzy message definitions and dsn_interfaces', as
+#: ros2msg text).
+TYPESTORE = schemas.register(get_typestore(Stores.ROS2_JAZZY))
 
 
 def run_metadata(sc: Scenario, *, seed: int, bounds: str, namespace: str = '',
@@ -62,13 +66,13 @@ class RunBagWriter:
             raise BagError(f'{self.path}: {exc}') from None
         #: Latest log time written (ns): the log time of messages without a step header.
         self.last_stamp = 0
-        self._conns: dict[str, tuple[Connection, str]] = {}
+        self._conns: dict[str, tuple[Connection, str]] = {}  # topic -> (connection, kind)
         for spec in specs:
             name = layout.resolve(spec.name, namespace)
             conn = self._writer.add_connection(
                 name, spec.msgtype, typestore=TYPESTORE,
                 offered_qos_profiles=[layout.to_bag_qos(spec.qos)])
-            self._conns[name] = (conn, spec.msgtype)
+            self._conns[name] = (conn, spec.kind)
             self.counts[name] = 0
 
     @property
@@ -80,11 +84,16 @@ class RunBagWriter:
         """Write CDR message ``raw`` of ``topic`` at its step's log time; return the time."""
         if self.closed:
             raise BagError(f'{self.path}: the bag is closed')
-        conn, msgtype = self._conns[topic]
-        if msgtype == layout.FLOAT64_MULTI_ARRAY:
-            stamp = layout.step_time_ns(layout.cdr_header_t(raw), self.dt)
-        elif msgtype == layout.CLOCK_TYPE:
+        conn, kind = self._conns[topic]
+        if kind == topics.CLOCK:
             stamp = layout.cdr_clock_ns(raw)
+        elif kind in (topics.READY, topics.START):
+            stamp = layout.step_time_ns(1, self.dt)
+        elif kind in messages.TYPES:
+            t = messages.step_of(kind, bytes(raw))
+            if t is None:
+                raise BagError(f'{topic}: not a {conn.msgtype} frame ({len(raw)} bytes)')
+            stamp = layout.step_time_ns(t, self.dt)
         else:
             stamp = self.last_stamp
         self.last_stamp = max(self.last_stamp, stamp)

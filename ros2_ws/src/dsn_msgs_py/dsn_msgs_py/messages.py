@@ -1,72 +1,39 @@
-"""Typed messages of the dsn_nav protocol and their encoding to standard ROS 2 messages.
+"""Typed messages of the dsn_nav protocol, carried as ``dsn_interfaces`` messages.
 
-Every protocol message except the clock travels as a ``std_msgs/Float64MultiArray`` whose
-``data`` is ``HEADER + payload`` (float64, so estimates and controls travel bit-exactly) and
-whose single ``layout.dim[0]`` has ``label`` = the message kind (``dsn_nav/<kind>``) and
-``size = stride = len(data)``. ``std_msgs/Float64MultiArray`` is deprecated in Jazzy's own
-``.msg`` comment; this module is the one place that defines the layout, labels and validation
-(no message compilation is available to the PyPI wheels).
+Each kind is a frozen dataclass with ``encode()`` (the CDR frame nodes publish with
+``publish_raw``) and ``decode()`` (a frame or a message object of the kind's type). The wire
+types are the ``dsn_interfaces`` messages (``ros2_ws/src/dsn_interfaces/msg/*.msg``, one per
+kind, named fields with units); their framers and fast readers are generated from the types'
+own field descriptions by :mod:`dsn_msgs_py.codec`, so there is no hand-written layout here:
 
-On the wire: ``encode()`` returns the CDR serialization of that ``Float64MultiArray`` (built
-from a fixed per-kind prefix plus the doubles: the same bytes rclpy's serializer writes, up to
-padding), nodes publish those bytes and subscribe with ``raw=True``, and ``decode()`` takes
-either the bytes or a message object. Skipping the Python message objects halves the per-hop
-cost in one process (measured 21 -> 9 us one way; docs/PERFORMANCE.md). Any other tool sees an
-ordinary ``std_msgs/msg/Float64MultiArray``.
+=================  ==============================  ======================================
+dataclass          wire type (dsn_interfaces/msg)  topic
+=================  ==============================  ======================================
+Measurement        Measurement                     ``sensor_<i>/measurement``
+Consensus          Consensus                       ``sensor_<i>/consensus``
+Estimate           Estimate / Report               ``sensor_<i>/estimate`` / ``report``
+Progress           Report (``kind`` = progress)    ``report``
+TaskSwitch         TaskSwitch                      ``task``
+Control            Control                         ``control``
+TriggerStatus      TriggerStatus                   ``trigger_status``
+GroundTruth        GroundTruth                     ``ground_truth``
+MissionEnd         MissionEnd                      ``mission_end``
+Ready, Start       Ready, Start                    ``ready``, ``start``
+Reconfiguration    Reconfiguration                 ``reconfiguration``
+=================  ==============================  ======================================
 
-Header (every kind): ``[t, l, sender, epoch]``
+Stamped types (``std_msgs/Header``) carry the simulated time ``t * dt`` of their step, so their
+``encode`` takes ``dt``. Every type ends with ``uint8[32] auth_tag``: the HMAC-SHA256 of the
+frame before it (:class:`Auth`), all zeros without authentication.
 
-``t``       the step the content belongs to (1-based)
-``l``       the consensus round (``consensus``); 0 where not relevant
-``sender``  a sensor id (>= 0), :data:`ROBOT` (-1) or :data:`PLANT` (-2)
-``epoch``   the task ``eta`` the sender had in force for this content
-
-Payloads (``n`` = state dimension, ``p`` = input dimension, ``M_i`` = rows of ``C_i``):
-
-================  ==========================================================================
-``measurement``   ``[sensor, y_1..y_{M_i}]``; ``epoch`` = the task decided for ``t``
-``consensus``     ``[gen, x_bar_{i,l}(t)]`` (1 + n)
-``estimate``      ``[gen, x_hat_i(t)]`` (1 + n): also the report to the robot (its own topic)
-``task``          ``[reporting, N_r, recipient_1..recipient_{N_r}, N_m, member_1..member_{N_m},
-                  x_hat_1..x_hat_n]``; ``epoch`` = the new task ``eta``; ``N_m = 0``: the
-                  task's own network, else its survivors (some members are dead)
-``reconfig``      ``[gen, phase, seq, redo, reporting, N_m, member_1.., N_d, dead_1..,
-                  N_p, sensor_1, step_1, ..]``: a crash recovery while the robot waits for
-                  ``x_hat(t)`` (phase ``halt``/``go``/``stop``); ``epoch`` = the task
-``progress``      ``[seq]``: a halted sensor's answer (report topic); ``t`` = the first step
-                  it has not completed
-``control``       ``[mission_complete, u_1..u_p]``; ``epoch`` = ``eta_next``
-``diagnostics``   ``[eta_next, m, f, h_e, h_c, g_e, g_c, hbar_e, hbar_c, dwell, hit,
-                  mission_complete, r_1..r_n, gen, N_m, member_1..member_{N_m}]``;
-                  ``epoch`` = ``eta`` (the task evaluated); members of the network in force
-                  (``N_m = 0``: the task's own)
-``ground_truth``  ``x(t)`` (n)
-``mission_end``   ``[mission_complete, steps]``; ``t`` = the last step run
-``ready``         ``[]``: the sender's endpoints have all matched (start-up barrier); ``t`` = 1
-``start``         ``[nodes]``: the robot heard ``ready`` from every node; step 1 may begin
-================  ==========================================================================
-
-``gen`` is the *configuration generation*: the number of crash reconfigurations (the robot's
-``reconfig`` messages that changed the network in force) the sender had applied; 0 in a run
-without faults. Survivors redo a step after a reconfiguration, so a value of the step they
-redo is told apart from its predecessor by ``gen`` alone.
-
-Decoding validates the label, the length, finiteness, integrality and range (at most
-:data:`MAX_HEADER` in magnitude) of the integer fields and the sender against the set of known
-senders, and raises :class:`~dsn_msgs_py.errors.DecodeError` naming the reason and its class
-(``code``). Whether a step, round or epoch is the one expected is the nodes' business (they
-own the protocol).
-
-Authentication (:class:`Auth`): with a per-run key, every frame carries a second
-``layout.dim`` (size 0) labelled ``hmac-sha256:<64 hex>``, the HMAC-SHA256 of
-``topic NUL label NUL data``; :meth:`Auth.seal` / :meth:`Auth.open` (and the per-topic
-:meth:`Auth.sealer` / :meth:`Auth.opener` that the nodes use) add and check it. The DDS of the
-PyPI wheels is built without DDS Security, hence this layer (docs/RELIABILITY.md).
+Decoding checks what the type cannot (lengths of the state vectors, finiteness, ids ascending,
+senders, ranges) in one function per kind that the fast path and the checked path share, and
+raises :class:`~dsn_msgs_py.errors.DecodeError` naming the reason and its class (``code``).
+Whether a step, round or epoch is the one expected is the nodes' business (the protocol).
 """
 
 from __future__ import annotations
 
-import array
 from collections.abc import Callable, Collection
 from dataclasses import dataclass
 import functools
@@ -76,245 +43,141 @@ import math
 import os
 from pathlib import Path
 import stat
-import struct
 from typing import Any
 
 from builtin_interfaces.msg import Time
+from dsn_interfaces import msg as wire
 import numpy as np
 from numpy.typing import NDArray
-from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from dsn_msgs_py import codec, topics
 from dsn_msgs_py.errors import AuthError, DecodeError
 
 Array = NDArray[np.float64]
 
-#: Field names of the header every message starts with.
-HEADER = ('t', 'l', 'sender', 'epoch')
-HEADER_LEN = len(HEADER)
 #: Sender id of the robot.
 ROBOT = -1
 #: Sender id of the plant simulator.
 PLANT = -2
 #: Sender id of the recorder.
 RECORDER = -3
-_PLANT_ONLY = frozenset((PLANT,))
-_ROBOT_ONLY = frozenset((ROBOT,))
-#: Largest magnitude of a header field (1e308 is an integer-valued double, but no step).
-MAX_HEADER = 2**31 - 1
 
-LABEL_PREFIX = 'dsn_nav/'
-KINDS = ('measurement', 'consensus', 'estimate', 'task', 'control', 'diagnostics',
-         'ground_truth', 'mission_end', 'ready', 'start', 'reconfig', 'progress')
+#: Length of the authentication tag, the last field of every dsn_interfaces type.
+TAG_BYTES = 32
+_NO_TAG = bytes(TAG_BYTES)
+_F64 = np.float64
+_isfinite = math.isfinite
 
-DIAG_FIELDS = ('eta_next', 'm', 'f', 'h_e', 'h_c', 'g_e', 'g_c', 'hbar_e', 'hbar_c', 'dwell',
-               'hit', 'mission_complete')
-_DIAG_LEN = len(DIAG_FIELDS)
-# Bounds may legitimately be +inf (an unbounded tracker) but never NaN.
-_DIAG_MAY_BE_INF = frozenset(('f', 'h_e', 'h_c', 'hbar_e', 'hbar_c'))
-_DIAG_VALUES = struct.Struct(f'<{_DIAG_LEN}d')
+#: Every dsn_interfaces type of the protocol, by topic kind (:data:`.topics.TYPES`).
+TYPES: dict[str, type] = {k: c for k, c in topics.TYPES.items()
+                          if c.__module__.startswith('dsn_interfaces.')}
+#: ... and by the message kind a DecodeError names (``reconfig`` is the kind of the
+#: ``reconfiguration`` topic).
+_TYPE_OF = {**TYPES, 'reconfig': TYPES[topics.RECONFIG]}
+for _cls in TYPES.values():
+    _last = codec.describe(_cls).fields[-1]
+    if (_last.name, _last.kind, _last.elem, _last.count) != ('auth_tag', 'array', 'uint8',
+                                                             TAG_BYTES):
+        raise codec.CodecError(f'{_cls.__name__}: the last field must be uint8[32] auth_tag')
 
-
-# ------------------------------------------------------------------------------------------
-# Low-level framing
-
-
-#: The CDR encapsulation header every serialized message starts with (little endian).
-_CDR_LE = b'\x00\x01\x00\x00'
-
-#: What travels: the CDR serialization of a ``std_msgs/Float64MultiArray`` (what nodes publish
-#: and what raw subscriptions deliver), or the message object itself (tools and tests).
-Wire = bytes | Float64MultiArray
+#: Phases of a crash reconfiguration, by wire code (``Reconfiguration.PHASE_*``).
+RECONFIG_PHASES = ('halt', 'go', 'stop')
+assert (wire.Reconfiguration.PHASE_HALT, wire.Reconfiguration.PHASE_GO,
+        wire.Reconfiguration.PHASE_STOP) == (0, 1, 2)
+_REPORT_ESTIMATE = wire.Report.KIND_ESTIMATE
+_REPORT_PROGRESS = wire.Report.KIND_PROGRESS
 
 
-def _template(kind: str, size: int) -> Float64MultiArray:
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=LABEL_PREFIX + kind, size=size, stride=size)]
-    msg.data = array.array('d', bytes(8 * size))
-    return msg
-
-
-def _align(buf: bytearray, n: int) -> None:
-    # CDR aligns relative to the end of the 4-byte encapsulation header.
-    while (len(buf) - 4) % n:
-        buf.append(0)
-
-
-@functools.lru_cache(maxsize=64)
-def _layout(kind: str) -> tuple[int, int, int, int]:
-    """Byte offsets ``(pad1_start, pad1_end, pad2_start, start)`` of a ``kind`` frame.
-
-    ``[pad1_start, pad1_end)`` pads the label to 4 bytes, ``[pad2_start, start)`` the sequence
-    length to 8 before the doubles. Serializers need not zero padding (rclpy's does not), so
-    frames are compared without it.
-    """
-    buf = bytearray(_CDR_LE)
-    buf += struct.pack('<I', 1)                      # layout.dim: one dimension
-    label = (LABEL_PREFIX + kind).encode('utf-8') + b'\0'
-    buf += struct.pack('<I', len(label)) + label
-    p1 = len(buf)
-    _align(buf, 4)
-    p1e = len(buf)
-    buf += bytes(16)                                 # size, stride, data_offset, data length
-    p2 = len(buf)
-    _align(buf, 8)
-    return p1, p1e, p2, len(buf)
-
-
-@functools.lru_cache(maxsize=512)
-def _prefix(kind: str, size: int) -> bytes:
-    """The CDR bytes of a ``kind`` message of ``size`` doubles that precede the doubles
-    (padding zeroed).
-
-    The label is fixed per kind, so the doubles always start at the same, 8-aligned offset and
-    every field before them (encapsulation, label, ``size``, ``stride``, ``data_offset`` = 0,
-    the sequence length) is the same for every message of that kind and size. Checked once
-    against rclpy's own deserializer.
-    """
-    p1, p1e, p2, start = _layout(kind)
-    buf = bytearray(_CDR_LE)
-    buf += struct.pack('<I', 1)
-    label = (LABEL_PREFIX + kind).encode('utf-8') + b'\0'
-    buf += struct.pack('<I', len(label)) + label
-    _align(buf, 4)
-    buf += struct.pack('<IIII', size, size, 0, size)
-    _align(buf, 8)
-    head = bytes(buf)
-    back = deserialize_message(head + bytes(8 * size), Float64MultiArray)
-    want = _template(kind, size)
-    if (len(head) != start or back.layout.dim[0].label != want.layout.dim[0].label
-            or back.layout.dim[0].size != size or back.layout.dim[0].stride != size
-            or back.layout.data_offset != 0 or len(back.data) != size):
-        raise AssertionError('unexpected CDR layout of std_msgs/Float64MultiArray')
-    return head
-
-
-def _prefix_len(kind: str) -> int:
-    return _layout(kind)[3]
-
-
-_HEAD = struct.Struct(f'<{HEADER_LEN}d')
-
-
-def _frame(kind: str, t: int, rnd: int, sender: int, epoch: int,
-           *parts: Array | bytes) -> bytes:
-    """Serialize header + parts as a ``kind`` message: fixed CDR prefix + the doubles.
-
-    A part is an array (any float64-convertible) or already packed doubles (bytes).
-    """
-    body = [_HEAD.pack(t, rnd, sender, epoch)]
-    for p in parts:
-        body.append(p if type(p) is bytes
-                    else np.ascontiguousarray(p, dtype=np.float64).tobytes())
-    data = b''.join(body)
-    return _prefix(kind, len(data) // 8) + data
-
-
-def as_message(wire: Wire) -> Float64MultiArray:
-    """The ``Float64MultiArray`` of serialized bytes (for tools and tests)."""
-    if isinstance(wire, Float64MultiArray):
-        return wire
-    return deserialize_message(bytes(wire), Float64MultiArray)
+type_name = codec.type_name
 
 
 # ------------------------------------------------------------------------------------------
-# Authentication (HMAC-SHA256 in the contract layer; the DDS in the wheels has no Security)
+# Stamps and shared checks
 
-#: Label prefix of the second ``layout.dim`` that carries the tag of an authenticated frame.
-TAG_PREFIX = 'hmac-sha256:'
-_TAG_HEX = 64
+
+def stamp(t: int, dt: float) -> tuple[tuple[int, int], str]:
+    """The values of the ``std_msgs/Header`` of step ``t``: stamp ``t * dt`` s, no frame."""
+    ns = round(t * dt * 1e9)
+    return (ns // 1_000_000_000, ns % 1_000_000_000), ''
+
+
+def _values(kind: str, msg: Any, shape: tuple[int, ...] | None) -> tuple[Any, ...]:
+    """The values of frame (or message object) ``msg`` of ``kind``: the fast reader of
+    ``shape`` if it applies, else rclpy's deserializer; a DecodeError if neither can."""
+    cls = _TYPE_OF[kind]
+    if type(msg) is cls:
+        return codec.values_of(msg)
+    if not isinstance(msg, (bytes, bytearray, memoryview)):
+        raise DecodeError(kind, f'a {type(msg).__name__} is not a {type_name(cls)}',
+                          code='malformed')
+    raw = bytes(msg)
+    got = codec.read(cls, raw, shape)
+    if got is None:
+        raise DecodeError(kind, f'not a serialized {type_name(cls)} ({len(raw)} bytes)',
+                          code='malformed')
+    return got
+
+
+def _vector(kind: str, name: str, v: tuple[float, ...], n: int) -> Array:
+    if len(v) != n:
+        raise DecodeError(kind, f'{name} has {len(v)} values, expected {n}', code='length')
+    if not all(map(_isfinite, v)):
+        raise DecodeError(kind, f'{name} contains a non-finite value', code='non_finite')
+    return np.array(v, dtype=_F64)
+
+
+def _step(kind: str, t: int) -> None:
+    if t < 1:
+        raise DecodeError(kind, f'step t = {t} must be >= 1', code='header')
+
+
+def _sender(kind: str, sender: int, senders: Collection[int]) -> None:
+    if sender not in senders:
+        raise DecodeError(kind, f'unknown sender {sender}', code='sender')
+
+
+def _ids(kind: str, name: str, ids: tuple[int, ...]) -> tuple[int, ...]:
+    if len(set(ids)) != len(ids) or list(ids) != sorted(ids):
+        raise DecodeError(kind, f'{name}s {list(ids)} must be ascending and distinct')
+    return ids
+
+
+def _view(w: Any, c: codec.Codec, field: str, n: int) -> Array:
+    """A read-only float64 view of ``n`` doubles of field ``field`` of frame ``w``."""
+    return np.frombuffer(w, _F64, n, c.offsets[field])
+
+
+def _senders(senders: Collection[int]) -> frozenset[int]:
+    return senders if type(senders) is frozenset else frozenset(senders)
+
+
+def _as_array(x: Any) -> Any:
+    return x if type(x) is np.ndarray else np.asarray(x, dtype=_F64)
+
+
+# ------------------------------------------------------------------------------------------
+# Authentication (HMAC-SHA256; the DDS in the wheels has no DDS Security)
+
 #: Environment variable naming the per-run key file (the node parameter ``auth_key_file`` wins).
 AUTH_KEY_ENV = 'DSN_AUTH_KEY_FILE'
 #: Shortest key accepted (bytes).
 MIN_KEY_BYTES = 16
-_DIMS1 = struct.pack('<I', 1)
-#: Leading bytes that identify a frame's kind and size for the per-topic caches (encapsulation,
-#: dimension count, the label and, for every kind, part of the sizes after it).
-_KEY_BYTES = 40
-_DIMS2 = struct.pack('<I', 2)
 
 
-def _label_of(wire: bytes) -> tuple[str, int] | None:
-    """``(kind, label_end)`` of the first ``layout.dim`` label of a frame, None if unknown."""
-    if len(wire) < 12:
-        return None
-    (n,) = struct.unpack_from('<I', wire, 8)
-    end = 12 + n
-    if n < len(LABEL_PREFIX) + 1 or end > len(wire) or wire[end - 1] != 0:
-        return None
-    label = wire[12:end - 1]
-    if not label.startswith(LABEL_PREFIX.encode()):
-        return None
-    kind = label[len(LABEL_PREFIX):].decode('utf-8', 'replace')
-    return (kind, end) if kind in KINDS else None
-
-
-@functools.lru_cache(maxsize=64)
-def _sealed_layout(kind: str) -> tuple[tuple[tuple[int, int], ...], int, int, int]:
-    """Byte layout of an authenticated ``kind`` frame: ``(compared, tag_start, tag_end,
-    start)``; ``compared`` are the ``[a, b)`` spans that are fixed per kind and size (all but
-    the padding and the tag), ``start`` the offset of the doubles."""
-    buf = bytearray(_CDR_LE) + _DIMS2
-    label = (LABEL_PREFIX + kind).encode('utf-8') + b'\0'
-    buf += struct.pack('<I', len(label)) + label
-    p1 = len(buf)
-    _align(buf, 4)
-    p1e = len(buf)
-    buf += bytes(8)                                  # dim 0: size, stride
-    tag = (TAG_PREFIX + '0' * _TAG_HEX).encode() + b'\0'
-    buf += struct.pack('<I', len(tag))
-    ts = len(buf) + len(TAG_PREFIX)
-    te = ts + _TAG_HEX
-    buf += tag
-    q1 = len(buf)
-    _align(buf, 4)
-    q1e = len(buf)
-    buf += bytes(16)                                 # dim 1 size, stride; data_offset; length
-    p2 = len(buf)
-    _align(buf, 8)
-    return ((0, p1), (p1e, ts), (te, q1), (q1e, p2)), ts, te, len(buf)
-
-
-@functools.lru_cache(maxsize=512)
-def _sealed_prefix(kind: str, size: int) -> bytes:
-    """The bytes before the doubles of an authenticated frame (tag all zeros), checked once
-    against rclpy's deserializer like :func:`_prefix`."""
-    _, ts, te, start = _sealed_layout(kind)
-    buf = bytearray(_CDR_LE) + _DIMS2
-    label = (LABEL_PREFIX + kind).encode('utf-8') + b'\0'
-    buf += struct.pack('<I', len(label)) + label
-    _align(buf, 4)
-    buf += struct.pack('<II', size, size)
-    tag = (TAG_PREFIX + '0' * _TAG_HEX).encode() + b'\0'
-    buf += struct.pack('<I', len(tag)) + tag
-    _align(buf, 4)
-    buf += struct.pack('<IIII', 0, 0, 0, size)
-    _align(buf, 8)
-    head = bytes(buf)
-    back = deserialize_message(head + bytes(8 * size), Float64MultiArray)
-    dims = back.layout.dim
-    if (len(head) != start or len(dims) != 2 or dims[0].label != LABEL_PREFIX + kind
-            or dims[0].size != size or dims[1].label != TAG_PREFIX + '0' * _TAG_HEX
-            or dims[1].size != 0 or len(back.data) != size or head[ts:te] != b'0' * _TAG_HEX):
-        raise AssertionError('unexpected CDR layout of an authenticated Float64MultiArray')
-    return head
-
-
-def _identity(wire: bytes) -> bytes:
-    return wire
+def _identity(frame: bytes) -> bytes:
+    return frame
 
 
 class Auth:
     """HMAC-SHA256 authentication of frames with a per-run key (``key=None``: off).
 
-    An authenticated frame is still an ordinary ``std_msgs/Float64MultiArray``: a second
-    ``layout.dim`` (size 0) whose label is ``hmac-sha256:<64 hex digits>``, the tag over
-    ``topic NUL label NUL data`` (``data`` = the doubles as sent, header included; ``topic`` =
-    the fully qualified topic name, so a frame cannot be replayed onto another topic). Nodes
-    :meth:`seal` what they publish and :meth:`open` what they receive (dsn_msgs_py.runtime
-    does both for every ``Float64MultiArray`` endpoint); ``open`` returns the plain frame that
-    the ``decode()`` functions take.
+    The tag is the frame's last field, ``auth_tag``: the HMAC-SHA256 of ``topic NUL type NUL``
+    followed by the frame's bytes before the tag (``topic`` the fully qualified topic name and
+    ``type`` the ``pkg/msg/Name`` of its type, so a frame cannot be replayed onto another
+    topic), computed over the canonical serialization (:mod:`~dsn_msgs_py.codec`: padding
+    zeroed). Publishers :meth:`sealer` what they send, subscribers :meth:`opener` what they
+    receive; an opened frame is the sealed frame itself (what the bag records).
     """
 
     __slots__ = ('_base', 'key')
@@ -354,365 +217,74 @@ class Auth:
         path = path or os.environ.get(AUTH_KEY_ENV, '')
         return cls.from_file(path) if path else cls(None)
 
-    def _tag(self, topic: str, label: bytes, data: bytes | memoryview) -> bytes:
+    def _mac(self, topic: str, cls: type) -> Any:
         assert self._base is not None
         mac = self._base.copy()
-        mac.update(topic.encode('utf-8') + b'\0' + label + b'\0')
-        mac.update(data)
-        return mac.hexdigest().encode('ascii')
+        mac.update(topic.encode('utf-8') + b'\0' + type_name(cls).encode() + b'\0')
+        return mac
 
-    def seal(self, topic: str, wire: bytes) -> bytes:
-        """The authenticated frame of plain frame ``wire`` published on ``topic``."""
-        if self.key is None:
-            return wire
-        lab = _label_of(wire)
-        if lab is None or wire[4:8] != _DIMS1:
-            msg = 'seal() takes a plain dsn_nav frame (the bytes encode() returns)'
-            raise ValueError(msg)
-        kind, end = lab
-        start = _layout(kind)[3]
-        data = wire[start:]
-        size = len(data) // 8
-        pre = _sealed_prefix(kind, size)
-        _, ts, te, _ = _sealed_layout(kind)
-        tag = self._tag(topic, wire[12:end - 1], data)
-        return b''.join((pre[:ts], tag, pre[te:], data))
+    def seal(self, topic: str, cls: type, frame: bytes) -> bytes:
+        """Frame ``frame`` of type ``cls`` (what ``encode()`` returns) with its tag for
+        ``topic``."""
+        return self.sealer(topic, cls)(frame)
 
-    def open(self, topic: str, wire: bytes) -> bytes:
-        """Verify authenticated frame ``wire`` received on ``topic``; return the plain frame.
+    def open(self, topic: str, cls: type, frame: bytes) -> bytes:
+        """Check frame ``frame`` of type ``cls`` received on ``topic``; return it.
 
         Raises :class:`DecodeError` (``code`` ``unauthenticated``, ``bad_signature`` or
         ``malformed``) when it is not a frame sealed with this key for this topic.
         """
-        if self.key is None:
-            return wire
-        lab = _label_of(wire) if wire[4:8] == _DIMS2 else None
-        if lab is not None:
-            kind, _ = lab
-            spans, ts, te, start = _sealed_layout(kind)
-            body = len(wire) - start
-            if body >= 0 and body % 8 == 0:
-                pre = _sealed_prefix(kind, body // 8)
-                if all(wire[a:b] == pre[a:b] for a, b in spans):
-                    want = self._tag(topic, (LABEL_PREFIX + kind).encode(),
-                                     memoryview(wire)[start:])
-                    if not hmac.compare_digest(wire[ts:te], want):
-                        raise DecodeError(kind, f'authentication tag does not verify on {topic}',
-                                          code='bad_signature')
-                    return _prefix(kind, body // 8) + wire[start:]
-        return self._open_slow(topic, wire)
+        return self.opener(topic, cls)(frame)
 
-    def sealer(self, topic: str) -> Callable[[bytes], bytes]:
-        """:meth:`seal` for one topic, with the per-kind constants cached (the publisher
-        side of every node; about half the cost of calling :meth:`seal`)."""
-        if self._base is None:
-            return _identity
-        base = self._base
-        head = topic.encode('utf-8') + b'\0'
-        cache: dict[bytes, tuple[bytes, bytes, bytes, int]] = {}
-
-        def seal(wire: bytes) -> bytes:
-            c = cache.get(wire[:_KEY_BYTES])
-            if c is None:
-                sealed = self.seal(topic, wire)  # validates the frame, fills the caches
-                lab = _label_of(wire)
-                assert lab is not None
-                kind, end = lab
-                _, ts, te, _ = _sealed_layout(kind)
-                start = _layout(kind)[3]
-                pre = _sealed_prefix(kind, (len(wire) - start) // 8)
-                cache[wire[:_KEY_BYTES]] = (head + wire[12:end - 1] + b'\0', pre[:ts], pre[te:],
-                                            start)
-                return sealed
-            msg_head, pre_a, pre_b, start = c
-            data = memoryview(wire)[start:]
-            mac = base.copy()
-            mac.update(msg_head)
-            mac.update(data)
-            return b''.join((pre_a, mac.hexdigest().encode('ascii'), pre_b, data))
-        return seal
-
-    def opener(self, topic: str) -> Callable[[bytes], bytes]:
-        """:meth:`open` for one topic, with the per-kind constants cached (the subscription
+    def sealer(self, topic: str, cls: type) -> Callable[[bytes], bytes]:
+        """:meth:`seal` for one topic and type, with the MAC's prefix keyed once (the publisher
         side of every node)."""
         if self._base is None:
             return _identity
-        base = self._base
-        head = topic.encode('utf-8') + b'\0'
-        cache: dict[bytes, tuple[bytes, bytes, bytes, int, int, int, bytes]] = {}
+        base = self._mac(topic, cls)
 
-        def open_(wire: bytes) -> bytes:
-            c = cache.get(wire[:_KEY_BYTES])
-            if c is None or len(wire) != c[5]:
-                plain = self.open(topic, wire)  # validates, raises with the reason
-                lab = _label_of(wire)
-                assert lab is not None
-                kind = lab[0]
-                _, ts, te, start = _sealed_layout(kind)
-                pre = _sealed_prefix(kind, (len(wire) - start) // 8)
-                cache[wire[:_KEY_BYTES]] = (pre[:ts], pre[te:], head + (LABEL_PREFIX + kind)
-                                            .encode() + b'\0', ts, te, len(wire),
-                                            plain[:_layout(kind)[3]])
-                return plain
-            pre_a, pre_b, msg_head, ts, te, _, plain_pre = c
-            start = te + len(pre_b)
-            # Our own frames have zero padding: two comparisons (padding included); anything
-            # else takes the general path (which skips the padding, names the reason).
-            if wire[:ts] != pre_a or wire[te:start] != pre_b:
-                return self.open(topic, wire)
+        def seal(frame: bytes) -> bytes:
+            body = frame[:-TAG_BYTES]
             mac = base.copy()
-            mac.update(msg_head)
-            mac.update(memoryview(wire)[start:])
-            if not hmac.compare_digest(wire[ts:te], mac.hexdigest().encode('ascii')):
-                return self.open(topic, wire)  # raises bad_signature
-            return plain_pre + wire[start:]
+            mac.update(body)
+            return body + mac.digest()
+        return seal
+
+    def opener(self, topic: str, cls: type) -> Callable[[bytes], bytes]:
+        """:meth:`open` for one topic and type (the subscription side of every node)."""
+        if self._base is None:
+            return _identity
+        base = self._mac(topic, cls)
+        kind = next((k for k, c in TYPES.items() if c is cls), type_name(cls))
+        compare = hmac.compare_digest
+
+        def open_(frame: bytes) -> bytes:
+            if type(frame) is bytes and len(frame) > TAG_BYTES + 4:
+                mac = base.copy()
+                mac.update(memoryview(frame)[:-TAG_BYTES])
+                if compare(mac.digest(), frame[-TAG_BYTES:]):
+                    return frame
+            return _open_slow(base, kind, cls, topic, frame)
         return open_
 
-    def _open_slow(self, topic: str, wire: bytes) -> bytes:
-        """Anything but a well-formed sealed frame: deserialize to name the reason."""
-        kind = lab[0] if (lab := _label_of(wire)) is not None else '?'
-        try:
-            msg = deserialize_message(bytes(wire), Float64MultiArray)
-        except Exception:  # noqa: BLE001 - any failure of the CDR decoder
-            raise DecodeError(kind, f'not a serialized std_msgs/Float64MultiArray '
-                                    f'({len(wire)} bytes)', code='malformed') from None
-        dims = msg.layout.dim
-        if not dims or not dims[-1].label.startswith(TAG_PREFIX):
-            raise DecodeError(kind, 'no authentication tag', code='unauthenticated')
-        if len(dims) != 2 or not dims[0].label.startswith(LABEL_PREFIX):
-            raise DecodeError(kind, f'layout labels {[d.label for d in dims]}',
-                              code='malformed')
-        kind = dims[0].label[len(LABEL_PREFIX):]
-        data = array.array('d', msg.data).tobytes()
-        want = self._tag(topic, dims[0].label.encode(), data)
-        if not hmac.compare_digest(dims[1].label[len(TAG_PREFIX):].encode(), want):
-            raise DecodeError(kind, f'authentication tag does not verify on {topic}',
-                              code='bad_signature')
-        if kind not in KINDS:
-            raise DecodeError(kind, 'unknown message kind', code='malformed')
-        # Signed by a key holder, serialized differently (e.g. padding): re-frame it plainly.
-        return _prefix(kind, len(msg.data)) + data
 
-
-#: (kind, frame length in bytes) -> (prefix before the label padding, its end, the prefix
-#: between the two paddings, start of the doubles, a Struct of all the doubles).
-_FAST: dict[tuple[str, int], tuple[bytes, int, bytes, int, int, struct.Struct]] = {}
-
-
-def _fast_layout(kind: str, size: int) -> tuple[bytes, int, bytes, int, int, struct.Struct] | None:
-    p1, p1e, p2, start = _layout(kind)
-    body = size - start
-    if body < 8 * HEADER_LEN or body % 8:
-        return None
-    pre = _prefix(kind, body // 8)
-    return pre[:p1], p1e, pre[p1e:p2], p2, start, struct.Struct(f'<{body // 8}d')
-
-
-def _unframe_bytes(kind: str, wire: bytes) -> tuple[tuple[float, ...], Array,
-                                                      tuple[float, ...]] | None:
-    """Fast path: ``(header, payload, payload values)`` of a well-formed ``kind`` frame, None
-    if it is not one.
-
-    Every byte before the doubles but the padding must equal the expected prefix. The payload
-    is a read-only view of the (immutable) bytes: no copy; the values are the same doubles as
-    Python floats (for the finiteness check, cheaper than numpy on a few values).
-    """
-    key = (kind, len(wire))
-    lay = _FAST.get(key)
-    if lay is None:
-        lay = _fast_layout(kind, len(wire))
-        if lay is None:
-            return None
-        if len(_FAST) < 4096:  # lengths are few in a run; never grow without bound
-            _FAST[key] = lay
-    pre1, p1e, pre2, p2, start, all_doubles = lay
-    if not wire.startswith(pre1) or wire[p1e:p2] != pre2:
-        return None
-    vals = all_doubles.unpack_from(wire, start)
-    return (vals[:HEADER_LEN],
-            np.frombuffer(wire, dtype=np.float64, offset=start + 8 * HEADER_LEN),
-            vals[HEADER_LEN:])
-
-
-def _unframe(kind: str, msg: Wire, *, length: int | None = None,
-             min_length: int | None = None, senders: Collection[int] | None = None,
-             finite: bool = True) -> tuple[int, int, int, int, Array]:
-    """Check the label and the header; return ``(t, l, sender, epoch, payload)``.
-
-    ``msg`` is serialized CDR (raw subscriptions) or a ``Float64MultiArray``. Well-formed
-    frames take a fast path (one bytes comparison with the expected prefix); anything else is
-    deserialized and checked field by field, so a rejection names what is wrong.
-    (Scalar Python on purpose: this runs for every received message.)
-    """
-    fast = None
-    vals = None
-    if isinstance(msg, (bytes, bytearray, memoryview)):
-        wire = msg if isinstance(msg, bytes) else bytes(msg)
-        fast = _unframe_bytes(kind, wire)
-        if fast is None:
-            try:
-                msg = deserialize_message(wire, Float64MultiArray)
-            except Exception:  # noqa: BLE001 - any failure of the CDR decoder
-                raise DecodeError(kind, f'not a serialized std_msgs/Float64MultiArray '
-                                        f'({len(wire)} bytes)', code='malformed') from None
-    if fast is None:
-        assert isinstance(msg, Float64MultiArray)
-        dims = msg.layout.dim
-        if len(dims) != 1 or dims[0].label != LABEL_PREFIX + kind:
-            got = [d.label for d in dims]
-            raise DecodeError(kind, f'layout label must be [{LABEL_PREFIX + kind!r}], '
-                                    f'got {got}', code='malformed')
-        raw = msg.data
-        if dims[0].size != len(raw):
-            raise DecodeError(kind, f'layout size {dims[0].size} != data length {len(raw)}',
-                              code='malformed')
-        if len(raw) < HEADER_LEN:
-            raise DecodeError(kind, f'data length {len(raw)} is shorter than the header '
-                                    f'{HEADER}', code='length')
-        head = tuple(float(v) for v in raw[:HEADER_LEN])
-        # A copy: the decoded object must not alias the message's buffer.
-        payload = np.array(raw[HEADER_LEN:], dtype=np.float64)
-    else:
-        head, payload, vals = fast
-    plen = payload.shape[0]
-    if length is not None and plen != length:
-        raise DecodeError(kind, f'payload length {plen}, expected {length}', code='length')
-    if min_length is not None and plen < min_length:
-        raise DecodeError(kind, f'payload length {plen}, expected at least {min_length}',
-                          code='length')
-    h0, h1, h2, h3 = head
-    try:
-        t, rnd, sender, epoch = int(h0), int(h1), int(h2), int(h3)
-    except (OverflowError, ValueError):
-        raise DecodeError(kind, f'header {list(head)} must be finite integers',
-                          code='header') from None
-    if t != h0 or rnd != h1 or sender != h2 or epoch != h3:
-        raise DecodeError(kind, f'header {list(head)} must be integers', code='header')
-    if max(abs(t), abs(rnd), abs(sender), abs(epoch)) > MAX_HEADER:
-        raise DecodeError(kind, f'header {list(head)} has a field beyond +-{MAX_HEADER}',
-                          code='header')
-    if t < 1:
-        raise DecodeError(kind, f'step t = {t} must be >= 1', code='header')
-    if rnd < 0 or epoch < 0:
-        raise DecodeError(kind, f'round l = {rnd} and epoch = {epoch} must be >= 0',
-                          code='header')
-    if senders is not None and sender not in senders:
-        raise DecodeError(kind, f'unknown sender {sender}', code='sender')
-    if finite and not (all(map(math.isfinite, vals)) if vals is not None
-                       else np.isfinite(payload).all()):
-        raise DecodeError(kind, 'payload contains a non-finite value', code='non_finite')
-    return t, rnd, sender, epoch, payload
-
-
-def _as_int(kind: str, name: str, value: float) -> int:
-    if not math.isfinite(value) or value != round(value):
-        raise DecodeError(kind, f'{name} = {float(value)!r} must be an integer')
-    return int(value)
-
-
-def _as_gen(kind: str, value: float) -> int:
-    gen = _as_int(kind, 'gen', value)
-    if not 0 <= gen <= MAX_HEADER:
-        raise DecodeError(kind, f'gen = {gen} must be in 0..{MAX_HEADER}')
-    return gen
-
-
-@functools.lru_cache(maxsize=256)
-def _packed(value: int) -> bytes:
-    """An integer field (``gen``, a sensor id) as one packed double, a part of :func:`_frame`."""
-    return struct.pack('<d', value)
-
-
-@functools.lru_cache(maxsize=1024)
-def _fast_reader(kind: str, length: int, senders: frozenset[int], skip: int = 1,
-                 view: bool = True,
-                 ) -> Callable[[Wire], tuple[int, int, int, int, tuple[float, ...], Any] | None]:
-    """The hot path of :func:`_unframe` for ``kind`` frames with a ``length``-double payload
-    from ``senders``: a function giving ``(t, l, sender, epoch, the payload as Python floats,
-    a view of the payload after its first skip doubles)`` of a well-formed frame that passes
-    every check :func:`_unframe` makes, else None (the caller then takes :func:`_unframe`,
-    which names what is wrong). ``view=False``: None instead of the view (a caller that uses
-    the floats). Made once per topic kind."""
-    start = _layout(kind)[3]
-    size = start + 8 * (HEADER_LEN + length)
-    lay = _fast_layout(kind, size)
-    assert lay is not None
-    pre1, p1e, pre2, p2, _, doubles = lay
-    offset = start + 8 * (HEADER_LEN + skip)
-    count = length - skip
-    isfinite = math.isfinite
-    f64 = np.float64
-
-    def read(msg: Wire) -> tuple[int, int, int, int, tuple[float, ...], Array] | None:
-        if (type(msg) is not bytes or len(msg) != size or not msg.startswith(pre1)
-                or msg[p1e:p2] != pre2):
-            return None
-        v = doubles.unpack_from(msg, start)
-        if not all(map(isfinite, v)):
-            return None
-        t, rnd, epoch = int(v[0]), int(v[1]), int(v[3])
-        if (t != v[0] or rnd != v[1] or epoch != v[3] or t < 1 or rnd < 0 or epoch < 0
-                or max(t, rnd, epoch) > MAX_HEADER or v[2] not in senders):
-            return None   # (a sender in ``senders`` is an integer id)
-        return (t, rnd, int(v[2]), epoch, v[HEADER_LEN:],
-                np.frombuffer(msg, f64, count, offset) if view else None)
-    return read
-
-
-@functools.lru_cache(maxsize=64)
-def _gen_framer(kind: str, n: int) -> Callable[[int, int, int, int, Any, int], bytes]:
-    """``frame(t, l, sender, epoch, x, gen)``: :func:`_frame` of a ``kind`` frame whose payload
-    is ``[gen, x]`` with ``x`` of ``n`` doubles (``consensus``, ``estimate``); the same bytes.
-    ``x`` is a 1-D float64 array or a sequence of Python floats."""
-    prefix = _prefix(kind, HEADER_LEN + 1 + n)
-    pack = struct.Struct(f'<{HEADER_LEN + 1 + n}d').pack
-    ndarray, f64 = np.ndarray, np.dtype(np.float64)
-
-    def frame(t: int, rnd: int, sender: int, epoch: int, x: Any, gen: int) -> bytes:
-        if type(x) is ndarray:
-            if x.dtype != f64 or x.ndim != 1:
-                raise ValueError(f'a {kind} value must be a 1-D float64 array, got {x.dtype} '
-                                 f'of shape {x.shape}')
-            x = x.tolist()
-        if len(x) != n:
-            raise ValueError(f'a {kind} of {len(x)} doubles, expected {n}')
-        return prefix + pack(t, rnd, sender, epoch, gen, *x)
-    return frame
-
-
-def _senders(senders: Collection[int]) -> frozenset[int]:
-    return senders if type(senders) is frozenset else frozenset(senders)
-
-
-def _fast_gen(value: float) -> int | None:
-    """``gen`` from a finite payload float, None unless it is valid (see :func:`_as_gen`)."""
-    g = int(value)
-    return g if g == value and 0 <= g <= MAX_HEADER else None
-
-
-def _ids_part(ids: Collection[int]) -> list[float]:
-    """``[N, id_1..id_N]`` (a counted id list inside a payload)."""
-    return [float(len(ids)), *(float(i) for i in ids)]
-
-
-def _ids(kind: str, name: str, pl: Array, k: int) -> tuple[tuple[int, ...], int]:
-    """The counted id list at ``pl[k]`` and the index after it."""
-    if k >= pl.shape[0]:
-        raise DecodeError(kind, f'payload ends before the {name} count', code='length')
-    count = _as_int(kind, f'{name} count', pl[k])
-    if count < 0 or k + 1 + count > pl.shape[0]:
-        raise DecodeError(kind, f'{name} count {count} does not fit the payload',
-                          code='length')
-    ids = tuple(_as_int(kind, name, v) for v in pl[k + 1:k + 1 + count])
-    if len(set(ids)) != len(ids) or list(ids) != sorted(ids):
-        raise DecodeError(kind, f'{name}s {list(ids)} must be ascending and distinct')
-    return ids, k + 1 + count
-
-
-def _as_flag(kind: str, name: str, value: float) -> bool:
-    if value not in (0.0, 1.0):
-        raise DecodeError(kind, f'{name} = {float(value)!r} must be 0 or 1')
-    return value == 1.0
+def _open_slow(base: Any, kind: str, cls: type, topic: str, frame: Any) -> bytes:
+    """Anything but a canonical sealed frame: deserialize, name the reason, or accept a frame
+    a key holder serialized differently (e.g. other padding) as its canonical form."""
+    got = codec.deserialize(cls, bytes(frame))
+    if got is None:
+        raise DecodeError(kind, f'not a serialized {type_name(cls)} ({len(frame)} bytes)',
+                          code='malformed')
+    tag = got[-1]
+    if tag == _NO_TAG:
+        raise DecodeError(kind, 'no authentication tag', code='unauthenticated')
+    canonical = codec.frame(cls, (*got[:-1], _NO_TAG))
+    mac = base.copy()
+    mac.update(canonical[:-TAG_BYTES])
+    if not hmac.compare_digest(mac.digest(), tag):
+        raise DecodeError(kind, f'authentication tag does not verify on {topic}',
+                          code='bad_signature')
+    return canonical[:-TAG_BYTES] + tag
 
 
 # ------------------------------------------------------------------------------------------
@@ -728,24 +300,28 @@ class Measurement:
     sensor: int
     y: Array
 
-    def encode(self) -> bytes:
-        """Serialized (CDR ``Float64MultiArray``; sender :data:`PLANT`)."""
-        return _frame('measurement', self.t, 0, PLANT, self.epoch,
-                      _packed(self.sensor), self.y)
+    def encode(self, dt: float) -> bytes:
+        """The frame (``dt``: the step's duration, for the stamp)."""
+        y = _as_array(self.y)
+        return codec.codec(wire.Measurement, (0, len(y))).pack(
+            stamp(self.t, dt), self.t, self.epoch, self.sensor, y, _NO_TAG)
 
     @staticmethod
-    def decode(msg: Wire, *, sensor: int, rows: int) -> Measurement:
+    def decode(msg: Any, *, sensor: int, rows: int) -> Measurement:
         """Decode; ``sensor`` is the expected recipient, ``rows`` = ``M_i``."""
-        f = _fast_reader('measurement', 1 + rows, _PLANT_ONLY)(msg)
-        if f is not None and f[4][0] == sensor and f[3] >= 1:
-            return Measurement(f[0], f[3], sensor, f[5])
-        t, _, _, epoch, pl = _unframe('measurement', msg, length=1 + rows, senders=(PLANT,))
-        sid = _as_int('measurement', 'sensor', pl[0])
+        k = 'measurement'
+        c = codec.codec(wire.Measurement, (0, rows))
+        v = c.read(msg) if type(msg) is bytes else None
+        if v is not None and v[3] == sensor and v[1] >= 1 and v[2] >= 1 \
+                and all(map(_isfinite, v[4])):
+            return Measurement(v[1], v[2], sensor, _view(msg, c, 'y', rows))
+        _, t, epoch, sid, y, _ = _values(k, msg, (0, rows))
+        _step(k, t)
         if sid != sensor:
-            raise DecodeError('measurement', f'addressed to sensor {sid}, expected {sensor}')
+            raise DecodeError(k, f'addressed to sensor {sid}, expected {sensor}')
         if epoch < 1:
-            raise DecodeError('measurement', f'epoch {epoch} must be a task (>= 1)')
-        return Measurement(t=t, epoch=epoch, sensor=sid, y=pl[1:])
+            raise DecodeError(k, f'epoch {epoch} must be a task (>= 1)')
+        return Measurement(t=t, epoch=epoch, sensor=sid, y=_vector(k, 'y', y, rows))
 
 
 @dataclass(frozen=True, slots=True)
@@ -761,54 +337,62 @@ class Consensus:
     gen: int = 0
 
     def encode(self) -> bytes:
-        """Serialized (CDR ``Float64MultiArray``)."""
-        return _frame('consensus', self.t, self.rnd, self.sender, self.epoch,
-                      _packed(self.gen), self.value)
+        """The frame."""
+        value = _as_array(self.value)
+        return Consensus.framer(len(value))(self.t, self.rnd, self.sender, self.epoch, value,
+                                            self.gen)
 
     @staticmethod
+    @functools.lru_cache(maxsize=64)
     def framer(n: int) -> Callable[[int, int, int, int, Any, int], bytes]:
         """``frame(t, rnd, sender, epoch, value, gen)``: :meth:`encode` of these fields for an
-        ``n``-dimensional value (array or floats) without making the object, made once: the
-        sensors' hot path (the same bytes, without the per-call layout lookups)."""
-        return _gen_framer('consensus', n)
+        ``n``-dimensional value (float64 array or floats) without making the object, made
+        once: the sensors' hot path."""
+        pack = codec.codec(wire.Consensus, (n,)).pack
+
+        def frame(t: int, rnd: int, sender: int, epoch: int, value: Any, gen: int) -> bytes:
+            return pack(t, rnd, sender, epoch, gen, value, _NO_TAG)
+        return frame
 
     @staticmethod
-    def decode(msg: Wire, *, n: int, senders: Collection[int]) -> Consensus:
+    def decode(msg: Any, *, n: int, senders: Collection[int]) -> Consensus:
         """Decode; ``n`` = state dimension, ``senders`` = the sensors expected on the topic."""
         return Consensus.decoder(n, _senders(senders))(msg)
 
     @staticmethod
     @functools.lru_cache(maxsize=256)
     def reader(n: int, senders: frozenset[int],
-               ) -> Callable[[Wire], tuple[int, int, int, int, tuple[float, ...], int] | None]:
-        """The fields ``(t, rnd, sender, epoch, value, gen)`` of a well-formed frame that
-        :meth:`decode` accepts, the value as a tuple of Python floats (what
+               ) -> Callable[[Any], tuple[int, int, int, int, tuple[float, ...], int] | None]:
+        """The fields ``(t, rnd, sender, epoch, value, gen)`` of a frame that :meth:`decode`
+        accepts, the value as a tuple of Python floats (what
         :func:`~dsn_core.estimator.consensus_round` computes with), without making the
         object; None for any other frame (then :meth:`decode` names what is wrong). Made once
         per topic: the hot path of every sensor (one call per value received)."""
-        read = _fast_reader('consensus', 1 + n, senders, view=False)
+        read = codec.codec(wire.Consensus, (n,)).read
 
-        def fields(msg: Wire) -> tuple[int, int, int, int, tuple[float, ...], int] | None:
-            f = read(msg)
-            if f is not None and (gen := _fast_gen((v := f[4])[0])) is not None:
-                return f[0], f[1], f[2], f[3], v[1:], gen
+        def fields(msg: Any) -> tuple[int, int, int, int, tuple[float, ...], int] | None:
+            v = read(msg)
+            if v is not None and v[0] >= 1 and v[2] in senders and all(map(_isfinite, v[5])):
+                return v[0], v[1], v[2], v[3], v[5], v[4]
             return None
         return fields
 
     @staticmethod
     @functools.lru_cache(maxsize=256)
-    def decoder(n: int, senders: frozenset[int]) -> Callable[[Wire], Consensus]:
+    def decoder(n: int, senders: frozenset[int]) -> Callable[[Any], Consensus]:
         """:meth:`decode` for one topic (``n``, ``senders`` fixed), made once."""
-        read = _fast_reader('consensus', 1 + n, senders)
+        fast = Consensus.reader(n, senders)
 
-        def decode(msg: Wire) -> Consensus:
-            f = read(msg)
-            if f is not None and (gen := _fast_gen(f[4][0])) is not None:
-                return Consensus(f[0], f[1], f[2], f[3], f[5], gen)
-            t, rnd, sender, epoch, pl = _unframe('consensus', msg, length=1 + n,
-                                                 senders=senders)
-            return Consensus(t=t, rnd=rnd, sender=sender, epoch=epoch, value=pl[1:],
-                             gen=_as_gen('consensus', pl[0]))
+        def decode(msg: Any) -> Consensus:
+            f = fast(msg)
+            if f is not None:
+                return Consensus(f[0], f[1], f[2], f[3], np.array(f[4], dtype=_F64), f[5])
+            k = 'consensus'
+            t, rnd, sender, epoch, gen, x, _ = _values(k, msg, (n,))
+            _step(k, t)
+            _sender(k, sender, senders)
+            return Consensus(t=t, rnd=rnd, sender=sender, epoch=epoch,
+                             value=_vector(k, 'x', x, n), gen=gen)
         return decode
 
 
@@ -822,43 +406,139 @@ class Estimate:
     xhat: Array
     gen: int = 0
 
-    def encode(self) -> bytes:
-        """Serialized (CDR ``Float64MultiArray``)."""
-        return _frame('estimate', self.t, 0, self.sender, self.epoch, _packed(self.gen),
-                      self.xhat)
+    def encode(self, dt: float) -> bytes:
+        """The frame of the sensor's estimate topic (type ``Estimate``)."""
+        x = _as_array(self.xhat)
+        return Estimate.framer(len(x), dt)(self.t, self.sender, self.epoch, x, self.gen)
+
+    def encode_report(self, dt: float) -> bytes:
+        """The frame of the report topic (type ``Report``, kind estimate)."""
+        x = _as_array(self.xhat)
+        return Estimate.report_framer(len(x), dt)(self.t, self.sender, self.epoch, x, self.gen)
 
     @staticmethod
-    def framer(n: int) -> Callable[[int, int, int, Array, int], bytes]:
+    @functools.lru_cache(maxsize=64)
+    def framer(n: int, dt: float) -> Callable[[int, int, int, Any, int], bytes]:
         """``frame(t, sender, epoch, xhat, gen)``: :meth:`encode` of these fields for an
         ``n``-dimensional ``xhat`` without making the object (a sensor's per-step path)."""
-        frame = _gen_framer('estimate', n)
-        return lambda t, sender, epoch, xhat, gen: frame(t, 0, sender, epoch, xhat, gen)
+        pack = codec.codec(wire.Estimate, (0, n)).pack
+
+        def frame(t: int, sender: int, epoch: int, xhat: Any, gen: int) -> bytes:
+            return pack(stamp(t, dt), t, sender, epoch, gen, xhat, _NO_TAG)
+        return frame
 
     @staticmethod
-    def decode(msg: Wire, *, n: int, senders: Collection[int]) -> Estimate:
-        """Decode; ``n`` = state dimension, ``senders`` = the sensors expected on the topic."""
+    @functools.lru_cache(maxsize=64)
+    def report_framer(n: int, dt: float) -> Callable[[int, int, int, Any, int], bytes]:
+        """:meth:`framer` for the report topic (:meth:`encode_report`)."""
+        pack = codec.codec(wire.Report, (0, n)).pack
+
+        def frame(t: int, sender: int, epoch: int, xhat: Any, gen: int) -> bytes:
+            return pack(stamp(t, dt), _REPORT_ESTIMATE, t, sender, epoch, gen, 0, xhat,
+                        _NO_TAG)
+        return frame
+
+    @staticmethod
+    def decode(msg: Any, *, n: int, senders: Collection[int]) -> Estimate:
+        """Decode an estimate-topic frame; ``n`` = state dimension, ``senders`` = the sensors
+        expected on the topic."""
         return Estimate.decoder(n, _senders(senders))(msg)
 
     @staticmethod
     @functools.lru_cache(maxsize=256)
-    def decoder(n: int, senders: frozenset[int]) -> Callable[[Wire], Estimate]:
-        """:meth:`decode` for one topic (``n``, ``senders`` fixed), made once (the robot's
-        and the recorder's per-step path)."""
-        read = _fast_reader('estimate', 1 + n, senders)
+    def decoder(n: int, senders: frozenset[int]) -> Callable[[Any], Estimate]:
+        """:meth:`decode` for one topic (``n``, ``senders`` fixed), made once (the
+        recorder's per-step path)."""
+        c = codec.codec(wire.Estimate, (0, n))
+        read = c.read
+        off = c.offsets['x_hat']
 
-        def decode(msg: Wire) -> Estimate:
-            f = read(msg)
-            if f is not None and (gen := _fast_gen(f[4][0])) is not None:
-                return Estimate(f[0], f[2], f[3], f[5], gen)
-            t, _, sender, epoch, pl = _unframe('estimate', msg, length=1 + n, senders=senders)
-            return Estimate(t=t, sender=sender, epoch=epoch, xhat=pl[1:],
-                            gen=_as_gen('estimate', pl[0]))
+        def decode(msg: Any) -> Estimate:
+            v = read(msg)
+            if v is not None and v[1] >= 1 and v[2] in senders and all(map(_isfinite, v[5])):
+                return Estimate(v[1], v[2], v[3], np.frombuffer(msg, _F64, n, off), v[4])
+            k = 'estimate'
+            _, t, sender, epoch, gen, x, _ = _values(k, msg, (0, n))
+            return _estimate(k, t, sender, epoch, gen, x, n, senders)
+        return decode
+
+    @staticmethod
+    @functools.lru_cache(maxsize=256)
+    def report_decoder(n: int, senders: frozenset[int]) -> Callable[[Any], Estimate]:
+        """The decoder of estimates on the report topic (the robot's per-step path)."""
+        c = codec.codec(wire.Report, (0, n))
+        read = c.read
+        off = c.offsets['x_hat']
+
+        def decode(msg: Any) -> Estimate:
+            v = read(msg)
+            if (v is not None and v[1] == _REPORT_ESTIMATE and v[2] >= 1 and v[3] in senders
+                    and v[6] == 0 and all(map(_isfinite, v[7]))):
+                return Estimate(v[2], v[3], v[4], np.frombuffer(msg, _F64, n, off), v[5])
+            k = 'report'
+            _, kind, t, sender, epoch, gen, seq, x, _ = _values(k, msg, (0, n))
+            if kind != _REPORT_ESTIMATE or seq != 0:
+                raise DecodeError(k, f'kind {kind}, seq {seq}: not an estimate')
+            return _estimate(k, t, sender, epoch, gen, x, n, senders)
         return decode
 
 
+def _estimate(k: str, t: int, sender: int, epoch: int, gen: int, x: tuple[float, ...], n: int,
+              senders: Collection[int]) -> Estimate:
+    _step(k, t)
+    _sender(k, sender, senders)
+    return Estimate(t=t, sender=sender, epoch=epoch, xhat=_vector(k, 'x_hat', x, n), gen=gen)
+
+
 @dataclass(frozen=True, slots=True)
-class TaskMessage:
-    """The robot's ``M_eta = {eta, x_hat_s(t), s_eta}`` sent at step ``t`` to ``recipients``.
+class Progress:
+    """Sensor ``sender``'s answer to the robot's ``halt`` of recovery ``seq`` (on the report
+    topic): ``t`` = the first step it has not completed, ``epoch`` = its task."""
+
+    t: int
+    sender: int
+    epoch: int
+    seq: int
+
+    def encode(self, dt: float) -> bytes:
+        """The frame (type ``Report``, kind progress)."""
+        return codec.codec(wire.Report, (0, 0)).pack(
+            stamp(self.t, dt), _REPORT_PROGRESS, self.t, self.sender, self.epoch, 0, self.seq,
+            (), _NO_TAG)
+
+    @staticmethod
+    def decode(msg: Any, *, senders: Collection[int]) -> Progress:
+        """Decode; ``senders`` = the sensors expected on the topic."""
+        k = 'progress'
+        _, kind, t, sender, epoch, gen, seq, x, _ = _values('report', msg, (0, 0))
+        if kind != _REPORT_PROGRESS or x or gen:
+            raise DecodeError(k, f'kind {kind} with {len(x)} values, gen {gen}: not a '
+                                 'progress answer')
+        _step(k, t)
+        _sender(k, sender, senders)
+        if seq < 1:
+            raise DecodeError(k, f'seq {seq} must be >= 1')
+        return Progress(t=t, sender=sender, epoch=epoch, seq=seq)
+
+
+def kind_of(msg: Any) -> str | None:
+    """``estimate`` or ``progress`` for a report frame (the report topic carries both), None
+    when it is not a ``Report``."""
+    if type(msg) is wire.Report:
+        kind = msg.kind
+    else:
+        raw = bytes(msg)
+        v = codec.read(wire.Report, raw)
+        if v is None:
+            return None
+        kind = v[1]
+    return {_REPORT_ESTIMATE: 'estimate', _REPORT_PROGRESS: 'progress'}.get(kind)
+
+
+@dataclass(frozen=True, slots=True)
+class TaskSwitch:
+    """The robot's hand-over ``M_eta = {eta, x_hat_s(t), s_eta}`` sent at step ``t`` to
+    ``recipients``.
 
     ``members`` is the new network's member set when some of its sensors are dead (the
     survivors), ``()`` when it is the task's own network."""
@@ -871,29 +551,29 @@ class TaskMessage:
     members: tuple[int, ...] = ()
 
     def encode(self) -> bytes:
-        """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
-        head = np.array([float(self.reporting), *_ids_part(self.recipients),
-                         *_ids_part(self.members)])
-        return _frame('task', self.t, 0, ROBOT, self.eta, head, self.xhat)
+        """The frame."""
+        return codec.frame(wire.TaskSwitch, (
+            self.t, self.eta, self.reporting, tuple(self.recipients), tuple(self.members),
+            _as_array(self.xhat), _NO_TAG))
 
     @staticmethod
-    def decode(msg: Wire, *, n: int, sensors: Collection[int]) -> TaskMessage:
+    def decode(msg: Any, *, n: int, sensors: Collection[int]) -> TaskSwitch:
         """Decode; ``sensors`` = every known sensor id (recipients and reporting must be)."""
-        t, _, _, eta, pl = _unframe('task', msg, min_length=3 + n, senders=(ROBOT,))
-        reporting = _as_int('task', 'reporting', pl[0])
-        rec, k = _ids('task', 'recipient', pl, 1)
-        members, k = _ids('task', 'member', pl, k)
-        if not rec or pl.shape[0] != k + n:
-            raise DecodeError('task', f'payload length {pl.shape[0]} does not match '
-                                      f'{len(rec)} recipients, {len(members)} members and '
-                                      f'n = {n}')
+        k = 'task'
+        t, eta, reporting, rec, members, x, _ = _values(k, msg, None)
+        _step(k, t)
+        _ids(k, 'recipient', rec)
+        _ids(k, 'member', members)
+        if not rec:
+            raise DecodeError(k, 'no recipients', code='length')
+        xhat = _vector(k, 'x_hat', x, n)
         unknown = sorted({reporting, *rec, *members} - set(sensors))
         if unknown:
-            raise DecodeError('task', f'unknown sensor id(s) {unknown}')
+            raise DecodeError(k, f'unknown sensor id(s) {unknown}')
         if eta < 2:
-            raise DecodeError('task', f'eta {eta}: a task message starts a task >= 2')
-        return TaskMessage(t=t, eta=eta, reporting=reporting, recipients=rec,
-                           xhat=pl[k:], members=members)
+            raise DecodeError(k, f'eta {eta}: a task message starts a task >= 2')
+        return TaskSwitch(t=t, eta=eta, reporting=reporting, recipients=rec, xhat=xhat,
+                          members=members)
 
 
 @dataclass(frozen=True, slots=True)
@@ -905,25 +585,34 @@ class Control:
     u: Array
     mission_complete: bool
 
-    def encode(self) -> bytes:
-        """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
-        return _frame('control', self.t, 0, ROBOT, self.eta_next,
-                      _packed(1 if self.mission_complete else 0), self.u)
+    def encode(self, dt: float) -> bytes:
+        """The frame (``dt``: the step's duration, for the stamp)."""
+        u = _as_array(self.u)
+        return codec.codec(wire.Control, (0, len(u))).pack(
+            stamp(self.t, dt), self.t, self.eta_next, self.mission_complete, u, _NO_TAG)
 
     @staticmethod
-    def decode(msg: Wire, *, p: int) -> Control:
+    def decode(msg: Any, *, p: int) -> Control:
         """Decode; ``p`` = input dimension."""
-        f = _fast_reader('control', 1 + p, _ROBOT_ONLY)(msg)
-        if f is not None and (flag := f[4][0]) in (0.0, 1.0):
-            return Control(f[0], f[3], f[5], flag == 1.0)
-        t, _, _, eta, pl = _unframe('control', msg, length=1 + p, senders=(ROBOT,))
-        return Control(t=t, eta_next=eta, u=pl[1:],
-                       mission_complete=_as_flag('control', 'mission_complete', pl[0]))
+        c = codec.codec(wire.Control, (0, p))
+        v = c.read(msg) if type(msg) is bytes else None
+        if v is not None and v[1] >= 1 and all(map(_isfinite, v[4])):
+            return Control(v[1], v[2], _view(msg, c, 'u', p), v[3])
+        k = 'control'
+        _, t, eta, done, u, _ = _values(k, msg, (0, p))
+        _step(k, t)
+        return Control(t=t, eta_next=eta, u=_vector(k, 'u', u, p), mission_complete=done)
+
+
+#: Fields of :class:`TriggerStatus` that may be +inf (no certificate yet), never NaN.
+_MAY_BE_INF = ('f', 'h_e', 'h_c', 'hbar_e', 'hbar_c')
+_FINITE = ('g_e', 'g_c')
 
 
 @dataclass(frozen=True, slots=True)
-class Diagnostics:
-    """What the robot decided at ``t`` (trigger terms, bounds, dwell, reference)."""
+class TriggerStatus:
+    """What the robot's event trigger decided at ``t`` (trigger terms, bounds, dwell,
+    reference)."""
 
     t: int
     eta: int
@@ -943,50 +632,35 @@ class Diagnostics:
     gen: int = 0
     members: tuple[int, ...] = ()
 
-    def encode(self) -> bytes:
-        """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
-        vals = _DIAG_VALUES.pack(self.eta_next, self.m, self.f, self.h_e, self.h_c, self.g_e,
-                                 self.g_c, self.hbar_e, self.hbar_c, self.dwell,
-                                 1.0 if self.hit else 0.0,
-                                 1.0 if self.mission_complete else 0.0)
-        tail = [float(self.gen), *_ids_part(self.members)]
-        return _frame('diagnostics', self.t, 0, ROBOT, self.eta, vals, self.r,
-                      struct.pack(f'<{len(tail)}d', *tail))
+    def encode(self, dt: float) -> bytes:
+        """The frame (``dt``: the step's duration, for the stamp)."""
+        r = _as_array(self.r)
+        return codec.codec(wire.TriggerStatus, (0, len(r), len(self.members))).pack(
+            stamp(self.t, dt), self.t, self.eta, self.eta_next, self.m, self.f, self.h_e,
+            self.h_c, self.g_e, self.g_c, self.hbar_e, self.hbar_c, self.dwell, self.hit,
+            self.mission_complete, r, self.gen, tuple(self.members), _NO_TAG)
 
     @staticmethod
-    def decode(msg: Wire, *, n: int) -> Diagnostics:
+    def decode(msg: Any, *, n: int) -> TriggerStatus:
         """Decode; ``n`` = state dimension."""
-        k = 'diagnostics'
-        # The usual frame (every value finite, the task's own network) in one check.
-        f = _fast_reader(k, _DIAG_LEN + n + 2, _ROBOT_ONLY, _DIAG_LEN)(msg)
-        if f is not None:
-            v = f[4]
-            eta_next, m, dwell = int(v[0]), int(v[1]), int(v[9])
-            if (eta_next == v[0] and m == v[1] and dwell == v[9] and v[10] in (0.0, 1.0)
-                    and v[11] in (0.0, 1.0) and v[_DIAG_LEN + n + 1] == 0.0
-                    and (gen := _fast_gen(v[_DIAG_LEN + n])) is not None):
-                return Diagnostics(f[0], f[3], eta_next, m, v[2], v[3], v[4], v[5], v[6], v[7],
-                                   v[8], dwell, v[10] == 1.0, v[11] == 1.0, f[5][:n], gen, ())
-        t, _, _, eta, pl = _unframe(k, msg, min_length=_DIAG_LEN + n + 2, senders=(ROBOT,),
-                                    finite=False)
-        for name, v in zip(DIAG_FIELDS, pl[:_DIAG_LEN], strict=True):
-            if math.isnan(v) or (math.isinf(v) and name not in _DIAG_MAY_BE_INF):
-                raise DecodeError(k, f'{name} = {float(v)!r} is not allowed', code='non_finite')
-        r = pl[_DIAG_LEN:_DIAG_LEN + n]
-        if not np.all(np.isfinite(r)):
-            raise DecodeError(k, 'reference r contains a non-finite value', code='non_finite')
-        gen = _as_gen(k, pl[_DIAG_LEN + n])
-        members, end = _ids(k, 'member', pl, _DIAG_LEN + n + 1)
-        if end != pl.shape[0]:
-            raise DecodeError(k, f'payload length {pl.shape[0]}, expected {end}',
-                              code='length')
-        return Diagnostics(gen=gen, members=members, t=t, eta=eta,
-                           eta_next=_as_int(k, 'eta_next', pl[0]),
-                           m=_as_int(k, 'm', pl[1]), f=float(pl[2]), h_e=float(pl[3]),
-                           h_c=float(pl[4]), g_e=float(pl[5]), g_c=float(pl[6]),
-                           hbar_e=float(pl[7]), hbar_c=float(pl[8]),
-                           dwell=_as_int(k, 'dwell', pl[9]), hit=_as_flag(k, 'hit', pl[10]),
-                           mission_complete=_as_flag(k, 'mission_complete', pl[11]), r=r)
+        k = 'trigger_status'
+        c = codec.codec(wire.TriggerStatus, (0, n, 0))
+        v = c.read(msg) if type(msg) is bytes else None
+        if v is None:
+            v = _values(k, msg, (0, n, 0))
+        (_, t, eta, eta_next, m, f, h_e, h_c, g_e, g_c, hbar_e, hbar_c, dwell, hit, done, r,
+         gen, members, _) = v
+        _step(k, t)
+        named = dict(zip(('f', 'h_e', 'h_c', 'g_e', 'g_c', 'hbar_e', 'hbar_c'),
+                         (f, h_e, h_c, g_e, g_c, hbar_e, hbar_c), strict=True))
+        for name, x in named.items():
+            if math.isnan(x) or (math.isinf(x) and name not in _MAY_BE_INF):
+                raise DecodeError(k, f'{name} = {x!r} is not allowed', code='non_finite')
+        _ids(k, 'member', members)
+        r_arr = (_view(msg, c, 'r', n) if type(msg) is bytes and len(msg) == c.size
+                 and all(map(_isfinite, r)) else _vector(k, 'r', r, n))
+        return TriggerStatus(t, eta, eta_next, m, f, h_e, h_c, g_e, g_c, hbar_e, hbar_c, dwell,
+                             hit, done, r_arr, gen, members)
 
 
 @dataclass(frozen=True, slots=True)
@@ -996,18 +670,23 @@ class GroundTruth:
     t: int
     x: Array
 
-    def encode(self) -> bytes:
-        """Serialized (CDR ``Float64MultiArray``; sender :data:`PLANT`)."""
-        return _frame('ground_truth', self.t, 0, PLANT, 0, self.x)
+    def encode(self, dt: float) -> bytes:
+        """The frame (``dt``: the step's duration, for the stamp)."""
+        x = _as_array(self.x)
+        return codec.codec(wire.GroundTruth, (0, len(x))).pack(stamp(self.t, dt), self.t, x,
+                                                               _NO_TAG)
 
     @staticmethod
-    def decode(msg: Wire, *, n: int) -> GroundTruth:
+    def decode(msg: Any, *, n: int) -> GroundTruth:
         """Decode; ``n`` = state dimension."""
-        f = _fast_reader('ground_truth', n, _PLANT_ONLY, 0)(msg)
-        if f is not None:
-            return GroundTruth(f[0], f[5])
-        t, _, _, _, pl = _unframe('ground_truth', msg, length=n, senders=(PLANT,))
-        return GroundTruth(t=t, x=pl)
+        c = codec.codec(wire.GroundTruth, (0, n))
+        v = c.read(msg) if type(msg) is bytes else None
+        if v is not None and v[1] >= 1 and all(map(_isfinite, v[2])):
+            return GroundTruth(v[1], _view(msg, c, 'x', n))
+        k = 'ground_truth'
+        _, t, x, _ = _values(k, msg, (0, n))
+        _step(k, t)
+        return GroundTruth(t=t, x=_vector(k, 'x', x, n))
 
 
 @dataclass(frozen=True, slots=True)
@@ -1019,17 +698,17 @@ class MissionEnd:
     steps: int
 
     def encode(self) -> bytes:
-        """Serialized (CDR ``Float64MultiArray``; sender :data:`PLANT`)."""
-        return _frame('mission_end', self.t, 0, PLANT, 0,
-                      np.array([1.0 if self.mission_complete else 0.0, float(self.steps)]))
+        """The frame."""
+        return codec.codec(wire.MissionEnd, ()).pack(self.t, self.mission_complete,
+                                                     self.steps, _NO_TAG)
 
     @staticmethod
-    def decode(msg: Wire) -> MissionEnd:
+    def decode(msg: Any) -> MissionEnd:
         """Decode."""
         k = 'mission_end'
-        t, _, _, _, pl = _unframe(k, msg, length=2, senders=(PLANT,))
-        return MissionEnd(t=t, mission_complete=_as_flag(k, 'mission_complete', pl[0]),
-                          steps=_as_int(k, 'steps', pl[1]))
+        t, done, steps, _ = _values(k, msg, ())
+        _step(k, t)
+        return MissionEnd(t=t, mission_complete=done, steps=steps)
 
 
 @dataclass(frozen=True, slots=True)
@@ -1039,13 +718,14 @@ class Ready:
     sender: int
 
     def encode(self) -> bytes:
-        """Serialized (CDR ``Float64MultiArray``)."""
-        return _frame('ready', 1, 0, self.sender, 0)
+        """The frame."""
+        return codec.codec(wire.Ready, ()).pack(self.sender, _NO_TAG)
 
     @staticmethod
-    def decode(msg: Wire, *, senders: Collection[int]) -> Ready:
+    def decode(msg: Any, *, senders: Collection[int]) -> Ready:
         """Decode; ``senders`` = every node expected at the barrier."""
-        _, _, sender, _, _ = _unframe('ready', msg, length=0, senders=senders)
+        sender, _ = _values('ready', msg, ())
+        _sender('ready', sender, senders)
         return Ready(sender=sender)
 
 
@@ -1056,18 +736,14 @@ class Start:
     nodes: int
 
     def encode(self) -> bytes:
-        """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
-        return _frame('start', 1, 0, ROBOT, 0, np.array([float(self.nodes)]))
+        """The frame."""
+        return codec.codec(wire.Start, ()).pack(self.nodes, _NO_TAG)
 
     @staticmethod
-    def decode(msg: Wire) -> Start:
+    def decode(msg: Any) -> Start:
         """Decode."""
-        _, _, _, _, pl = _unframe('start', msg, length=1, senders=(ROBOT,))
-        return Start(nodes=_as_int('start', 'nodes', pl[0]))
-
-
-#: Phases of a crash reconfiguration (the robot's ``reconfig`` messages), by wire code.
-RECONFIG_PHASES = ('halt', 'go', 'stop')
+        nodes, _ = _values('start', msg, ())
+        return Start(nodes=nodes)
 
 
 @dataclass(frozen=True, slots=True)
@@ -1110,45 +786,35 @@ class ReconfigMessage:
         return self.phase == 'stop'
 
     def encode(self) -> bytes:
-        """Serialized (CDR ``Float64MultiArray``; sender :data:`ROBOT`)."""
-        pl = np.array([float(self.gen), float(RECONFIG_PHASES.index(self.phase)),
-                       float(self.seq), float(self.redo), float(self.reporting),
-                       *_ids_part(self.members), *_ids_part(self.dead),
-                       float(len(self.progress)),
-                       *(float(v) for pair in self.progress for v in pair)])
-        return _frame('reconfig', self.t, 0, ROBOT, self.eta, pl)
+        """The frame."""
+        return codec.frame(wire.Reconfiguration, (
+            self.t, self.eta, self.gen, RECONFIG_PHASES.index(self.phase), self.seq, self.redo,
+            self.reporting, tuple(self.members), tuple(self.dead),
+            tuple(s for s, _ in self.progress), tuple(t for _, t in self.progress), _NO_TAG))
 
     @staticmethod
-    def decode(msg: Wire, *, sensors: Collection[int]) -> ReconfigMessage:
+    def decode(msg: Any, *, sensors: Collection[int]) -> ReconfigMessage:
         """Decode; ``sensors`` = every known sensor id."""
         k = 'reconfig'
-        t, _, _, eta, pl = _unframe(k, msg, min_length=8, senders=(ROBOT,))
-        gen = _as_gen(k, pl[0])
-        code = _as_int(k, 'phase', pl[1])
-        if not 0 <= code < len(RECONFIG_PHASES):
+        (t, eta, gen, code, seq, redo, reporting, members, dead, asked, steps,
+         _) = _values(k, msg, None)
+        _step(k, t)
+        if code >= len(RECONFIG_PHASES):
             raise DecodeError(k, f'phase {code} is not one of 0..{len(RECONFIG_PHASES) - 1}')
         phase = RECONFIG_PHASES[code]
-        seq = _as_int(k, 'seq', pl[2])
-        redo = _as_int(k, 'redo', pl[3])
-        reporting = _as_int(k, 'reporting', pl[4])
-        members, j = _ids(k, 'member', pl, 5)
-        dead, j = _ids(k, 'dead sensor', pl, j)
-        if j >= pl.shape[0]:
-            raise DecodeError(k, 'payload ends before the progress count', code='length')
-        count = _as_int(k, 'progress count', pl[j])
-        if count < 0 or j + 1 + 2 * count != pl.shape[0]:
-            raise DecodeError(k, f'payload length {pl.shape[0]} does not fit {count} progress '
-                                 'pairs', code='length')
-        progress = tuple((_as_int(k, 'progress sensor', pl[j + 1 + 2 * q]),
-                          _as_int(k, 'progress step', pl[j + 2 + 2 * q])) for q in range(count))
-        asked = [i for i, _ in progress]
+        _ids(k, 'member', members)
+        _ids(k, 'dead sensor', dead)
+        if len(asked) != len(steps):
+            raise DecodeError(k, f'{len(asked)} progress sensors but {len(steps)} steps',
+                              code='length')
+        progress = tuple(zip(asked, steps, strict=True))
         unknown = sorted({*members, *dead, *asked} - set(sensors))
         if unknown:
             raise DecodeError(k, f'unknown sensor id(s) {unknown}')
         if eta < 1 or (phase == 'stop' and not dead) or set(members) & set(dead) or seq < 1:
             raise DecodeError(k, f'eta {eta}, seq {seq}, members {list(members)}, dead '
                                  f'{list(dead)}: not an announcement')
-        if asked != sorted(set(asked)) or any(not 1 <= s <= t for _, s in progress):
+        if list(asked) != sorted(set(asked)) or any(not 1 <= s <= t for s in steps):
             raise DecodeError(k, f'progress {list(progress)} must be ascending by sensor, '
                                  f'with steps in 1..{t}')
         if phase == 'halt':
@@ -1166,56 +832,47 @@ class ReconfigMessage:
                                progress=progress)
 
 
-@dataclass(frozen=True, slots=True)
-class Progress:
-    """Sensor ``sender``'s answer to the robot's ``halt`` of recovery ``seq`` (on the report
-    topic): ``t`` = the first step it has not completed, ``epoch`` = its task."""
-
-    t: int
-    sender: int
-    epoch: int
-    seq: int
-
-    def encode(self) -> bytes:
-        """Serialized (CDR ``Float64MultiArray``)."""
-        return _frame('progress', self.t, 0, self.sender, self.epoch,
-                      np.array([float(self.seq)]))
-
-    @staticmethod
-    def decode(msg: Wire, *, senders: Collection[int]) -> Progress:
-        """Decode; ``senders`` = the sensors expected on the topic."""
-        t, _, sender, epoch, pl = _unframe('progress', msg, length=1, senders=senders)
-        seq = _as_int('progress', 'seq', pl[0])
-        if seq < 1:
-            raise DecodeError('progress', f'seq {seq} must be >= 1')
-        return Progress(t=t, sender=sender, epoch=epoch, seq=seq)
+@functools.cache
+def _step_index(cls: type) -> int:
+    names = [f.name for f in codec.describe(cls).fields]
+    return names.index('step')
 
 
-def kind_of(msg: Wire) -> str | None:
-    """The kind of a frame (its label), None when it is not a dsn_nav frame (for a topic that
-    carries two kinds: the report topic has ``estimate`` and ``progress``)."""
-    if isinstance(msg, Float64MultiArray):
-        dims = msg.layout.dim
-        label = dims[0].label if dims else ''
-        kind = label[len(LABEL_PREFIX):] if label.startswith(LABEL_PREFIX) else ''
-        return kind if kind in KINDS else None
-    found = _label_of(bytes(msg))
-    return None if found is None else found[0]
+def step_of(kind: str, frame: bytes) -> int | None:
+    """The step ``t`` a frame of ``kind`` belongs to (its ``step`` field; what a bag logs it
+    at), None when it is no frame of that kind or the kind has no step (``ready``,
+    ``start``)."""
+    cls = TYPES[kind]
+    if 'step' not in cls.get_fields_and_field_types():  # type: ignore[attr-defined]
+        return None
+    v = codec.read(cls, frame)
+    return None if v is None else int(v[_step_index(cls)])
+
+
+# ------------------------------------------------------------------------------------------
+# The clock (rosgraph_msgs/Clock: what use_sim_time listens to; never authenticated)
 
 
 def encode_clock(t: int, dt: float) -> Clock:
     """``rosgraph_msgs/Clock`` at simulated time ``t * dt`` seconds."""
-    ns = round(t * dt * 1e9)
-    return Clock(clock=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000))
+    (sec, nanosec), _ = stamp(t, dt)
+    return Clock(clock=Time(sec=sec, nanosec=nanosec))
 
 
-_CLOCK = struct.Struct('<4siI')   # CDR encapsulation, builtin_interfaces/Time sec, nanosec
+@functools.lru_cache(maxsize=1)
+def _clock_pack() -> Callable[..., bytes]:
+    return codec.codec(Clock, ()).pack
 
 
 def clock_frame(t: int, dt: float) -> bytes:
     """:func:`encode_clock` serialized (CDR), what the plant publishes: no message object."""
-    ns = round(t * dt * 1e9)
-    return _CLOCK.pack(_CDR_LE, ns // 1_000_000_000, ns % 1_000_000_000)
+    return _clock_pack()(stamp(t, dt)[0])
+
+
+def clock_ns(frame: bytes) -> int | None:
+    """The stamp (ns) of a serialized ``rosgraph_msgs/Clock``, None when it is not one."""
+    v = codec.read(Clock, frame, ())
+    return None if v is None else v[0][0] * 1_000_000_000 + v[0][1]
 
 
 def decode_clock(msg: Clock, dt: float) -> int:

@@ -1,7 +1,8 @@
-"""Topic names and QoS profiles of the dsn_nav protocol (see docs/PROTOCOL.md).
+"""Topic names, QoS profiles and message types of the dsn_nav protocol (docs/PROTOCOL.md).
 
-Every name except ``/clock`` is *relative*, so a node namespace (``--ros-args -r __ns:=/run1``)
-moves the whole system; ``/clock`` is absolute because ``use_sim_time`` listens there.
+Every name except ``/clock`` and ``/diagnostics`` is *relative*, so a node namespace
+(``--ros-args -r __ns:=/run1``) moves the whole system; ``/clock`` is absolute because
+``use_sim_time`` listens there, ``/diagnostics`` because the ROS diagnostics tools do.
 
 One topic per message kind (two endpoints of different types on one topic in one Context fail
 in rmw_fastrtps with "invalid allocator"), and one consensus topic per sensor, subscribed only by
@@ -10,6 +11,8 @@ that sensor's graph neighbours (and optionally the recorder, for message counts)
 
 from __future__ import annotations
 
+from diagnostic_msgs.msg import DiagnosticArray
+from dsn_interfaces import msg as wire
 from rclpy.duration import Duration
 from rclpy.qos import (
     DurabilityPolicy,
@@ -18,6 +21,8 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Empty
 
 #: The robot's task message ``M`` (hand-over), to ``V_eta | V_eta+1``.
 TASK = 'task'
@@ -25,8 +30,12 @@ TASK = 'task'
 REPORT = 'report'
 #: The robot's control ``u(t)`` (with the task epoch decided for ``t``) to the plant.
 CONTROL = 'control'
-#: The robot's per-step trigger diagnostics (``f, h_e, h_c, g_e, g_c, eta, dwell``, ...).
-DIAGNOSTICS = 'diagnostics'
+#: The robot's per-step event trigger (``dsn_interfaces/TriggerStatus``: ``f, h_e, h_c, g_e,
+#: g_c, eta, dwell``, ...).
+TRIGGER_STATUS = 'trigger_status'
+#: Every node's health (``diagnostic_msgs/DiagnosticArray``, one status per node at about 1 Hz,
+#: as robot_localization publishes it): absolute, where the ROS diagnostics tools listen.
+DIAGNOSTICS = '/diagnostics'
 #: The plant's true state ``x(t)`` (simulation only).
 GROUND_TRUTH = 'ground_truth'
 #: The plant's end-of-mission message (last step, complete or not).
@@ -38,7 +47,8 @@ READY = 'ready'
 #: ... and the robot, having heard from every node, releases step 1.
 START = 'start'
 #: Every node's rejected-message counts by reason (diagnostic_msgs/DiagnosticArray), published
-#: only when they change (not the robot's ``diagnostics``: one type per topic).
+#: only when they change (besides the 1 Hz status on ``/diagnostics``: every rejection is
+#: reported at once, and the bag's count check needs an event-driven topic).
 REJECTIONS = 'rejections'
 #: The robot's crash-fault announcements (``reconfig``): to every sensor and the recorder.
 RECONFIG = 'reconfiguration'
@@ -120,7 +130,10 @@ QOS = {
     'alive': ALIVE_QOS,
     REPORT: STEP_QOS,
     CONTROL: SINK_QOS,
-    DIAGNOSTICS: SINK_QOS,
+    TRIGGER_STATUS: SINK_QOS,
+    DIAGNOSTICS: QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=DEPTH,
+                            reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.VOLATILE),
     GROUND_TRUTH: SINK_QOS,
     MISSION_END: SINK_QOS,
     CLOCK: CLOCK_QOS,
@@ -133,3 +146,33 @@ QOS = {
     'consensus': STEP_QOS,
     'estimate': SINK_QOS,
 }
+
+#: The message type of each topic kind (as in :data:`QOS`); one type per topic.
+TYPES: dict[str, type] = {
+    TASK: wire.TaskSwitch,
+    RECONFIG: wire.Reconfiguration,
+    'alive': Empty,
+    REPORT: wire.Report,
+    CONTROL: wire.Control,
+    TRIGGER_STATUS: wire.TriggerStatus,
+    DIAGNOSTICS: DiagnosticArray,
+    GROUND_TRUTH: wire.GroundTruth,
+    MISSION_END: wire.MissionEnd,
+    CLOCK: Clock,
+    READY: wire.Ready,
+    START: wire.Start,
+    REJECTIONS: DiagnosticArray,
+    'measurement': wire.Measurement,
+    'consensus': wire.Consensus,
+    'estimate': wire.Estimate,
+}
+
+
+def kind_of_topic(topic: str) -> str:
+    """The kind (a key of :data:`QOS` and :data:`TYPES`) of a relative topic name or of an
+    absolute one in any namespace: ``sensor_3/consensus`` -> ``consensus``,
+    ``/run1/report`` -> ``report``, ``alive/robot`` -> ``alive``, ``/clock`` -> ``/clock``."""
+    if topic in (CLOCK, DIAGNOSTICS):
+        return topic
+    parts = topic.strip('/').split('/')
+    return 'alive' if len(parts) >= 2 and parts[-2] == 'alive' else parts[-1]

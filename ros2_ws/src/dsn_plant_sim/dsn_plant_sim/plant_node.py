@@ -18,8 +18,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64MultiArray
 
 from dsn_core import rng
 from dsn_core.estimator import measure
@@ -65,18 +63,18 @@ class PlantNode(LockStepNode):
         self.mission_over = False
         self.early: Control | None = None
 
-        self.pub_meas = {i: self.create_publisher(Float64MultiArray,
-                                                  topics.measurement_topic(i),
-                                                  topics.QOS['measurement'])
+        self.pub_meas = {i: self.publisher(topics.TYPES['measurement'],
+                                           topics.measurement_topic(i),
+                                           topics.QOS['measurement'])
                          for i in self.ids}
-        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, topics.QOS[topics.CLOCK])
-        self.pub_truth = self.create_publisher(Float64MultiArray, topics.GROUND_TRUTH,
-                                               topics.QOS[topics.GROUND_TRUTH])
-        self.pub_end = self.create_publisher(Float64MultiArray, topics.MISSION_END,
-                                             topics.QOS[topics.MISSION_END])
-        self.sub_control = self.create_subscription(Float64MultiArray, topics.CONTROL,
-                                                    self._on_control,
-                                                    topics.QOS[topics.CONTROL], raw=True)
+        self.pub_clock = self.publisher(topics.TYPES[topics.CLOCK], topics.CLOCK,
+                                        topics.QOS[topics.CLOCK])
+        self.pub_truth = self.publisher(topics.TYPES[topics.GROUND_TRUTH], topics.GROUND_TRUTH,
+                                        topics.QOS[topics.GROUND_TRUTH])
+        self.pub_end = self.publisher(topics.TYPES[topics.MISSION_END], topics.MISSION_END,
+                                      topics.QOS[topics.MISSION_END])
+        self.sub_control = self.subscribe(topics.TYPES[topics.CONTROL], topics.CONTROL,
+                                          self._on_control, topics.QOS[topics.CONTROL])
         for i, pub in self.pub_meas.items():
             self.require_readers(pub, 1, f'measurement subscriber (sensor {i})')
         self.require_readers(self.pub_truth, 2, 'ground-truth subscribers (robot, recorder)')
@@ -88,7 +86,7 @@ class PlantNode(LockStepNode):
 
     def on_ready(self) -> None:
         """Publish ``x(1)``, then run a control that arrived before the gate opened."""
-        self.pub_truth.publish(GroundTruth(t=1, x=self.x).encode())
+        self.pub_truth.publish(GroundTruth(t=1, x=self.x).encode(self.scenario.dt))
         if self.early is not None:
             c, self.early = self.early, None
             self._step(c)
@@ -130,11 +128,12 @@ class PlantNode(LockStepNode):
             return
         for i in sc.task(c.eta_next).network.members:
             y = measure(sc.sensors[i].C, self.x, self.v[i][k])
-            self.pub_meas[i].publish(Measurement(t=t, epoch=c.eta_next, sensor=i, y=y).encode())
+            self.pub_meas[i].publish(Measurement(t=t, epoch=c.eta_next, sensor=i, y=y)
+                                     .encode(sc.dt))
         self.pub_clock.publish(clock_frame(t, sc.dt))
         self.x = plant_step(sc, self.x, c.u, self.w[k])
         self.t = t + 1
-        self.pub_truth.publish(GroundTruth(t=self.t, x=self.x).encode())
+        self.pub_truth.publish(GroundTruth(t=self.t, x=self.x).encode(sc.dt))
 
 
 def main(args: list[str] | None = None) -> None:

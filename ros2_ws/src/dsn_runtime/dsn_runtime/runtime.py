@@ -34,13 +34,13 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
+from rclpy.qos import QoSProfile
 from rclpy.task import Future
 from rclpy.timer import Timer
-from std_msgs.msg import Float64MultiArray
 
 from dsn_core import faults
 from dsn_core.scenario import load_scenario, Scenario
-from dsn_msgs_py import topics
+from dsn_msgs_py import messages, topics
 from dsn_msgs_py.errors import AuthError, DecodeError, REASONS
 from dsn_msgs_py.messages import Auth, AUTH_KEY_ENV, Ready, Start
 
@@ -48,8 +48,8 @@ from dsn_msgs_py.messages import Auth, AUTH_KEY_ENV, Ready, Start
 #: of messages it published per topic to ``<dir>/<node name>.json`` (scripts/launch.sh sets it;
 #: the run's summary then shows sent vs received).
 COUNTS_ENV = 'DSN_COUNTS_DIR'
-#: Topics rclpy itself publishes on; not counted.
-_UNCOUNTED = ('/parameter_events', '/rosout')
+#: Message types whose frames carry an ``auth_tag`` (sealed and checked).
+_SEALED = frozenset(messages.TYPES.values())
 #: Environment variable choosing the executor of a node process: ``events`` or ``single``.
 EXECUTOR_ENV = 'DSN_EXECUTOR'
 EXECUTORS = ('events', 'single')
@@ -60,6 +60,8 @@ MATCH_PERIOD = 0.01
 #: Shortest interval (s) between two rejection reports of a node (reports go out only when a
 #: count changed, so a clean run sends none).
 REJECTIONS_PERIOD = 0.5
+#: Period (s) of every node's health status on ``/diagnostics``.
+STATUS_PERIOD = 1.0
 
 #: A parameter's value type (:meth:`LockStepNode.param` returns the type of its default).
 _Value = TypeVar('_Value', bool, int, float, str)
@@ -263,11 +265,17 @@ class Rejections:
 def rejections_message(node: Node, counts: dict[str, int]) -> DiagnosticArray:
     """The ``diagnostic_msgs/DiagnosticArray`` reporting ``node``'s rejection counts."""
     total = sum(counts.values())
-    status = DiagnosticStatus(
-        level=DiagnosticStatus.WARN if total else DiagnosticStatus.OK,
-        name=node.get_fully_qualified_name(), hardware_id='dsn_nav',
-        message=f'{total} messages rejected',
-        values=[KeyValue(key=k, value=str(v)) for k, v in counts.items()])
+    return status_message(node, DiagnosticStatus.WARN if total else DiagnosticStatus.OK,
+                          f'{total} messages rejected', {k: str(v) for k, v in counts.items()})
+
+
+def status_message(node: Node, level: bytes, text: str,
+                   values: dict[str, str]) -> DiagnosticArray:
+    """A ``diagnostic_msgs/DiagnosticArray`` with one status of ``node`` (``level`` a
+    ``DiagnosticStatus`` level)."""
+    status = DiagnosticStatus(level=level, name=node.get_fully_qualified_name(),
+                              hardware_id='dsn_nav', message=text,
+                              values=[KeyValue(key=k, value=v) for k, v in values.items()])
     msg = DiagnosticArray(status=[status])
     msg.header.stamp = node.get_clock().now().to_msg()
     return msg
@@ -276,6 +284,40 @@ def rejections_message(node: Node, counts: dict[str, int]) -> DiagnosticArray:
 def matched(pub_counts: Iterable[tuple[int, int]]) -> bool:
     """Whether every ``(matched, required)`` pair has ``matched >= required``."""
     return all(have >= need for have, need in pub_counts)
+
+
+class Outlet:
+    """A publisher of one topic that seals dsn_interfaces frames (authentication on) and counts
+    what it sends (:attr:`LockStepNode.sent`).
+
+    Frames (``bytes``, what ``encode()`` returns) go straight to the rcl publisher: the same
+    call ``Publisher.publish`` makes for bytes, without its type dispatch (~2 us a message)
+    and without taking the handle (~0.4 us): a node's publishers are destroyed only with the
+    node, by the thread that also runs its callbacks, and a destroyed one raises. Message
+    objects go through ``Publisher.publish``.
+    """
+
+    __slots__ = ('_publish_raw', '_seal', '_sent', 'pub', 'topic_name')
+
+    def __init__(self, pub: Publisher, seal: Callable[[bytes], bytes] | None,
+                 sent: dict[str, int]) -> None:
+        self.pub = pub
+        self.topic_name = pub.topic_name
+        self._seal = seal
+        self._sent = sent
+        self._publish_raw = pub.handle.publish_raw
+
+    def publish(self, msg: Any) -> None:
+        """Send frame or message ``msg`` (sealed first when authentication is on)."""
+        if type(msg) is bytes:
+            self._publish_raw(self._seal(msg) if self._seal is not None else msg)
+        else:
+            self.pub.publish(msg)
+        self._sent[self.topic_name] += 1
+
+    def get_subscription_count(self) -> int:
+        """Matched readers (``Publisher.get_subscription_count``)."""
+        return self.pub.get_subscription_count()
 
 
 class LockStepNode(Node):
@@ -312,8 +354,12 @@ class LockStepNode(Node):
         self.bag_readers = 1 if recorded else 0
         self.get_logger().info('authentication: HMAC-SHA256 on every dsn_nav frame'
                                if self.auth.enabled else 'authentication: off')
-        self._pub_rejections = self.create_publisher(DiagnosticArray, topics.REJECTIONS,
-                                                     topics.QOS[topics.REJECTIONS])
+        self._pub_rejections = self.publisher(DiagnosticArray, topics.REJECTIONS,
+                                              topics.QOS[topics.REJECTIONS])
+        #: The node's 1 Hz health status on ``/diagnostics`` (from the start of the run on).
+        self._pub_status = self.publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                          topics.QOS[topics.DIAGNOSTICS])
+        self._status_timer: Any = None
         self._endpoints: list[tuple[Callable[[], int], int, str]] = []
         self._gate: Timer | None = None
         self._matched = False
@@ -359,50 +405,34 @@ class LockStepNode(Node):
             self.rejections.changed = False
             self._pub_rejections.publish(rejections_message(self, self.rejections.as_dict()))
 
-    def create_publisher(self, *args: Any, **kwargs: Any) -> Publisher:
-        """``Node.create_publisher``, counting what the publisher sends in :attr:`sent` and
-        sealing serialized dsn_nav frames when authentication is on."""
-        pub = super().create_publisher(*args, **kwargs)
-        topic = pub.topic_name
-        if topic.startswith(_UNCOUNTED):
-            return pub
-        self.sent.setdefault(topic, 0)
-        publish = pub.publish
-        sent = self.sent
-        seal = self.auth.sealer(topic) if pub.msg_type is Float64MultiArray else None
-        # Serialized frames (the hot path) go straight to the rcl publisher: the same call
-        # Publisher.publish makes for bytes, without its type dispatch (~2 us a message) and
-        # without taking the handle (~0.4 us): a node's publishers are destroyed only with the
-        # node, by the thread that also runs its callbacks, and a destroyed one raises.
-        publish_raw = pub.handle.publish_raw
+    def publisher(self, msg_type: type, topic: str, qos: QoSProfile) -> Outlet:
+        """A publisher of ``msg_type`` on ``topic`` wrapped in an :class:`Outlet`: what it
+        sends is counted in :attr:`sent` and, for dsn_interfaces frames with authentication
+        on, sealed."""
+        pub = self.create_publisher(msg_type, topic, qos)
+        name = pub.topic_name
+        self.sent.setdefault(name, 0)
+        seal = (self.auth.sealer(name, msg_type) if msg_type in _SEALED else None)
+        return Outlet(pub, seal, self.sent)
 
-        def counted(msg: Any) -> None:
-            if type(msg) is bytes:
-                publish_raw(seal(msg) if seal is not None else msg)
-            else:
-                publish(msg)
-            sent[topic] += 1
-        pub.publish = counted  # type: ignore[method-assign]
-        return pub
-
-    def create_subscription(self, msg_type: Any, topic: str, callback: Callable[..., Any],
-                            *args: Any, **kwargs: Any) -> Any:
-        """``Node.create_subscription``; with authentication on, a raw ``Float64MultiArray``
-        subscription hands ``callback`` only frames whose tag verifies (as plain frames, what
-        ``decode()`` takes) and counts the others as rejected."""
-        if not (self.auth.enabled and msg_type is Float64MultiArray and kwargs.get('raw')):
-            return super().create_subscription(msg_type, topic, callback, *args, **kwargs)
+    def subscribe(self, msg_type: type, topic: str, callback: Callable[[Any], None],
+                  qos: QoSProfile, **kwargs: Any) -> Any:
+        """A raw subscription to ``topic`` (``callback`` gets the CDR frame). For
+        dsn_interfaces types with authentication on, ``callback`` gets only frames whose tag
+        verifies (the sealed frames themselves); the others are counted as rejected."""
+        if not (self.auth.enabled and msg_type in _SEALED):
+            return self.create_subscription(msg_type, topic, callback, qos, raw=True, **kwargs)
         holder: list[Callable[[bytes], bytes]] = []
 
         def checked(msg: bytes) -> None:
             try:
-                plain = holder[0](msg)
+                frame = holder[0](msg)
             except DecodeError as exc:
                 self.reject(exc)
                 return
-            callback(plain)
-        sub = super().create_subscription(msg_type, topic, checked, *args, **kwargs)
-        holder.append(self.auth.opener(sub.topic_name))
+            callback(frame)
+        sub = self.create_subscription(msg_type, topic, checked, qos, raw=True, **kwargs)
+        holder.append(self.auth.opener(sub.topic_name, msg_type))
         return sub
 
     # -- parameters ---------------------------------------------------------------------
@@ -435,9 +465,9 @@ class LockStepNode(Node):
     def announce_alive(self, role: str) -> None:
         """Create the liveliness writer of this node's ``role`` (nothing is published on it;
         the DDS participant asserts its liveliness, see :data:`~.topics.ALIVE_QOS`)."""
-        # Node's own create_publisher: nothing is ever sent, so nothing to count or seal.
-        self._pub_alive = Node.create_publisher(self, Float64MultiArray,
-                                                topics.alive_topic(role), topics.QOS['alive'])
+        # A plain publisher: nothing is ever sent, so nothing to count or seal.
+        self._pub_alive = self.create_publisher(topics.TYPES['alive'], topics.alive_topic(role),
+                                                topics.QOS['alive'])
 
     def watch_alive(self, role: str, on_lost: Callable[[str], None]) -> None:
         """Call ``on_lost(role)`` once, when node ``role`` stops being alive after the run
@@ -450,7 +480,7 @@ class LockStepNode(Node):
                                       f'{self.lost[role]:.3f})')
             on_lost(role)
         sub = self.create_subscription(
-            Float64MultiArray, topics.alive_topic(role), _ignore, topics.QOS['alive'],
+            topics.TYPES['alive'], topics.alive_topic(role), _ignore, topics.QOS['alive'],
             raw=True, event_callbacks=SubscriptionEventCallbacks(liveliness=changed))
         self.require(sub.get_publisher_count, 1, f'liveliness writer of {role}')
 
@@ -460,7 +490,7 @@ class LockStepNode(Node):
         if need > 0:
             self._endpoints.append((count, need, what))
 
-    def require_readers(self, pub: Publisher, need: int, what: str) -> None:
+    def require_readers(self, pub: Outlet | Publisher, need: int, what: str) -> None:
         """Open the gate only once ``pub`` has matched its ``need`` protocol readers *and* the
         bag's reader when the run is recorded. A count, so it must be exact: with the bag's
         reader not counted, ``need`` readers could be reached while one protocol reader was
@@ -483,19 +513,18 @@ class LockStepNode(Node):
         """
         self._sender_id = sender_id
         self._expect = frozenset(coordinate) if coordinate is not None else None
+        self.require_readers(self._pub_status, 0, '/diagnostics status readers')
         self._heard = set()
         if self._expect is not None:
-            self._pub_start = self.create_publisher(Float64MultiArray, topics.START,
-                                                    topics.QOS[topics.START])
-            self._sub_ready = self.create_subscription(
-                Float64MultiArray, topics.READY, self._on_ready_msg, topics.QOS[topics.READY],
-                raw=True)
+            self._pub_start = self.publisher(topics.TYPES[topics.START], topics.START,
+                                             topics.QOS[topics.START])
+            self._sub_ready = self.subscribe(topics.TYPES[topics.READY], topics.READY,
+                                             self._on_ready_msg, topics.QOS[topics.READY])
         else:
-            self._pub_ready = self.create_publisher(Float64MultiArray, topics.READY,
-                                                    topics.QOS[topics.READY])
-            self._sub_start = self.create_subscription(
-                Float64MultiArray, topics.START, self._on_start_msg, topics.QOS[topics.START],
-                raw=True)
+            self._pub_ready = self.publisher(topics.TYPES[topics.READY], topics.READY,
+                                             topics.QOS[topics.READY])
+            self._sub_start = self.subscribe(topics.TYPES[topics.START], topics.START,
+                                             self._on_start_msg, topics.QOS[topics.START])
         self._matched = False
         self._gate = self.create_timer(MATCH_PERIOD, self._check_gate)
 
@@ -556,7 +585,25 @@ class LockStepNode(Node):
         self.ready = True
         self.get_logger().info(f'start of the run {time.monotonic() - self._created:.2f} s '
                                f'after the node was created (wall {time.time():.3f})')
+        # Only now: a status sent before the bag's reader had matched would be lost.
+        self._status_timer = self.create_timer(STATUS_PERIOD, self.report_status)
         self.on_ready()
+
+    def status(self) -> tuple[bytes, str, dict[str, str]]:
+        """The node's health for ``/diagnostics``: ``(level, message, values)`` with ``level``
+        a ``DiagnosticStatus`` level (``OK``, ``WARN``, ...; override to add the node's own
+        values)."""
+        return DiagnosticStatus.OK, 'running', {}
+
+    def report_status(self) -> None:
+        """Publish :meth:`status` (with the rejection counts) on ``/diagnostics``."""
+        level, text, values = self.status()
+        counts = self.rejections.as_dict()
+        if counts:
+            level = max(level, DiagnosticStatus.WARN)
+            text = f'{text}; {self.rejections.total} messages rejected'
+        values = {**values, **{f'rejected.{k}': str(v) for k, v in counts.items()}}
+        self._pub_status.publish(status_message(self, level, text, values))
 
     def on_ready(self) -> None:
         """Called once, when the run starts (every node has matched all its endpoints)."""

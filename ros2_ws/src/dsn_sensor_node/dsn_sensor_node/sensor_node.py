@@ -45,8 +45,6 @@ import os
 import signal
 from typing import Any
 
-from std_msgs.msg import Float64MultiArray
-
 from dsn_core import rng
 from dsn_core.estimator import as_value, HandOver, Reconfiguration, SensorEstimator
 from dsn_msgs_py import topics
@@ -57,7 +55,7 @@ from dsn_msgs_py.messages import (
     Measurement,
     Progress,
     ReconfigMessage,
-    TaskMessage,
+    TaskSwitch,
 )
 from dsn_runtime.runtime import (
     cached_scenario,
@@ -141,7 +139,8 @@ class SensorNode(LockStepNode):
         self.decode_consensus = Consensus.decoder(sc.n, frozenset(self.all_neighbours))
         self.read_consensus = Consensus.reader(sc.n, frozenset(self.all_neighbours))
         self.frame_consensus = Consensus.framer(sc.n)
-        self.frame_estimate = Estimate.framer(sc.n)
+        self.frame_estimate = Estimate.framer(sc.n, sc.dt)
+        self.frame_report = Estimate.report_framer(sc.n, sc.dt)
         # L of each task's network (a crash re-design keeps L), by epoch.
         self.rounds_in = {k: t.network.L for k, t in enumerate(sc.tasks, start=1)}
         # Per task epoch: my neighbours in that task's network (None: not a member).
@@ -156,7 +155,7 @@ class SensorNode(LockStepNode):
         self.value = None
         self.neigh: tuple[int, ...] = ()
         self.meas: dict[int, Measurement] = {}
-        self.handovers: dict[int, TaskMessage] = {}
+        self.handovers: dict[int, TaskSwitch] = {}
         # Consensus values (x_bar) by (configuration generation, step, round), sender.
         self.cons: dict[tuple[int, int, int], dict[int, object]] = {}
         #: Configuration generation in force (crash reconfigurations applied).
@@ -178,24 +177,22 @@ class SensorNode(LockStepNode):
 
         self.pub_cons = None
         if self.all_neighbours:
-            self.pub_cons = self.create_publisher(Float64MultiArray, topics.consensus_topic(i),
-                                                  topics.QOS['consensus'])
-        self.pub_est = self.create_publisher(Float64MultiArray, topics.estimate_topic(i),
-                                             topics.QOS['estimate'])
+            self.pub_cons = self.publisher(topics.TYPES['consensus'], topics.consensus_topic(i),
+                                           topics.QOS['consensus'])
+        self.pub_est = self.publisher(topics.TYPES['estimate'], topics.estimate_topic(i),
+                                      topics.QOS['estimate'])
         # Every sensor can become the reporting one after a crash fault.
-        self.pub_report = self.create_publisher(Float64MultiArray, topics.REPORT,
-                                                topics.QOS[topics.REPORT])
-        self.sub_meas = self.create_subscription(
-            Float64MultiArray, topics.measurement_topic(i), self._on_measurement,
-            topics.QOS['measurement'], raw=True)
-        self.sub_task = self.create_subscription(Float64MultiArray, topics.TASK, self._on_task,
-                                                 topics.QOS[topics.TASK], raw=True)
-        self.sub_reconfig = self.create_subscription(
-            Float64MultiArray, topics.RECONFIG, self._on_reconfig, topics.QOS[topics.RECONFIG],
-            raw=True)
+        self.pub_report = self.publisher(topics.TYPES[topics.REPORT], topics.REPORT,
+                                         topics.QOS[topics.REPORT])
+        self.sub_meas = self.subscribe(topics.TYPES['measurement'], topics.measurement_topic(i),
+                                       self._on_measurement, topics.QOS['measurement'])
+        self.sub_task = self.subscribe(topics.TYPES[topics.TASK], topics.TASK, self._on_task,
+                                       topics.QOS[topics.TASK])
+        self.sub_reconfig = self.subscribe(topics.TYPES[topics.RECONFIG], topics.RECONFIG,
+                                           self._on_reconfig, topics.QOS[topics.RECONFIG])
         self.sub_cons = [
-            self.create_subscription(Float64MultiArray, topics.consensus_topic(j),
-                                     self._on_consensus, topics.QOS['consensus'], raw=True)
+            self.subscribe(topics.TYPES['consensus'], topics.consensus_topic(j),
+                           self._on_consensus, topics.QOS['consensus'])
             for j in self.all_neighbours]
 
         # Start-up gate: every peer of every endpoint (the recorder included) has matched.
@@ -228,7 +225,7 @@ class SensorNode(LockStepNode):
 
     def _on_task(self, msg: bytes) -> None:
         try:
-            m = TaskMessage.decode(msg, n=self.scenario.n, sensors=self.known_sensors)
+            m = TaskSwitch.decode(msg, n=self.scenario.n, sensors=self.known_sensors)
             if m.eta > len(self.scenario.tasks):
                 raise DecodeError('task', f'eta {m.eta} > number of tasks', code='content')
             if self.sensor_id in m.recipients:
@@ -250,7 +247,7 @@ class SensorNode(LockStepNode):
             except DecodeError as exc:
                 self._reject(exc)
                 return
-            f = (c.t, c.rnd, c.sender, c.epoch, c.value, c.gen)
+            f = (c.t, c.rnd, c.sender, c.epoch, as_value(c.value), c.gen)
         t, rnd, sender, epoch, value, gen = f
         rounds = self.rounds_in.get(epoch)
         if rounds is None:
@@ -320,7 +317,8 @@ class SensorNode(LockStepNode):
             if me:
                 self.halted = True
                 self.pub_report.publish(Progress(t=self.t, sender=self.sensor_id,
-                                                 epoch=self.est.eta, seq=rc.seq).encode())
+                                                 epoch=self.est.eta, seq=rc.seq)
+                                        .encode(self.scenario.dt))
             return
         self.halted = False
         newgen = rc.gen > self.gen
@@ -462,10 +460,11 @@ class SensorNode(LockStepNode):
             self._crash()
 
     def _publish_estimate(self, t: int) -> None:
-        msg = self.frame_estimate(t, self.sensor_id, self.est.eta, self.est.xhat, self.gen)
-        self.pub_est.publish(msg)
+        xhat = self.est.xhat
+        self.pub_est.publish(self.frame_estimate(t, self.sensor_id, self.est.eta, xhat, self.gen))
         if self.est.is_reporting:
-            self.pub_report.publish(msg)
+            self.pub_report.publish(self.frame_report(t, self.sensor_id, self.est.eta, xhat,
+                                                      self.gen))
         if self.crash_at is not None and self.crash_at[:2] == (t - 1, self.est.rounds):
             self._crash()
 
@@ -481,7 +480,7 @@ class SensorNode(LockStepNode):
         os.kill(os.getpid(), signal.SIGKILL)
 
 
-def _handover(m: TaskMessage) -> HandOver:
+def _handover(m: TaskSwitch) -> HandOver:
     return HandOver(eta=m.eta, t=m.t, xhat=m.xhat, reporting=m.reporting,
                     recipients=m.recipients, members=m.members or None)
 

@@ -10,9 +10,9 @@ own QoS, waits (bounded) until each has matched, and then, every ``--period`` se
 the mission ends, ``--bursts`` bursts were sent or ``--duration`` passed, publishes on every
 topic:
 
-* ``garbage``  bytes that are no CDR at all, and a ``Float64MultiArray`` of another kind;
-* ``invalid``  plain frames of the right kind with a wrong length, NaN, 1e308 in a header
-  field, a fractional step, an unknown sender;
+* ``garbage``  bytes that are no CDR at all, and a frame of another type;
+* ``invalid``  plain frames of the topic's type with a state vector one value short, a NaN,
+  step 0, an unknown sender;
 * ``stale`` / ``future``  plain, well-formed frames with a valid sender id but a step long done
   or far ahead;
 * ``forged``   (unless ``--no-forge``) well-formed frames with a valid-looking sender id and the
@@ -37,17 +37,16 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64MultiArray
 
-from dsn_msgs_py import topics
+from dsn_msgs_py import codec, topics
 from dsn_msgs_py.messages import (
-    as_message,
     Auth,
     Consensus,
     Control,
-    Diagnostics,
     encode_clock,
     Estimate,
     GroundTruth,
@@ -57,18 +56,21 @@ from dsn_msgs_py.messages import (
     ReconfigMessage,
     RECORDER,
     Start,
-    TaskMessage,
+    step_of,
+    TaskSwitch,
+    TriggerStatus,
 )
 from dsn_runtime.runtime import cached_scenario, make_executor, scenario_path
 from dsn_system.run import sensor_ids
 
 
 def _topics(sc: Any) -> dict[str, str]:
-    """Every Float64MultiArray topic of the run -> its QoS kind (the run's sensors:
+    """Every dsn_interfaces topic of the run -> its kind (the run's sensors:
     :func:`dsn_system.run.sensor_ids`, the nodes :func:`~dsn_system.run.run_nodes` starts)."""
     ids = sensor_ids(sc)
     out = {name: name for name in (topics.TASK, topics.REPORT, topics.CONTROL,
-                                   topics.DIAGNOSTICS, topics.GROUND_TRUTH, topics.MISSION_END,
+                                   topics.TRIGGER_STATUS, topics.GROUND_TRUTH,
+                                   topics.MISSION_END,
                                    topics.READY, topics.START, topics.RECONFIG)}
     for i in ids:
         out[topics.measurement_topic(i)] = 'measurement'
@@ -104,7 +106,7 @@ class Intruder(Node):
         self.sent: dict[str, int] = {}
         self.bursts = 0
         self.mine: set[int] = set()
-        self.subs = [self.create_subscription(Float64MultiArray, name, self._capture(name),
+        self.subs = [self.create_subscription(topics.TYPES[kind], name, self._capture(name),
                                               topics.QOS[kind], raw=True)
                      for name, kind in self.names.items()]
         self.pubs: dict[str, Any] = {}
@@ -114,22 +116,20 @@ class Intruder(Node):
             raw = bytes(msg)
             if hash(raw) in self.mine:  # our own frames come back too
                 return
-            try:
-                head = as_message(raw).data[:3]
-            except Exception:  # noqa: BLE001 - not CDR: someone else's garbage
-                return
             buf = self.captured[name]
             if len(buf) < 64:
                 buf.append(raw)
-            if name == topics.CONTROL and len(head) == 3 and head[2] == -1.0:
-                self.step = max(self.step, int(head[0]))
+            if name == topics.CONTROL:
+                t = step_of(topics.CONTROL, raw)
+                if t is not None:
+                    self.step = max(self.step, t)
             if name == topics.MISSION_END:
                 self.ended = True
         return cb
 
     def create_publishers(self) -> None:
         """One publisher per topic (the topic's QoS, so every reader matches) and /clock."""
-        self.pubs = {name: self.create_publisher(Float64MultiArray, name, topics.QOS[kind])
+        self.pubs = {name: self.create_publisher(topics.TYPES[kind], name, topics.QOS[kind])
                      for name, kind in self.names.items()}
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, topics.QOS[topics.CLOCK])
 
@@ -141,30 +141,31 @@ class Intruder(Node):
     def _plain(self, name: str, t: int) -> bytes:
         """A well-formed plain frame for topic ``name`` at step ``t`` with a valid sender."""
         sc = self.sc
-        n, p = sc.n, sc.p
+        n, p, dt = sc.n, sc.p, sc.dt
         x = self.rng.normal(size=n) * 100
         kind = self.names[name]
         if kind == 'measurement':
             i = _sensor_of(name)
-            return Measurement(t=t, epoch=1, sensor=i, y=x[:sc.sensors[i].C.shape[0]]).encode()
+            return Measurement(t=t, epoch=1, sensor=i, y=x[:sc.sensors[i].C.shape[0]]).encode(dt)
         if kind == 'consensus':
             return Consensus(t=t, rnd=0, sender=_sensor_of(name), epoch=1, value=x).encode()
         if kind == 'estimate':
-            return Estimate(t=t, sender=_sensor_of(name), epoch=1, xhat=x).encode()
+            return Estimate(t=t, sender=_sensor_of(name), epoch=1, xhat=x).encode(dt)
         if name == topics.REPORT:
-            return Estimate(t=t, sender=sc.task(1).network.reporting, epoch=1, xhat=x).encode()
+            return Estimate(t=t, sender=sc.task(1).network.reporting, epoch=1,
+                            xhat=x).encode_report(dt)
         if name == topics.TASK:
             net = sc.task(2).network if len(sc.tasks) > 1 else sc.task(1).network
-            return TaskMessage(t=t, eta=min(2, len(sc.tasks)), reporting=net.reporting,
-                               recipients=tuple(sorted(net.members)), xhat=x).encode()
+            return TaskSwitch(t=t, eta=min(2, len(sc.tasks)), reporting=net.reporting,
+                              recipients=tuple(sorted(net.members)), xhat=x).encode()
         if name == topics.CONTROL:
-            return Control(t=t, eta_next=1, u=x[:p], mission_complete=False).encode()
-        if name == topics.DIAGNOSTICS:
-            return Diagnostics(t=t, eta=1, eta_next=1, m=1, f=1.0, h_e=1.0, h_c=1.0, g_e=1.0,
-                               g_c=1.0, hbar_e=1.0, hbar_c=1.0, dwell=0, hit=False,
-                               mission_complete=False, r=x).encode()
+            return Control(t=t, eta_next=1, u=x[:p], mission_complete=False).encode(dt)
+        if name == topics.TRIGGER_STATUS:
+            return TriggerStatus(t=t, eta=1, eta_next=1, m=1, f=1.0, h_e=1.0, h_c=1.0, g_e=1.0,
+                                 g_c=1.0, hbar_e=1.0, hbar_c=1.0, dwell=0, hit=False,
+                                 mission_complete=False, r=x).encode(dt)
         if name == topics.GROUND_TRUTH:
-            return GroundTruth(t=t, x=x).encode()
+            return GroundTruth(t=t, x=x).encode(dt)
         if name == topics.MISSION_END:
             return MissionEnd(t=t, mission_complete=True, steps=t).encode()
         if name == topics.READY:
@@ -176,31 +177,34 @@ class Intruder(Node):
         return Start(nodes=99).encode()
 
     def _invalid(self, name: str, t: int) -> list[bytes]:
-        """Plain frames of the right kind that fail the contract's checks."""
+        """Plain frames of the topic's type that fail the contract's checks, a frame of
+        another type and random bytes."""
+        cls = topics.TYPES[self.names[name]]
         out = []
-        for mutate in ('short', 'nan', 'huge_header', 'fraction', 'sender'):
-            m = as_message(self._plain(name, t))
-            data = list(m.data)
-            if mutate == 'short':
-                data = data[:-1] if len(data) > 4 else data[:3]
-            elif mutate == 'nan':
-                if len(data) > 4:
-                    data[-1] = float('nan')
-                else:
-                    data.append(float('nan'))
-            elif mutate == 'huge_header':
-                data[0] = 1e308
-            elif mutate == 'fraction':
-                data[0] = t + 0.5
+        for mutate in ('short', 'nan', 'step0', 'sender'):
+            m = deserialize_message(self._plain(name, t), cls)
+            fields = {f.name: f for f in codec.describe(cls).fields}
+            vectors = [name for name, f in fields.items()
+                       if (f.kind, f.elem) == ('seq', 'double') and len(getattr(m, name))]
+            if mutate == 'short' and vectors:
+                setattr(m, vectors[0], list(getattr(m, vectors[0]))[:-1])
+            elif mutate == 'nan' and vectors:
+                v = list(getattr(m, vectors[0]))
+                v[-1] = float('nan')
+                setattr(m, vectors[0], v)
+            elif mutate == 'step0' and 'step' in fields:
+                m.step = 0
+            elif mutate == 'sender' and 'sender' in fields:
+                m.sender = 777
             else:
-                data[2] = 777.0
-            m.data = data
-            m.layout.dim[0].size = m.layout.dim[0].stride = len(data)
-            out.append(_serialize(m))
-        other = as_message(self._plain(name, t))
-        other.layout.dim[0].label = 'dsn_nav/bogus'
-        out.append(_serialize(other))
-        out.append(bytes(self.rng.integers(0, 256, int(self.rng.integers(0, 200)),
+                continue
+            out.append(serialize_message(m))
+        other = self.names[name] != topics.READY
+        out.append(Ready(sender=RECORDER).encode() if other else Start(nodes=99).encode())
+        # No longer than a genuine frame: the middleware itself refuses a payload beyond a
+        # bounded type's size (ready, start, mission_end) with "cannot publish data".
+        size = len(self._plain(name, t))
+        out.append(bytes(self.rng.integers(0, 256, int(self.rng.integers(0, size + 1)),
                                            dtype=np.uint8)))
         return out
 
@@ -217,7 +221,9 @@ class Intruder(Node):
                 frames.append(('stale', self._plain(name, 1)))
                 frames.append(('future', self._plain(name, t + 10 * horizon)))
             if self.forge:
-                frames.append(('forged', self.fake.seal(pub.topic_name, self._plain(name, t))))
+                cls = topics.TYPES[self.names[name]]
+                frames.append(('forged', self.fake.seal(pub.topic_name, cls,
+                                                        self._plain(name, t))))
                 frames.append(('forged_plain', self._plain(name, t + 1)))
                 cap = self.captured[name]
                 if cap:
@@ -230,16 +236,14 @@ class Intruder(Node):
                     frames.append(('replayed_elsewhere', self.captured[o][0]))
             for what, frame in frames:
                 self.mine.add(hash(frame))
-                pub.publish(frame)
+                try:
+                    pub.publish(frame)
+                except RCLError:  # refused by the middleware (e.g. larger than the type)
+                    what = 'refused_by_middleware'
                 self.sent[what] = self.sent.get(what, 0) + 1
         self.pub_clock.publish(encode_clock(10 * horizon, self.sc.dt))
         self.sent['clock'] = self.sent.get('clock', 0) + 1
         self.bursts += 1
-
-
-def _serialize(msg: Float64MultiArray) -> bytes:
-    from rclpy.serialization import serialize_message
-    return serialize_message(msg)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,8 +25,6 @@ from collections.abc import Mapping
 import time
 from typing import Any
 
-from std_msgs.msg import Float64MultiArray
-
 from dsn_core.bounds import BOUND_MODES
 from dsn_core.controller import TaskSwitchController
 from dsn_core.errors import ReconfigurationError
@@ -34,7 +32,6 @@ from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import (
     Control,
-    Diagnostics,
     Estimate,
     GroundTruth,
     kind_of,
@@ -43,7 +40,8 @@ from dsn_msgs_py.messages import (
     ReconfigMessage,
     RECORDER,
     ROBOT,
-    TaskMessage,
+    TaskSwitch,
+    TriggerStatus,
 )
 from dsn_runtime.runtime import (
     cached_scenario,
@@ -86,7 +84,7 @@ class RobotNode(LockStepNode):
         ids = sorted({i for t in sc.tasks for i in t.network.members})
         # Any sensor can become the reporting one after a crash fault.
         self.reporters = ids
-        self.decode_report = Estimate.decoder(sc.n, frozenset(ids))
+        self.decode_report = Estimate.report_decoder(sc.n, frozenset(ids))
         self.t = 1
         #: Configuration generation: reconfigurations that changed the network in force.
         self.gen = 0
@@ -103,25 +101,24 @@ class RobotNode(LockStepNode):
         self.last_decision = time.monotonic()
         self.truth: dict[int, GroundTruth] = {}
 
-        self.pub_task = self.create_publisher(Float64MultiArray, topics.TASK,
-                                              topics.QOS[topics.TASK])
-        self.pub_control = self.create_publisher(Float64MultiArray, topics.CONTROL,
-                                                 topics.QOS[topics.CONTROL])
-        self.pub_diag = self.create_publisher(Float64MultiArray, topics.DIAGNOSTICS,
-                                              topics.QOS[topics.DIAGNOSTICS])
-        self.pub_reconfig = self.create_publisher(Float64MultiArray, topics.RECONFIG,
-                                                  topics.QOS[topics.RECONFIG])
-        self.sub_report = self.create_subscription(Float64MultiArray, topics.REPORT,
-                                                   self._on_report, topics.QOS[topics.REPORT],
-                                                   raw=True)
+        self.pub_task = self.publisher(topics.TYPES[topics.TASK], topics.TASK,
+                                       topics.QOS[topics.TASK])
+        self.pub_control = self.publisher(topics.TYPES[topics.CONTROL], topics.CONTROL,
+                                          topics.QOS[topics.CONTROL])
+        self.pub_trigger = self.publisher(topics.TYPES[topics.TRIGGER_STATUS],
+                                          topics.TRIGGER_STATUS,
+                                          topics.QOS[topics.TRIGGER_STATUS])
+        self.pub_reconfig = self.publisher(topics.TYPES[topics.RECONFIG], topics.RECONFIG,
+                                           topics.QOS[topics.RECONFIG])
+        self.sub_report = self.subscribe(topics.TYPES[topics.REPORT], topics.REPORT,
+                                         self._on_report, topics.QOS[topics.REPORT])
         # Always subscribed (so the plant can count on it); used by the oracle mode only.
-        self.sub_truth = self.create_subscription(Float64MultiArray, topics.GROUND_TRUTH,
-                                                  self._on_truth,
-                                                  topics.QOS[topics.GROUND_TRUTH], raw=True)
+        self.sub_truth = self.subscribe(topics.TYPES[topics.GROUND_TRUTH], topics.GROUND_TRUTH,
+                                        self._on_truth, topics.QOS[topics.GROUND_TRUTH])
         # Every sensor process subscribes to the task topic, and the recorder counts it.
         self.require_readers(self.pub_task, len(ids) + 1, 'task subscribers (sensors, recorder)')
         self.require_readers(self.pub_control, 2, 'control subscribers (plant, recorder)')
-        self.require_readers(self.pub_diag, 1, 'diagnostics subscribers (recorder)')
+        self.require_readers(self.pub_trigger, 1, 'trigger status subscribers (recorder)')
         self.require(self.sub_report.get_publisher_count, len(self.reporters),
                      'report publishers (reporting sensors)')
         self.require(self.sub_truth.get_publisher_count, 1, 'ground-truth publisher (plant)')
@@ -337,17 +334,18 @@ class RobotNode(LockStepNode):
             return
         if dec.handover is not None:
             h = dec.handover
-            self.pub_task.publish(TaskMessage(t=h.t, eta=h.eta, reporting=h.reporting,
-                                              recipients=h.recipients, xhat=h.xhat,
-                                              members=h.members or ()).encode())
+            self.pub_task.publish(TaskSwitch(t=h.t, eta=h.eta, reporting=h.reporting,
+                                             recipients=h.recipients, xhat=h.xhat,
+                                             members=h.members or ()).encode())
+        dt = self.scenario.dt
         self.pub_control.publish(Control(t=t, eta_next=dec.eta_next, u=dec.u,
-                                         mission_complete=dec.mission_complete).encode())
+                                         mission_complete=dec.mission_complete).encode(dt))
         b = dec.bounds
-        self.pub_diag.publish(Diagnostics(
+        self.pub_trigger.publish(TriggerStatus(
             t=t, eta=dec.eta, eta_next=dec.eta_next, m=dec.m, f=dec.f, h_e=b.h_e, h_c=b.h_c,
             g_e=dec.g_e, g_c=dec.g_c, hbar_e=b.hbar_e, hbar_c=b.hbar_c, dwell=dec.dwell_count,
             hit=dec.hit, mission_complete=dec.mission_complete, r=dec.r_eval, gen=self.gen,
-            members=_changed(dec.members, self.scenario.task(dec.eta).network.members)).encode())
+            members=_changed(dec.members, self.scenario.task(dec.eta).network.members)).encode(dt))
         self.t += 1
         self.last_decision = time.monotonic()
         if dec.mission_complete:
