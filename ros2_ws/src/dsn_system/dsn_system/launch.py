@@ -1,7 +1,9 @@
 """The Python steps of ``scripts/launch.sh``; the script keeps only the process management.
 
-    python -m dsn_system.launch prepare SCENARIO CACHE     # validate, design into CACHE,
+    python -m dsn_system.launch prepare SCENARIO CACHE [--nodes-out FILE NODE OPTIONS]
+                                                            # validate, design into CACHE,
                                                             # print the sensor ids (exit 2: bad)
+                                                            # [and write `nodes` into FILE]
     python -m dsn_system.launch nodes --scenario FILE --seed N --bounds B --out DIR
         --wall-clock-origin T0 [--no-record] [--crash-at SENSOR:T:L[:hang]] --prefix VENV
                                                             # each node of the run: its name,
@@ -22,7 +24,7 @@ from collections.abc import Sequence
 import json
 from pathlib import Path
 import sys
-from typing import Any
+from typing import Any, BinaryIO
 
 from dsn_core.bounds import BOUND_MODES
 from dsn_core.errors import DsnCoreError
@@ -30,18 +32,23 @@ from dsn_runtime.runtime import cached_scenario, write_scenario_cache
 from dsn_system.run import run_nodes, sensor_ids
 
 
-def prepare(scenario: str, cache: str) -> int:
-    """Validate ``scenario``, design it once into ``cache`` and print its sensor ids.
+def prepare(args: argparse.Namespace) -> int:
+    """Validate the scenario, design it once into the cache and print its sensor ids; with
+    ``--nodes-out``, write the run's nodes there too (:func:`nodes`; one interpreter start-up
+    for both, which counts against ``launch.sh --timeout``).
 
     The nodes load the cache instead of designing the scenario again (saves ~0.9 s of imports
     per process). A scenario that fails validation prints the error, exit status 2.
     """
     try:
-        write_scenario_cache(cache, scenario)
-        sc = cached_scenario(scenario)
+        write_scenario_cache(args.cache, args.scenario)
+        sc = cached_scenario(args.scenario)
     except DsnCoreError as exc:
         print(exc)
         return 2
+    if args.nodes_out:
+        with open(args.nodes_out, 'wb') as f:
+            write_nodes(f, args)
     print(' '.join(str(i) for i in sensor_ids(sc)))
     return 0
 
@@ -54,19 +61,17 @@ def _crash(text: str) -> tuple[int, str]:
     return int(sensor), rest
 
 
-def nodes(args: argparse.Namespace) -> int:
+def write_nodes(out: BinaryIO, args: argparse.Namespace) -> None:
     """Write every node of the run: name, argv..., each field NUL-terminated, then an empty one."""
     specs = run_nodes(args.scenario, cached_scenario(args.scenario), seed=args.seed,
                       bounds=args.bounds, record=args.record, out_dir=args.out,
                       bag_dir=str(Path(args.out) / 'bag'),
                       wall_clock_origin=args.wall_clock_origin, crash_at=dict(args.crash_at))
-    out = sys.stdout.buffer
     for spec in specs:
         for f in [spec.name, *spec.argv(Path(args.prefix))]:
             out.write(f.encode() + b'\0')
         out.write(b'\0')
     out.flush()
-    return 0
 
 
 def stop_reason(out: Path) -> str:
@@ -130,15 +135,18 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser('prepare', help='validate and cache the scenario; print its sensors')
     p.add_argument('scenario')
     p.add_argument('cache')
+    p.add_argument('--nodes-out', default='', help='also write the nodes (as `nodes`) here')
     n = sub.add_parser('nodes', help="the run's nodes as NUL-separated command lines")
     n.add_argument('--scenario', required=True)
-    n.add_argument('--seed', type=int, default=-1)
-    n.add_argument('--bounds', choices=BOUND_MODES, default='tight')
-    n.add_argument('--out', required=True)
-    n.add_argument('--wall-clock-origin', type=float, default=None)
-    n.add_argument('--no-record', dest='record', action='store_false')
-    n.add_argument('--crash-at', type=_crash, action='append', default=[])
-    n.add_argument('--prefix', default=sys.prefix, help='install prefix (default: this venv)')
+    for q in (p, n):
+        q.add_argument('--seed', type=int, default=-1)
+        q.add_argument('--bounds', choices=BOUND_MODES, default='tight')
+        q.add_argument('--out', required=q is n, default='')
+        q.add_argument('--wall-clock-origin', type=float, default=None)
+        q.add_argument('--no-record', dest='record', action='store_false')
+        q.add_argument('--crash-at', type=_crash, action='append', default=[])
+        q.add_argument('--prefix', default=sys.prefix,
+                       help='install prefix (default: this venv)')
     for name, what in (('merge-counts', 'merge the sent counts into DIR/summary.json'),
                        ('stop-reason', "print DIR/summary.json's stop_reason"),
                        ('summary', 'merge, print the run and draw its figures')):
@@ -150,9 +158,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     args = _parser().parse_args(argv)
     if args.command == 'prepare':
-        return prepare(args.scenario, args.cache)
+        return prepare(args)
     if args.command == 'nodes':
-        return nodes(args)
+        write_nodes(sys.stdout.buffer, args)
+        return 0
     if args.command == 'merge-counts':
         from dsn_bag.counts import merge
         merge(args.out)
