@@ -25,7 +25,6 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
-from std_msgs.msg import Float64MultiArray
 
 from dsn_msgs_py import topics
 from dsn_msgs_py.messages import Consensus
@@ -33,6 +32,8 @@ from dsn_runtime.runtime import make_executor, spin_until
 from dsn_system.inprocess import system
 
 PING, PONG = 'bench/ping', 'bench/pong'
+#: The ping-pong message: a consensus value, the most frequent message of a run.
+CONSENSUS = topics.TYPES['consensus']
 
 
 def inprocess(scenario: str, executor: str) -> dict[str, float]:
@@ -55,8 +56,8 @@ def inprocess(scenario: str, executor: str) -> dict[str, float]:
 
 def _pong_node(ctx: Context):  # noqa: ANN202
     node = rclpy.create_node('bench_pong', context=ctx)
-    pub = node.create_publisher(Float64MultiArray, PONG, topics.STEP_QOS)
-    node.create_subscription(Float64MultiArray, PING, pub.publish, topics.STEP_QOS)
+    pub = node.create_publisher(CONSENSUS, PONG, topics.STEP_QOS)
+    node.create_subscription(CONSENSUS, PING, pub.publish, topics.STEP_QOS)
     return node, pub
 
 
@@ -70,13 +71,13 @@ def latency(n: int, *, in_process: bool) -> dict[str, float]:
     try:
         node = rclpy.create_node('bench_ping', context=ctx)
         nodes.append(node)
-        pub = node.create_publisher(Float64MultiArray, PING, topics.STEP_QOS)
+        pub = node.create_publisher(CONSENSUS, PING, topics.STEP_QOS)
         msg = Consensus(t=1, rnd=0, sender=1, epoch=1, value=np.arange(4.0)).encode()
         done = Future()
         count = [0]
         stamps: list[float] = []
 
-        def on_pong(_m: Float64MultiArray) -> None:
+        def on_pong(_m: object) -> None:
             count[0] += 1
             stamps.append(time.perf_counter())
             if count[0] >= n:
@@ -84,7 +85,7 @@ def latency(n: int, *, in_process: bool) -> dict[str, float]:
             else:
                 pub.publish(msg)
 
-        sub = node.create_subscription(Float64MultiArray, PONG, on_pong, topics.STEP_QOS)
+        sub = node.create_subscription(CONSENSUS, PONG, on_pong, topics.STEP_QOS)
         if in_process:
             pong, _ = _pong_node(ctx)
             nodes.append(pong)
