@@ -19,6 +19,11 @@ shopt -s nullglob
 IFACE_DIR=ros2_ws/src/dsn_interfaces
 IFACE_BUILD="${VENV}/build/dsn_interfaces"
 IFACE_LOG="${VENV}/build/dsn_interfaces.log"
+# Foxglove's TypeScript MCAP/ROS 2 readers (tests/test_bag.py): npm packages pinned by the
+# lockfile, installed outside the source tree (npm ci in ${NODE_PREFIX}, with a stamp of its own).
+NODE_SRC=tools/foxglove_check
+NODE_PREFIX="${VENV}/foxglove_check"
+NODE_LOG="${NODE_PREFIX}/npm.log"
 PKG_DIRS=()
 for setup_py in ros2_ws/src/*/setup.py; do
   PKG_DIRS+=("$(dirname "${setup_py}")")
@@ -30,7 +35,8 @@ compute_hash() {
   {
     "${BASE_PYTHON}" --version 2>&1
     sha256sum requirements.txt constraints.txt scripts/setup.sh scripts/link_ament_data_files.py \
-      scripts/fix_rosidl_py_exports.py "${IFACE_DIR}/CMakeLists.txt" "${IFACE_DIR}/package.xml"
+      scripts/fix_rosidl_py_exports.py "${IFACE_DIR}/CMakeLists.txt" "${IFACE_DIR}/package.xml" \
+      "${NODE_SRC}/package.json" "${NODE_SRC}/package-lock.json"
     find "${IFACE_DIR}" -type f \( -name '*.msg' -o -name '*.srv' -o -name '*.action' \) \
       -print0 | sort -z | xargs -0 -r sha256sum
     local d f
@@ -49,15 +55,17 @@ if [[ -x "${PY}" && -f "${STAMP}" && "$(cat "${STAMP}")" == "${want}" ]]; then
   exit 0
 fi
 
-# Build tools for dsn_interfaces: checked before anything is changed, one line if any is missing.
+# Tools to build dsn_interfaces and install tools/foxglove_check: checked before anything is
+# changed, one line if any is missing.
 missing='' apt_pkgs=''
-for tool in cmake:cmake ninja:ninja-build "${CC:-cc}":gcc "${CXX:-c++}":g++; do
+for tool in cmake:cmake ninja:ninja-build "${CC:-cc}":gcc "${CXX:-c++}":g++ node:nodejs npm:npm; do
   if ! command -v "${tool%%:*}" >/dev/null 2>&1; then
     missing+="${missing:+, }${tool%%:*}" apt_pkgs+=" ${tool##*:}"
   fi
 done
 if [[ -n "${missing}" ]]; then
-  log "error: ${missing} not found (needed to build ${IFACE_DIR}); install with: apt-get install${apt_pkgs}" >&2
+  log "error: ${missing} not found (needed for ${IFACE_DIR} and ${NODE_SRC});" \
+    "install with: apt-get install${apt_pkgs}" >&2
   exit 1
 fi
 
@@ -72,14 +80,14 @@ rm -f "${STAMP}"
 log 'installing pinned requirements (requirements.txt + constraints.txt) and setuptools'
 "${PY}" -m pip install --quiet -r requirements.txt -c constraints.txt setuptools
 
-# run_logged STEP CMD...: runs CMD with its output appended to ${IFACE_LOG}; on failure shows
-# the log's tail and stops.
+# run_logged LOG STEP CMD...: runs CMD with its output appended to LOG; on failure shows the
+# log's tail and stops.
 run_logged() {
-  local step="$1"
-  shift
-  if ! "$@" >>"${IFACE_LOG}" 2>&1; then
-    log "error: ${IFACE_DIR}: ${step} failed; last lines of ${IFACE_LOG}:" >&2
-    tail -n 40 "${IFACE_LOG}" >&2
+  local logfile="$1" step="$2"
+  shift 2
+  if ! "$@" >>"${logfile}" 2>&1; then
+    log "error: ${step} failed; last lines of ${logfile}:" >&2
+    tail -n 40 "${logfile}" >&2
     log "FAILED; the stamp was not written, rerun after fixing." >&2
     exit 1
   fi
@@ -92,17 +100,18 @@ log "pointing the wheels' rosidl_generator_py CMake exports at this venv's inclu
 log "building ${IFACE_DIR} (cmake + ninja in ${IFACE_BUILD}, log ${IFACE_LOG})"
 mkdir -p "${IFACE_BUILD}"
 : >"${IFACE_LOG}"
-run_logged 'cmake configure' cmake -S "${IFACE_DIR}" -B "${IFACE_BUILD}" -G Ninja \
+run_logged "${IFACE_LOG}" "${IFACE_DIR}: cmake configure" \
+  cmake -S "${IFACE_DIR}" -B "${IFACE_BUILD}" -G Ninja \
   -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF \
   -DCMAKE_INSTALL_PREFIX="${VENV}" -DCMAKE_PREFIX_PATH="${VENV}" \
   -DPython3_EXECUTABLE="${PY}" -DPYTHON_EXECUTABLE="${PY}"
-run_logged 'cmake --build' cmake --build "${IFACE_BUILD}"
+run_logged "${IFACE_LOG}" "${IFACE_DIR}: cmake --build" cmake --build "${IFACE_BUILD}"
 # Remove what the previous install put in the venv, so a deleted .msg leaves nothing behind.
 if [[ -f "${IFACE_BUILD}/install_manifest.txt" ]]; then
   while IFS= read -r f; do rm -f -- "${f}"; done <"${IFACE_BUILD}/install_manifest.txt"
 fi
 log "installing dsn_interfaces into ${VENV}"
-run_logged 'cmake --install' cmake --install "${IFACE_BUILD}"
+run_logged "${IFACE_LOG}" "${IFACE_DIR}: cmake --install" cmake --install "${IFACE_BUILD}"
 log 'checking that dsn_interfaces.msg imports in the venv'
 "${PY}" -c 'import dsn_interfaces.msg, ament_index_python.packages as a
 print("[setup]   dsn_interfaces.msg OK;", a.get_package_share_directory("dsn_interfaces"))'
@@ -138,6 +147,28 @@ fi
 
 log 'pip check'
 "${PY}" -m pip check
+
+# npm ci only when package.json/package-lock.json changed (or node_modules is gone).
+node_want="$(cat "${NODE_SRC}/package.json" "${NODE_SRC}/package-lock.json" | sha256sum)"
+node_want="${node_want%% *}"
+if [[ -d "${NODE_PREFIX}/node_modules" && -f "${NODE_PREFIX}/.stamp" \
+      && "$(cat "${NODE_PREFIX}/.stamp")" == "${node_want}" ]]; then
+  log "${NODE_SRC} node modules are up to date in ${NODE_PREFIX}"
+else
+  log "installing ${NODE_SRC} node modules (npm ci in ${NODE_PREFIX}, log ${NODE_LOG})"
+  mkdir -p "${NODE_PREFIX}"
+  rm -f "${NODE_PREFIX}/.stamp"
+  cp "${NODE_SRC}/package.json" "${NODE_SRC}/package-lock.json" "${NODE_PREFIX}/"
+  : >"${NODE_LOG}"
+  run_logged "${NODE_LOG}" "${NODE_SRC}: npm ci" npm ci --prefix "${NODE_PREFIX}" \
+    --ignore-scripts --no-audit --no-fund
+  echo "${node_want}" >"${NODE_PREFIX}/.stamp"
+fi
+log "checking that node loads ${NODE_SRC}'s modules"
+NODE_PATH="${NODE_PREFIX}/node_modules" node -e '
+for (const m of ["@mcap/core", "@foxglove/rosmsg", "@foxglove/rosmsg2-serialization",
+                 "@foxglove/wasm-zstd", "@foxglove/wasm-lz4"]) require(m);
+console.log("[setup]   node", process.version, "loads @mcap/core and @foxglove/rosmsg*")'
 
 echo "${want}" > "${STAMP}"
 log "done; wrote stamp ${want:0:12} to ${STAMP}"

@@ -7,6 +7,7 @@ and play tests; one more run is stopped with SIGTERM mid-mission.
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 import signal
@@ -30,7 +31,7 @@ from dsn_core.simulate import load_trajectory
 from dsn_msgs_py import codec
 from dsn_msgs_py.messages import step_of, TYPES
 
-from helpers import finish, launch, MIXED, PAPER, wait_for_run_start
+from helpers import finish, launch, MIXED, PAPER, REPO, wait_for_run_start
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -329,3 +330,54 @@ def test_sigterm_mid_mission_leaves_a_finalized_bag(tmp_path, ros_domain_id, cap
     # What was recorded up to the stop is still the core's run, message for message.
     assert cli(['replay', 'verify', str(out / 'bag')]) == 0
     assert 'the bag ends mid-run' in capsys.readouterr().out
+
+
+#: Foxglove's TypeScript readers (tools/foxglove_check), installed by scripts/setup.sh.
+FOXGLOVE_CHECK = REPO / 'tools' / 'foxglove_check' / 'read_bag.mjs'
+FOXGLOVE_MODULES = REPO / '.venv' / 'foxglove_check' / 'node_modules'
+
+
+@pytest.mark.timeout(240)
+def test_bag_opens_with_foxglove_typescript_readers(run):
+    """What Foxglove Studio uses: @mcap/core reads the file, @foxglove/rosmsg parses each
+    channel's ros2msg schema, @foxglove/rosmsg2-serialization decodes every message's CDR."""
+    summary = json.loads((run / 'summary.json').read_text())
+    mcaps = list((run / 'bag').glob('*.mcap'))
+    assert len(mcaps) == 1
+    assert (FOXGLOVE_MODULES / '@mcap' / 'core').is_dir(), 'run scripts/setup.sh'
+    proc = subprocess.run(['node', str(FOXGLOVE_CHECK), str(mcaps[0])], capture_output=True,
+                          text=True, timeout=120, cwd=REPO,
+                          env={**os.environ, 'NODE_PATH': str(FOXGLOVE_MODULES)})
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert len(lines) == 1, proc.stdout[:2000]
+    rep = json.loads(lines[0])
+    assert rep['messages'] == summary['bag_messages_total']
+    assert rep['topics'] == {k: n for k, n in summary['bag_message_counts'].items() if n}
+    assert set(rep['schemas'].values()) == {'ros2msg'}
+    assert {'rosgraph_msgs/msg/Clock', 'diagnostic_msgs/msg/DiagnosticArray',
+            'dsn_interfaces/msg/Report', 'dsn_interfaces/msg/TriggerStatus'} <= set(rep['schemas'])
+    samples = rep['samples']
+    assert set(samples) == set(rep['topics'])
+    dt_ns = round(load_scenario(PAPER).dt * 1e9)
+    sec, nanosec = divmod(dt_ns, 10**9)
+    step1 = {'sec': sec, 'nanosec': nanosec}  # the stamp of step 1: 0 s + 10 ms
+    trig = samples['/trigger_status']
+    assert trig['step'] == 1 and math.isfinite(trig['f']) and trig['f'] >= 0
+    assert trig['header']['stamp'] == step1 == {'sec': 0, 'nanosec': 10_000_000}
+    report = samples['/report']
+    assert report['header']['stamp'] == step1 and report['step'] == 1
+    assert len(report['x_hat']) == 4 and all(math.isfinite(v) for v in report['x_hat'])
+    for topic, msg in samples.items():
+        if topic not in ('/clock', '/diagnostics'):  # every dsn_interfaces message is sealed
+            tag = msg['auth_tag']
+            assert len(tag) == 32 and all(0 <= b <= 255 for b in tag), topic
+    assert samples['/ground_truth']['step'] == 1 and len(samples['/ground_truth']['x']) == 4
+    end = samples['/mission_end']
+    assert end['mission_complete'] is True and end['steps'] == summary['steps']
+    clock = samples['/clock']['clock']
+    ns = clock['sec'] * 10**9 + clock['nanosec']
+    assert 0 <= clock['nanosec'] < 10**9 and ns % dt_ns == 0
+    assert 1 <= ns // dt_ns <= summary['steps']
+    status = samples['/diagnostics']['status']
+    assert status and {'level', 'name', 'message', 'hardware_id', 'values'} <= set(status[0])
