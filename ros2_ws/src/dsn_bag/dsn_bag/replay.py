@@ -27,7 +27,7 @@ from dsn_bag.errors import VerifyError
 from dsn_bag.reader import RunBag
 from dsn_core import rng
 from dsn_core.controller import TaskSwitchController
-from dsn_core.estimator import SensorEstimator
+from dsn_core.estimator import Array, SensorEstimator, Value
 from dsn_core.simulate import RunResult, write_run
 from dsn_msgs_py import messages as m
 from dsn_msgs_py import topics
@@ -396,7 +396,8 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
             if h is not None:
                 for i in h.recipients:
                     sensors[i].receive_handover(h)
-            vals = {i: sensors[i].local_update(t, ys[i]) for i in net.members}
+            vals: dict[int, Array | Value] = {i: sensors[i].local_update(t, ys[i])
+                                               for i in net.members}
             for rnd in range(net.L + 1):
                 if rnd > 0:
                     vals = {i: sensors[i].consensus(vals[i], [(j, vals[j])

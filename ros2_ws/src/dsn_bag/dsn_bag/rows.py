@@ -23,6 +23,7 @@ carries the answers). For the rows ``t < T`` of the generation in force then,
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -109,10 +110,10 @@ class Collected:
     recoveries: list[Recovery] = field(default_factory=list)
     #: Every fault in the order found: ``{'t', 'sensor', 'recovery'}`` (+ ``'redo'`` once
     #: decided), the ``summary.json`` ``faults`` (the recorder adds the wall time).
-    faults: list[dict[str, int]] = field(default_factory=list)
+    faults: list[dict[str, Any]] = field(default_factory=list)
     _halt_gen: dict[int, int] = field(default_factory=dict)
 
-    def note_reconfig(self, rc: ReconfigMessage) -> list[dict[str, int]]:
+    def note_reconfig(self, rc: ReconfigMessage) -> list[dict[str, Any]]:
         """Take one of the robot's ``reconfig`` messages; return the faults it adds."""
         known = {f['sensor'] for f in self.faults}
         new = [{'t': rc.t, 'sensor': i, 'recovery': rc.seq} for i in rc.dead if i not in known]

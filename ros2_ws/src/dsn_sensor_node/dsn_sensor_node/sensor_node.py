@@ -46,7 +46,7 @@ import signal
 from typing import Any
 
 from dsn_core import rng
-from dsn_core.estimator import as_value, HandOver, Reconfiguration, SensorEstimator
+from dsn_core.estimator import Array, as_value, HandOver, Reconfiguration, SensorEstimator, Value
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import (
@@ -152,17 +152,17 @@ class SensorNode(LockStepNode):
         # for the measurement), the current value, and the buffers of early messages.
         self.t = 1
         self.round: int | None = None
-        self.value = None
+        self.value: Value | None = None
         self.neigh: tuple[int, ...] = ()
         self.meas: dict[int, Measurement] = {}
         self.handovers: dict[int, TaskSwitch] = {}
         # Consensus values (x_bar) by (configuration generation, step, round), sender.
-        self.cons: dict[tuple[int, int, int], dict[int, object]] = {}
+        self.cons: dict[tuple[int, int, int], dict[int, Array | Value]] = {}
         #: Configuration generation in force (crash reconfigurations applied).
         self.gen = 0
         # The start of each recent step begun: t -> (x_hat(t) after any hand-over, its
         # measurement), for a redo after a crash fault.
-        self.saved: dict[int, tuple[object, Measurement]] = {}
+        self.saved: dict[int, tuple[Array, Measurement]] = {}
         # A reconfiguration whose redo step this sensor has not begun yet (applied at its
         # start, after the step's hand-over).
         self.pending: ReconfigMessage | None = None
@@ -441,6 +441,7 @@ class SensorNode(LockStepNode):
                 if got is None or len(got) < len(self.neigh):
                     return
                 del self.cons[key]
+                assert self.value is not None  # set by the local update of round 0
                 self.value = est.consensus(self.value, [(j, got[j]) for j in self.neigh])
                 if self.round < est.rounds:
                     self._publish_consensus(self.round)
