@@ -71,7 +71,7 @@ class Probe(Node):
 def test_handover_overwrites_estimates_and_old_sensors_go_quiet(ros_context, path):
     """Run in a namespace: every relative topic moves with it (the probe listens there)."""
     sc = load_scenario(path)
-    ids = sorted({i for t in sc.tasks for i in t.network.members})
+    ids = list(sc.sensor_ids)
     ns = '/handover_test'
     with system(ros_context, path, namespace=ns) as sysm:
         probe = Probe(ros_context, ids, sc.n, {i: sc.sensors[i].C.shape[0] for i in ids}, ns)

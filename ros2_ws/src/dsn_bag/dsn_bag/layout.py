@@ -77,11 +77,6 @@ class TopicSpec:
     qos: QoSProfile
 
 
-def sensor_ids(sc: Scenario) -> list[int]:
-    """Sensors used by some task (those that run as nodes), ascending."""
-    return sorted({i for t in sc.tasks for i in t.network.members})
-
-
 def has_consensus(sc: Scenario, i: int) -> bool:
     """Whether sensor ``i`` publishes consensus values (it has a neighbour in some network)."""
     return any(t.network.neighbours(i) for t in sc.tasks if i in t.network.members)
@@ -98,7 +93,7 @@ def topic_specs(sc: Scenario) -> list[TopicSpec]:
              topics.REJECTIONS, topics.DIAGNOSTICS]
     out = [_spec(topics.CLOCK, topics.CLOCK)]
     out += [_spec(name, name) for name in fixed]
-    for i in sensor_ids(sc):
+    for i in sc.sensor_ids:
         out.append(_spec(topics.measurement_topic(i), 'measurement'))
         if has_consensus(sc, i):
             out.append(_spec(topics.consensus_topic(i), 'consensus'))

@@ -59,7 +59,7 @@ class BagRecorder:
         self.last_receive = time.monotonic()
         self._drain_timer: Any = None
         self._drain_start = 0.0
-        ids = layout.sensor_ids(scenario)
+        ids = scenario.sensor_ids
         reporters = {t.network.reporting for t in scenario.tasks}
         # How many publishers each topic must have matched before the run may start.
         # Every node (sensors, plant, robot, this one) has a /diagnostics status publisher.

@@ -96,7 +96,7 @@ class RecorderNode(LockStepNode):
         sc = cached_scenario(str(scenario_path(path)))
         self.scenario = sc
         self.seed = sc.seed if seed < 0 else seed
-        self.ids = sorted({i for t in sc.tasks for i in t.network.members})
+        self.ids = sc.sensor_ids
         self.truth: dict[int, np.ndarray] = {}
         self.controls: dict[int, Control] = {}
         self.diags: dict[int, TriggerStatus] = {}

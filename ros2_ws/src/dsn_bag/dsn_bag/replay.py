@@ -108,7 +108,7 @@ class _Parts(collect.Collected):
 
 def _collect(rb: RunBag) -> _Parts:
     sc = rb.scenario
-    ids = layout.sensor_ids(sc)
+    ids = sc.sensor_ids
     est_topics = {topics.estimate_topic(i): i for i in ids}
     wanted = {topics.GROUND_TRUTH, topics.CONTROL, topics.TRIGGER_STATUS, topics.MISSION_END,
               topics.TASK, topics.RECONFIG, *est_topics}
@@ -198,7 +198,7 @@ class _Recorded:
 
     def __init__(self, rb: RunBag, auth: m.Auth | None = None) -> None:
         sc = rb.scenario
-        ids = layout.sensor_ids(sc)
+        ids = sc.sensor_ids
         known = frozenset(sc.sensors)
         reporters = ids  # any sensor can report after a crash reconfiguration
         self.finished = rb.finished

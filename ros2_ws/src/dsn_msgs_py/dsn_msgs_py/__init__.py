@@ -1,7 +1,8 @@
-"""Message contract of dsn_nav: topic names, QoS profiles and message encode/decode.
+"""Message contract of dsn_nav over the dsn_interfaces types (imports nothing of dsn_core).
 
-``topics``   topic names and QoS profiles;
-``messages`` typed messages with ``encode()`` / ``decode()`` to standard ROS 2 messages;
-``runtime``  the small pieces every node process shares (executor choice, spin loop,
-             endpoint matching, scenario path resolution).
+``topics``   topic names, QoS profiles and the message type of every topic;
+``messages`` typed messages with ``encode()`` / ``decode()``, and HMAC authentication;
+``codec``    CDR framers and fast readers generated from each type's field description;
+``schemas``  the ``ros2msg`` schema text of the dsn_interfaces types (for bags);
+``errors``   ``DecodeError`` (with its reason class) and ``AuthError``.
 """

@@ -55,7 +55,7 @@ class PlantNode(LockStepNode):
         self.scenario = sc
         self.seed = sc.seed if seed < 0 else seed
         self.horizon = sc.horizon if horizon == 0 else horizon
-        self.ids = sorted({i for t in sc.tasks for i in t.network.members})
+        self.ids = sc.sensor_ids
         self.w = rng.process_noise(sc, self.seed, self.horizon)
         self.v = {i: rng.measurement_noise(sc, self.seed, i, self.horizon) for i in self.ids}
         self.x = np.array(sc.x1, dtype=float)

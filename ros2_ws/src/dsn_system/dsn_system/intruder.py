@@ -61,13 +61,12 @@ from dsn_msgs_py.messages import (
     TriggerStatus,
 )
 from dsn_runtime.runtime import cached_scenario, make_executor, scenario_path
-from dsn_system.run import sensor_ids
 
 
 def _topics(sc: Any) -> dict[str, str]:
     """Every dsn_interfaces topic of the run -> its kind (the run's sensors:
-    :func:`dsn_system.run.sensor_ids`, the nodes :func:`~dsn_system.run.run_nodes` starts)."""
-    ids = sensor_ids(sc)
+    ``Scenario.sensor_ids``, the nodes :func:`~dsn_system.run.run_nodes` starts)."""
+    ids = sc.sensor_ids
     out = {name: name for name in (topics.TASK, topics.REPORT, topics.CONTROL,
                                    topics.TRIGGER_STATUS, topics.GROUND_TRUTH,
                                    topics.MISSION_END,

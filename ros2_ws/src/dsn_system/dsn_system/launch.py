@@ -29,7 +29,7 @@ from typing import Any, BinaryIO
 from dsn_core.bounds import BOUND_MODES
 from dsn_core.errors import DsnCoreError
 from dsn_runtime.runtime import cached_scenario, write_scenario_cache
-from dsn_system.run import run_nodes, sensor_ids
+from dsn_system.run import run_nodes
 
 
 def prepare(args: argparse.Namespace) -> int:
@@ -49,7 +49,7 @@ def prepare(args: argparse.Namespace) -> int:
     if args.nodes_out:
         with open(args.nodes_out, 'wb') as f:
             write_nodes(f, args)
-    print(' '.join(str(i) for i in sensor_ids(sc)))
+    print(' '.join(str(i) for i in sc.sensor_ids))
     return 0
 
 

@@ -4,8 +4,8 @@
 (:mod:`dsn_system.inprocess`) creates them in one process, ``scripts/launch.sh`` starts each as
 its own process from :meth:`NodeSpec.argv` (printed by ``python -m dsn_system.launch nodes``),
 and the intruder tool (:mod:`dsn_system.intruder`) attacks the topics of the same sensors
-(:func:`sensor_ids`). A parameter left at its node's default is not listed, so a spec says only
-what this run sets.
+(``Scenario.sensor_ids``). A parameter left at its node's default is not listed, so a spec says
+only what this run sets.
 """
 
 from __future__ import annotations
@@ -73,11 +73,6 @@ def _ros_value(value: Any) -> str:
     return str(value)
 
 
-def sensor_ids(sc: Scenario) -> list[int]:
-    """The sensors the scenario's tasks use, ascending: one ``sensor_<id>`` node each."""
-    return sorted({i for t in sc.tasks for i in t.network.members})
-
-
 def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str = 'tight',
               record: bool | None = None, out_dir: str = '', bag_dir: str = '',
               wall_clock_origin: float | None = None, horizon: int = 0,
@@ -115,7 +110,7 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
         rec['bag_dir'] = bag_dir
     nodes = [NodeSpec(*RECORDER, {**rec, **key})]
     crashes = dict(crash_at or {})
-    for i in sensor_ids(sc):
+    for i in sc.sensor_ids:
         p: dict[str, Any] = {**common, 'sensor_id': i, 'seed': seed}
         if i in crashes:
             p['crash_at'] = crashes[i]

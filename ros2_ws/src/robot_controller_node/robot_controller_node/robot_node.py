@@ -81,7 +81,7 @@ class RobotNode(LockStepNode):
         sc = cached_scenario(str(scenario_path(path)))
         self.scenario = sc
         self.controller = TaskSwitchController(sc, bounds=self.mode)
-        ids = sorted({i for t in sc.tasks for i in t.network.members})
+        ids = list(sc.sensor_ids)
         # Any sensor can become the reporting one after a crash fault.
         self.reporters = ids
         self.decode_report = Estimate.report_decoder(sc.n, frozenset(ids))
