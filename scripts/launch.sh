@@ -320,6 +320,12 @@ WALL="$(awk -v t0="${T0}" -v t1="$(date +%s.%N)" 'BEGIN { printf "%.2f", t1 - t0
 
 if [[ -f "${OUT}/summary.json" ]]; then
   "${PY}" -m dsn_system.launch summary "${OUT}"
+elif ((rc != 0)); then
+  # Stopped before the recorder wrote the run (e.g. a timeout during start-up on a busy
+  # machine): a summary of the stopped run, so every launch leaves one.
+  "${PY}" -m dsn_system.launch stopped "${OUT}" --reason "${STATUS_MSG}" \
+    --scenario "${SCENARIO}" --seed "${SEED}" --bounds "${BOUNDS}" ||
+    log "no summary.json was written (see ${OUT}/logs/)"
 else
   log "no summary.json was written (see ${OUT}/logs/)"
 fi

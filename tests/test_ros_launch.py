@@ -130,6 +130,24 @@ def test_launch_stops_the_mission_when_the_bound_mode_cannot_follow_a_dead_senso
     assert not summary['mission_complete']
 
 
+@pytest.mark.timeout(60)
+def test_a_timeout_during_start_up_still_leaves_a_summary(tmp_path, ros_domain_id):
+    """The deadline passes before any node is up (0.5 s): the recorder never wrote the run,
+    so launch.sh writes the summary of the stopped run itself; no traceback in the logs."""
+    out = tmp_path / 'run'
+    rc, log = finish(launch('--out', str(out), '--timeout', '0.5', '--domain-id',
+                              str(ros_domain_id)), timeout=45)
+    assert rc == 1, log
+    assert 'FAILED: timeout: the mission did not end within 0.5 s' in log
+    assert 'wrote' in log and 'for the stopped run' in log
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['stop_reason'] == 'timeout: the mission did not end within 0.5 s'
+    assert (summary['steps'], summary['mission_complete'], summary['run_finished']) == \
+        (0, False, False)
+    assert_no_node_left(json.loads((out / 'nodes.json').read_text()))
+    assert not [f.name for f in (out / 'logs').glob('*.log') if 'Traceback' in f.read_text()]
+
+
 @pytest.mark.timeout(120)
 def test_launch_timeout_fails_with_a_reason_and_still_writes_a_summary(tmp_path, ros_domain_id):
     out = tmp_path / 'run'

@@ -16,6 +16,7 @@ import json
 import os
 from pathlib import Path
 import pickle
+import sys
 import time
 from typing import Any, TypeVar
 
@@ -27,6 +28,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.event_handler import QoSLivelinessChangedInfo, SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
@@ -147,6 +149,12 @@ def run(node_factory: Callable[[], LockStepNode], args: list[str] | None = None)
         spin_until(executor, node.finished_future)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        if node is not None or rclpy.ok():
+            raise
+        # SIGINT/SIGTERM while the node was being built (the context is shut down, so creating
+        # the next endpoint fails): an interruption, not a crash.
+        print('interrupted while the node was starting up', file=sys.stderr)
     finally:
         if node is not None:
             node.close()

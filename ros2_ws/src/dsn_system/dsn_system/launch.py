@@ -12,6 +12,9 @@
     python -m dsn_system.launch merge-counts DIR            # sent counts into DIR/summary.json
     python -m dsn_system.launch stop-reason DIR             # the summary's stop_reason
     python -m dsn_system.launch summary DIR                 # merge, print the run, draw figures
+    python -m dsn_system.launch stopped DIR --reason TEXT --scenario FILE --seed N --bounds B
+                                                            # DIR/summary.json of a run stopped
+                                                            # before the recorder wrote one
 
 The nodes of a run are :func:`dsn_system.run.run_nodes`, the same definition the in-process
 harness uses.
@@ -102,6 +105,25 @@ def summary(out: Path) -> int:
     return 0
 
 
+def stopped(args: argparse.Namespace) -> int:
+    """Write ``summary.json`` for a run that was stopped (timeout, a signal, a node that died
+    at start-up) before the recorder could write one: the run's identity, no steps, the
+    reason. Every launch then leaves a summary; the recorder's own one is never replaced."""
+    path = Path(args.out) / 'summary.json'
+    if path.exists():
+        return 0
+    summary = {'scenario': Path(args.scenario).stem, 'scenario_file': args.scenario,
+               'seed': args.seed, 'bounds': args.bounds, 'transport': 'ros2',
+               'mission_complete': False, 'run_finished': False, 'steps': 0,
+               'switch_times': [], 'stop_reason': args.reason,
+               'recorder': 'stopped before it wrote the run (see logs/recorder.log)'}
+    tmp = path.with_suffix('.json.tmp')
+    tmp.write_text(json.dumps(summary, indent=2) + '\n', encoding='utf-8')
+    tmp.replace(path)
+    print(f'[launch] the recorder wrote no summary; wrote {path} for the stopped run')
+    return 0
+
+
 def summary_lines(s: dict[str, Any]) -> list[str]:
     """What ``launch.sh`` prints about a finished run (without the ``[launch]`` prefix)."""
     sps = s.get('steps_per_second')
@@ -147,6 +169,13 @@ def _parser() -> argparse.ArgumentParser:
         q.add_argument('--crash-at', type=_crash, action='append', default=[])
         q.add_argument('--prefix', default=sys.prefix,
                        help='install prefix (default: this venv)')
+    st = sub.add_parser('stopped', help='DIR/summary.json of a run stopped before the '
+                        'recorder wrote one')
+    st.add_argument('out', type=Path)
+    st.add_argument('--reason', required=True, help='why the run was stopped')
+    st.add_argument('--scenario', required=True, help='the scenario file of the run')
+    st.add_argument('--seed', type=int, required=True, help='the seed of the run')
+    st.add_argument('--bounds', choices=BOUND_MODES, required=True, help='its bound mode')
     for name, what in (('merge-counts', 'merge the sent counts into DIR/summary.json'),
                        ('stop-reason', "print DIR/summary.json's stop_reason"),
                        ('summary', 'merge, print the run and draw its figures')):
@@ -166,6 +195,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         from dsn_bag.counts import merge
         merge(args.out)
         return 0
+    if args.command == 'stopped':
+        return stopped(args)
     if args.command == 'stop-reason':
         print(stop_reason(args.out))
         return 0
