@@ -13,7 +13,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
-    install_requires=['setuptools'],
+    install_requires=['setuptools', 'numpy', 'rosbags'],
     zip_safe=True,
     maintainer='dsn_nav maintainers',
     maintainer_email='maintainers@users.noreply.dsnnav.example',

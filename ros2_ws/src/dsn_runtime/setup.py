@@ -10,7 +10,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
     ],
-    install_requires=['setuptools'],
+    install_requires=['setuptools', 'dsn_core', 'dsn_msgs_py'],
     zip_safe=True,
     maintainer='dsn_nav maintainers',
     maintainer_email='maintainers@users.noreply.dsnnav.example',
