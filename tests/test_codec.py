@@ -99,6 +99,11 @@ def test_framer_and_fast_reader_agree_with_rclpy(cls, data):
         assert c.read(theirs) is None
     assert same(codec.read(cls, theirs, c.shape), vals)
     assert same(c.read(frame), vals)
+    # The shallow step reader (a bag's log time) reads the step of both.
+    names = [f.name for f in desc.fields]
+    if 'step' in names:
+        step = codec.field_reader(cls, 'step')
+        assert step(frame) == step(theirs) == vals[names.index('step')]
 
 
 @pytest.mark.parametrize('cls', CLASSES, ids=IDS)

@@ -210,7 +210,8 @@ class _Layout:
             self.pack_args.append(str(n + 1))
             si = self._put('s', 1, n + 1)
             self.pack_args.append(f'{var} + b"\\0"')
-            self.checks.append(f'v[{si}][-1] == 0 and v[{si}].isascii()')
+            # NUL-terminated with no NUL inside (rclpy reads a C string: it stops at the first).
+            self.checks.append(f'v[{si}].find(0) == {n} and v[{si}].isascii()')
             return f'v[{si}][:-1].decode()'
         code, size = PRIMITIVES[f.elem]
         if f.kind == 'seq':
@@ -317,6 +318,58 @@ def codec(cls: type, shape: tuple[int, ...]) -> Codec:
     exec(compile(source, f'<codec {desc.name} {shape}>', 'exec'), scope)  # noqa: S102
     return Codec(desc, tuple(shape), lay.size, scope['pack'], scope['read'], lay.offsets,
                  source)
+
+
+@functools.cache
+def field_reader(cls: type, name: str) -> Callable[[bytes], int | float | None]:
+    """A reader of top-level number field ``name`` of any frame of ``cls``, without decoding
+    the rest: the fields before it may be numbers, strings and nested messages of those (their
+    lengths are read from the frame), not arrays or sequences. The value, or None when the
+    frame is too short or has another encapsulation. Shallow on purpose (what a bag needs for a
+    log time), not a validation: decoders check frames."""
+    steps: list[tuple[str, int]] = []   # ('n', size): a number; ('s', 0): a string
+
+    def walk(desc: Description) -> bool:
+        for f in desc.fields:
+            if f.sub is not None:
+                if walk(f.sub):
+                    return True
+            elif f.kind == 'prim' and desc is top and f.name == name:
+                return True
+            elif f.kind == 'prim':
+                steps.append(('n', PRIMITIVES[f.elem][1]))
+            elif f.kind == 'string':
+                steps.append(('s', 0))
+            else:
+                msg = f'{desc.name}: {f.name} ({f.kind}) comes before {name}'
+                raise CodecError(msg)
+        return False
+
+    top = describe(cls)
+    target = next((f for f in top.fields if f.name == name and f.kind == 'prim'), None)
+    if target is None or not walk(top):
+        msg = f'{top.name} has no number field {name!r}'
+        raise CodecError(msg)
+    code, size = PRIMITIVES[target.elem]
+    fmt = struct.Struct('<' + code)
+    u32 = struct.Struct('<I')
+
+    def read(frame: bytes) -> int | float | None:
+        if frame[:4] != CDR_LE:
+            return None
+        off = 0
+        try:
+            for kind, n in steps:
+                if kind == 'n':
+                    off += -off % n + n
+                else:
+                    off += -off % 4
+                    off += 4 + u32.unpack_from(frame, 4 + off)[0]
+            off += -off % size
+            return fmt.unpack_from(frame, 4 + off)[0]
+        except struct.error:
+            return None
+    return read
 
 
 # ------------------------------------------------------------------------------------------

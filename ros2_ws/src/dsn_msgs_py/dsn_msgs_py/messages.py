@@ -832,21 +832,21 @@ class ReconfigMessage:
                                progress=progress)
 
 
-@functools.cache
-def _step_index(cls: type) -> int:
-    names = [f.name for f in codec.describe(cls).fields]
-    return names.index('step')
-
-
 def step_of(kind: str, frame: bytes) -> int | None:
     """The step ``t`` a frame of ``kind`` belongs to (its ``step`` field; what a bag logs it
-    at), None when it is no frame of that kind or the kind has no step (``ready``,
-    ``start``)."""
+    at), read without decoding the rest of the frame; None when the kind has no step
+    (``ready``, ``start``) or the frame is too short to hold one."""
+    read = _step_reader(kind)
+    t = read(frame) if read is not None else None
+    return None if t is None else int(t)
+
+
+@functools.cache
+def _step_reader(kind: str) -> Callable[[bytes], int | float | None] | None:
     cls = TYPES[kind]
     if 'step' not in cls.get_fields_and_field_types():  # type: ignore[attr-defined]
         return None
-    v = codec.read(cls, frame)
-    return None if v is None else int(v[_step_index(cls)])
+    return codec.field_reader(cls, 'step')
 
 
 # ------------------------------------------------------------------------------------------
