@@ -270,8 +270,17 @@ class Auth:
 
 def _open_slow(base: Any, kind: str, cls: type, topic: str, frame: Any) -> bytes:
     """Anything but a canonical sealed frame: deserialize, name the reason, or accept a frame
-    a key holder serialized differently (e.g. other padding) as its canonical form."""
-    got = codec.deserialize(cls, bytes(frame))
+    a key holder serialized differently (e.g. other padding) as its canonical form.
+
+    The cheap refusals come first (an intruder's flood costs each receiver this path): not a
+    little-endian CDR frame at all, or an all-zero tag, need no deserialization."""
+    raw = bytes(frame)
+    if len(raw) < 4 + TAG_BYTES or raw[:4] != codec.CDR_LE:
+        raise DecodeError(kind, f'not a serialized {type_name(cls)} ({len(raw)} bytes)',
+                          code='malformed')
+    if raw[-TAG_BYTES:] == _NO_TAG:
+        raise DecodeError(kind, 'no authentication tag', code='unauthenticated')
+    got = codec.deserialize(cls, raw)
     if got is None:
         raise DecodeError(kind, f'not a serialized {type_name(cls)} ({len(frame)} bytes)',
                           code='malformed')
