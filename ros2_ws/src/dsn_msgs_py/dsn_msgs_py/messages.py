@@ -615,7 +615,6 @@ class Control:
 
 #: Fields of :class:`TriggerStatus` that may be +inf (no certificate yet), never NaN.
 _MAY_BE_INF = ('f', 'h_e', 'h_c', 'hbar_e', 'hbar_c')
-_FINITE = ('g_e', 'g_c')
 
 
 @dataclass(frozen=True, slots=True)
