@@ -150,9 +150,9 @@ def test_framer_refuses_wrong_lengths_and_rounding():
 
 def test_offsets_point_at_the_doubles():
     cls = TYPES['estimate']
-    c = codec.codec(cls, (0, 4))
+    c = codec.codec(cls, (0, 4, 2))
     x = np.array([1.0, -2.5, math.pi, 1e300])
-    frame = c.pack(((3, 4), ''), 7, 2, 1, 0, x, bytes(32))
+    frame = c.pack(((3, 4), ''), 7, 2, 1, 0, x, (5, 6), 1, bytes(32))
     assert np.array_equal(np.frombuffer(frame, np.float64, 4, c.offsets['x_hat']), x)
 
 

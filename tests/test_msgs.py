@@ -32,6 +32,7 @@ from dsn_msgs_py.messages import (
     ReconfigMessage,
     Start,
     step_of,
+    StepTiming,
     TaskSwitch,
     TriggerStatus,
     TYPES,
@@ -74,6 +75,28 @@ def test_estimate_round_trip():
     assert same_bits(got.xhat, X)
     with pytest.raises(DecodeError, match='not a serialized dsn_interfaces/msg/Report'):
         Estimate.report_decoder(4, frozenset({12}))(e.encode(DT))  # the estimate topic's type
+
+
+def test_estimate_carries_receipts_and_late_values():
+    """Real time: an estimate carries its step's receipt masks (any L decodes; the fast path
+    is the one of the L it was made for) and its late-value count."""
+    masks = (0b11, 0b01, 2 ** 64 - 1, 0, 0b10)
+    e = Estimate(t=8, sender=5, epoch=2, xhat=X, gen=0, receipts=masks, late=3)
+    for rounds in (0, 5, 7):
+        got = Estimate.decode(e.encode(DT), n=4, senders=(5,), rounds=rounds)
+        assert (got.t, got.receipts, got.late) == (8, masks, 3) and same_bits(got.xhat, X)
+    assert Estimate.framer(4, DT, 5)(8, 5, 2, X, 0, masks, 3) == e.encode(DT)
+    plain = Estimate.decode(Estimate(t=8, sender=5, epoch=2, xhat=X).encode(DT), n=4,
+                            senders=(5,), rounds=5)
+    assert (plain.receipts, plain.late) == ((), 0)
+
+
+def test_step_timing_round_trip_and_checks():
+    s = StepTiming(t=12, scheduled=0.11, control_in=0.1125, release=0.1125, control_late=True)
+    assert StepTiming.decode(s.encode()) == s
+    bad = StepTiming(t=12, scheduled=math.nan, control_in=0.0, release=0.0, control_late=False)
+    with pytest.raises(DecodeError, match='non-finite'):
+        StepTiming.decode(bad.encode())
 
 
 def test_task_message_round_trip():
@@ -208,8 +231,11 @@ def test_stamped_frames_carry_the_simulated_time():
 CASES = {
     'consensus': (Consensus(t=9, rnd=4, sender=5, epoch=1, value=X, gen=2).encode(),
                   lambda w: Consensus.decode(w, n=4, senders=(5,))),
-    'estimate': (Estimate(t=9, sender=5, epoch=3, xhat=X, gen=1).encode(DT),
-                 lambda w: Estimate.decode(w, n=4, senders=(5,))),
+    'estimate': (Estimate(t=9, sender=5, epoch=3, xhat=X, gen=1, receipts=(3, 1, 2),
+                          late=2).encode(DT),
+                 lambda w: Estimate.decode(w, n=4, senders=(5,), rounds=3)),
+    'timing': (StepTiming(t=4, scheduled=0.03, control_in=0.031, release=0.031,
+                          control_late=True).encode(), StepTiming.decode),
     'report': (Estimate(t=9, sender=5, epoch=3, xhat=X, gen=1).encode_report(DT),
                lambda w: Estimate.report_decoder(4, frozenset({5}))(w)),
     'measurement': (Measurement(t=7, epoch=2, sensor=3, y=X[:2]).encode(DT),
@@ -394,7 +420,7 @@ def test_every_type_ends_with_the_tag_and_is_described_once():
         last = codec.describe(cls).fields[-1]
         assert (last.name, last.kind, last.count) == ('auth_tag', 'array', 32), kind
         assert topics.TYPES[kind] is cls
-    assert len(TYPES) == 12 and set(TYPES.values()) == {
+    assert len(TYPES) == 13 and set(TYPES.values()) == {
         c for c in topics.TYPES.values() if c.__module__.startswith('dsn_interfaces')}
 
 

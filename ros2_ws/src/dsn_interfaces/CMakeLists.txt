@@ -18,6 +18,7 @@ set(msg_files
   "msg/Reconfiguration.msg"
   "msg/Report.msg"
   "msg/Start.msg"
+  "msg/StepTiming.msg"
   "msg/TaskSwitch.msg"
   "msg/TriggerStatus.msg"
 )

@@ -161,12 +161,32 @@ class RecordedReceipts:
         Step ``t`` (1-based) -> ``(L, N)`` masks over the network in force at ``t``. A step
         that is absent is *unknown* (:meth:`masks` returns ``None``): a run cannot be
         reproduced through it and the robot cannot certify any later step of the task.
+    known
+        Decision ``t`` -> the last step whose masks the robot had when it decided ``t``
+        (``TriggerStatus.masks_through`` of a real-time run), for the decisions where that was
+        not ``t - 1`` (the masks were late): :meth:`masks_known`.
     """
 
-    def __init__(self, masks: Mapping[int, ArrayLike] | None = None) -> None:
+    def __init__(self, masks: Mapping[int, ArrayLike] | None = None,
+                 known: Mapping[int, int] | None = None) -> None:
         self._masks: dict[int, MaskArray] = {}
         for t, m in (masks or {}).items():
             self.record(int(t), m)
+        self.known: dict[int, int] = {}
+        for t, k in (known or {}).items():
+            self.note_known(int(t), int(k))
+
+    def note_known(self, t: int, through: int) -> None:
+        """At decision ``t`` the robot knew the masks of the steps up to ``through`` only."""
+        if through < t - 1:
+            self.known[t] = through
+        else:
+            self.known.pop(t, None)
+
+    def masks_known(self, t: int) -> int:
+        """The last step whose masks the robot knew when it decided step ``t``: ``t - 1``
+        unless recorded otherwise."""
+        return self.known.get(t, t - 1)
 
     def record(self, t: int, masks: ArrayLike) -> None:
         """Store the masks of step ``t`` (validated: non-negative integers, 2-d)."""
@@ -205,14 +225,20 @@ class RecordedReceipts:
             m = self._masks[t]
             out[k, :m.shape[0], :m.shape[1]] = m
             shape[k] = m.shape
-        return {'t': np.array(ts, dtype=np.int64), 'masks': out, 'shape': shape}
+        kt = sorted(self.known)
+        return {'t': np.array(ts, dtype=np.int64), 'masks': out, 'shape': shape,
+                'known_t': np.array(kt, dtype=np.int64),
+                'known_through': np.array([self.known[t] for t in kt], dtype=np.int64)}
 
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, NDArray[Any]]) -> RecordedReceipts:
-        """The inverse of :meth:`to_arrays`."""
+        """The inverse of :meth:`to_arrays` (files without ``known_*`` have no late masks)."""
         rec = cls()
         for t, m, (L, N) in zip(arrays['t'], arrays['masks'], arrays['shape'], strict=True):
             rec.record(int(t), m[:int(L), :int(N)])
+        if 'known_t' in arrays:
+            for t, k in zip(arrays['known_t'], arrays['known_through'], strict=True):
+                rec.note_known(int(t), int(k))
         return rec
 
 

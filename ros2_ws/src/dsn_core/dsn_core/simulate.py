@@ -106,6 +106,11 @@ class RunResult:
         """Write ``summary.json`` and ``trajectory.npz`` into directory ``out`` (and
         ``receipts.npz``, :meth:`RecordedReceipts.to_arrays`, when the run has a pattern)."""
         write_run(out, self.summary(), self.arrays)
+        self.write_receipts(out)
+
+    def write_receipts(self, out: Path) -> None:
+        """Write ``receipts.npz`` (:meth:`RecordedReceipts.to_arrays`) into ``out``, when the
+        run has a pattern."""
         if self.receipts is not None:
             tmp = out / '.receipts.npz.tmp'
             with open(tmp, 'wb') as fh:
@@ -263,12 +268,23 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
     nz = noise if noise is not None else rng.draw_noise(sc, seed, horizon=H)
     robot = TaskSwitchController(sc, bounds=bounds, lossy=receipts is not None, window=window)
     used = None if receipts is None else RecordedReceipts()
+    # A recorded real-time run says when the robot had each step's masks (late masks: the
+    # decision went without them); they are handed over then, and at once otherwise.
+    known = receipts.masks_known if isinstance(receipts, RecordedReceipts) else None
+    late: list[tuple[int, MaskArray]] = []
 
     def consensus_step(net: Network, t: int, x: Array) -> None:
         masks = sensor_step(sc, net, sensors, t, x, nz.v, receipts)
         if used is not None and masks is not None:
             used.record(t, masks)
-            robot.receive_masks(t, masks)
+            if known is not None and known(t + 1) < t:
+                late.append((t, masks))
+            else:
+                robot.receive_masks(t, masks)
+
+    def hand_over_late(t: int) -> None:
+        while late and known is not None and late[0][0] <= known(t):
+            robot.receive_masks(*late.pop(0))
 
     sensors = {i: SensorEstimator(sc, i, sc.x1 + nz.e0[i]) for i in sorted(sc.sensors)}
     rec = Recorder(sc)
@@ -285,6 +301,7 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
         try:
             if t == 1:
                 xhat_s = _apply_faults(robot, sensors, faults, 1, xhat_s, starts, consensus_step)
+            hand_over_late(t)
             dec = robot.step(t, xhat_s, x_true=x)
         except ReconfigurationError as exc:
             stop_reason = f'step {t}: {exc}'
@@ -308,6 +325,9 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
         consensus_step(robot.network, t, x)
         xhat_s = sensors[robot.network.reporting].xhat
         x = plant_step(sc, x, dec.u, nz.w[k])
+    if used is not None and isinstance(receipts, RecordedReceipts):
+        for t, k in receipts.known.items():
+            used.note_known(t, k)
     extra: dict[str, Any] = {} if receipts is None else receipt_summary(receipts, bounds,
                                                                         rec.arrays(), window)
     if faults:

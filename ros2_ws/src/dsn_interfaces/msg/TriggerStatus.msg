@@ -21,4 +21,7 @@ bool mission_complete    # the last task was accomplished at t
 float64[] r              # the reference state r(t), n values in state units
 uint32 gen               # configuration generation in force (0 without faults)
 int32[] members          # ascending members of the network in force; empty = the task's own
+uint32 masks_through     # receipts of every step up to this one were known at this decision
+                         # (real time / loss; a step is certified only if it is t - 1); 0 when
+                         # the run needs no receipts (lossless lock-step)
 uint8[32] auth_tag       # HMAC-SHA256 of the frame (all zeros when authentication is off)

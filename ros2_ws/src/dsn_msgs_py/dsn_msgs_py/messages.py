@@ -18,6 +18,7 @@ Control            Control                         ``control``
 TriggerStatus      TriggerStatus                   ``trigger_status``
 GroundTruth        GroundTruth                     ``ground_truth``
 MissionEnd         MissionEnd                      ``mission_end``
+StepTiming         StepTiming                      ``timing`` (real time only)
 Ready, Start       Ready, Start                    ``ready``, ``start``
 Reconfiguration    Reconfiguration                 ``reconfiguration``
 =================  ==============================  ======================================
@@ -407,33 +408,44 @@ class Consensus:
 
 @dataclass(frozen=True, slots=True)
 class Estimate:
-    """``x_hat_sender(t)`` at the start of step ``t`` (estimate topic and robot report)."""
+    """``x_hat_sender(t)`` at the start of step ``t`` (estimate topic and robot report).
+
+    On the estimate topic of a run with receipts (real time, emulated loss) it also carries
+    ``receipts``, the masks of the ``L`` consensus rounds of step ``t - 1`` that produced it
+    (:mod:`dsn_core.loss`: bit ``k`` = the ``k``-th neighbour's value arrived in time), and
+    ``late``, the values that arrived after their round had closed since the previous estimate.
+    """
 
     t: int
     sender: int
     epoch: int
     xhat: Array
     gen: int = 0
+    receipts: tuple[int, ...] = ()
+    late: int = 0
 
     def encode(self, dt: float) -> bytes:
         """The frame of the sensor's estimate topic (type ``Estimate``)."""
         x = _as_array(self.xhat)
-        return Estimate.framer(len(x), dt)(self.t, self.sender, self.epoch, x, self.gen)
+        return Estimate.framer(len(x), dt, len(self.receipts))(
+            self.t, self.sender, self.epoch, x, self.gen, self.receipts, self.late)
 
     def encode_report(self, dt: float) -> bytes:
-        """The frame of the report topic (type ``Report``, kind estimate)."""
+        """The frame of the report topic (type ``Report``, kind estimate; no receipts)."""
         x = _as_array(self.xhat)
         return Estimate.report_framer(len(x), dt)(self.t, self.sender, self.epoch, x, self.gen)
 
     @staticmethod
     @functools.lru_cache(maxsize=64)
-    def framer(n: int, dt: float) -> Callable[[int, int, int, Any, int], bytes]:
-        """``frame(t, sender, epoch, xhat, gen)``: :meth:`encode` of these fields for an
-        ``n``-dimensional ``xhat`` without making the object (a sensor's per-step path)."""
-        pack = codec.codec(wire.Estimate, (0, n)).pack
+    def framer(n: int, dt: float, rounds: int = 0) -> Callable[..., bytes]:
+        """``frame(t, sender, epoch, xhat, gen, receipts=(), late=0)``: :meth:`encode` of these
+        fields for an ``n``-dimensional ``xhat`` and ``rounds`` receipt masks, without making
+        the object (a sensor's per-step path)."""
+        pack = codec.codec(wire.Estimate, (0, n, rounds)).pack
 
-        def frame(t: int, sender: int, epoch: int, xhat: Any, gen: int) -> bytes:
-            return pack(stamp(t, dt), t, sender, epoch, gen, xhat, _NO_TAG)
+        def frame(t: int, sender: int, epoch: int, xhat: Any, gen: int, receipts: Any = (),
+                  late: int = 0) -> bytes:
+            return pack(stamp(t, dt), t, sender, epoch, gen, xhat, receipts, late, _NO_TAG)
         return frame
 
     @staticmethod
@@ -448,27 +460,33 @@ class Estimate:
         return frame
 
     @staticmethod
-    def decode(msg: Any, *, n: int, senders: Collection[int]) -> Estimate:
+    def decode(msg: Any, *, n: int, senders: Collection[int], rounds: int = 0) -> Estimate:
         """Decode an estimate-topic frame; ``n`` = state dimension, ``senders`` = the sensors
-        expected on the topic."""
-        return Estimate.decoder(n, _senders(senders))(msg)
+        expected on the topic, ``rounds`` = the receipt masks the fast path expects (any number
+        decodes)."""
+        return Estimate.decoder(n, _senders(senders), rounds)(msg)
 
     @staticmethod
     @functools.lru_cache(maxsize=256)
-    def decoder(n: int, senders: frozenset[int]) -> Callable[[Any], Estimate]:
+    def decoder(n: int, senders: frozenset[int], rounds: int = 0) -> Callable[[Any], Estimate]:
         """:meth:`decode` for one topic (``n``, ``senders`` fixed), made once (the
-        recorder's per-step path)."""
-        c = codec.codec(wire.Estimate, (0, n))
-        read = c.read
-        off = c.offsets['x_hat']
+        recorder's per-step path; fast for frames without receipts or with ``rounds``)."""
+        codecs = [codec.codec(wire.Estimate, (0, n, k)) for k in dict.fromkeys((0, rounds))]
 
         def decode(msg: Any) -> Estimate:
-            v = read(msg)
-            if v is not None and v[1] >= 1 and v[2] in senders and all(map(_isfinite, v[5])):
-                return Estimate(v[1], v[2], v[3], np.frombuffer(msg, _F64, n, off), v[4])
+            for c in codecs:
+                v = c.read(msg)
+                if v is not None:
+                    break
+            if (v is not None and v[1] >= 1 and v[2] in senders
+                    and all(map(_isfinite, v[5]))):
+                return Estimate(v[1], v[2], v[3], np.frombuffer(msg, _F64, n,
+                                                                c.offsets['x_hat']),
+                                v[4], v[6], v[7])
             k = 'estimate'
-            _, t, sender, epoch, gen, x, _ = _values(k, msg, (0, n))
-            return _estimate(k, t, sender, epoch, gen, x, n, senders)
+            _, t, sender, epoch, gen, x, receipts, late, _ = _values(k, msg, None)
+            e = _estimate(k, t, sender, epoch, gen, x, n, senders)
+            return Estimate(e.t, e.sender, e.epoch, e.xhat, e.gen, tuple(receipts), late)
         return decode
 
     @staticmethod
@@ -640,6 +658,7 @@ class TriggerStatus:
     r: Array
     gen: int = 0
     members: tuple[int, ...] = ()
+    masks_through: int = 0
 
     def encode(self, dt: float) -> bytes:
         """The frame (``dt``: the step's duration, for the stamp)."""
@@ -647,7 +666,8 @@ class TriggerStatus:
         return codec.codec(wire.TriggerStatus, (0, len(r), len(self.members))).pack(
             stamp(self.t, dt), self.t, self.eta, self.eta_next, self.m, self.f, self.radius,
             self.h_e, self.h_c, self.g_e, self.g_c, self.hbar_e, self.hbar_c, self.dwell, self.hit,
-            self.mission_complete, r, self.gen, tuple(self.members), _NO_TAG)
+            self.mission_complete, r, self.gen, tuple(self.members), self.masks_through,
+            _NO_TAG)
 
     @staticmethod
     def decode(msg: Any, *, n: int) -> TriggerStatus:
@@ -658,7 +678,7 @@ class TriggerStatus:
         if v is None:
             v = _values(k, msg, (0, n, 0))
         (_, t, eta, eta_next, m, f, radius, h_e, h_c, g_e, g_c, hbar_e, hbar_c, dwell, hit, done,
-         r, gen, members, _) = v
+         r, gen, members, masks_through, _) = v
         _step(k, t)
         named = dict(zip(('f', 'radius', 'h_e', 'h_c', 'g_e', 'g_c', 'hbar_e', 'hbar_c'),
                          (f, radius, h_e, h_c, g_e, g_c, hbar_e, hbar_c), strict=True))
@@ -669,7 +689,7 @@ class TriggerStatus:
         r_arr = (_view(msg, c, 'r', n) if type(msg) is bytes and len(msg) == c.size
                  and all(map(_isfinite, r)) else _vector(k, 'r', r, n))
         return TriggerStatus(t, eta, eta_next, m, f, radius, h_e, h_c, g_e, g_c, hbar_e, hbar_c,
-                             dwell, hit, done, r_arr, gen, members)
+                             dwell, hit, done, r_arr, gen, members, masks_through)
 
 
 @dataclass(frozen=True, slots=True)
@@ -718,6 +738,35 @@ class MissionEnd:
         t, done, steps, _ = _values(k, msg, ())
         _step(k, t)
         return MissionEnd(t=t, mission_complete=done, steps=steps)
+
+
+@dataclass(frozen=True, slots=True)
+class StepTiming:
+    """The plant's timing of step ``t`` of a real-time run (s after the release of step 1):
+    its tick, when ``control(t)`` arrived, when ``y(t)`` went out, and whether the control was
+    late (the plant held ``x(t)`` until it came)."""
+
+    t: int
+    scheduled: float
+    control_in: float
+    release: float
+    control_late: bool
+
+    def encode(self) -> bytes:
+        """The frame."""
+        return codec.codec(wire.StepTiming, ()).pack(self.t, self.scheduled, self.control_in,
+                                                     self.release, self.control_late, _NO_TAG)
+
+    @staticmethod
+    def decode(msg: Any) -> StepTiming:
+        """Decode (times must be finite)."""
+        k = 'timing'
+        t, scheduled, control_in, release, late, _ = _values(k, msg, ())
+        _step(k, t)
+        if not all(map(_isfinite, (scheduled, control_in, release))):
+            raise DecodeError(k, 'a non-finite time', code='non_finite')
+        return StepTiming(t=t, scheduled=scheduled, control_in=control_in, release=release,
+                          control_late=late)
 
 
 @dataclass(frozen=True, slots=True)

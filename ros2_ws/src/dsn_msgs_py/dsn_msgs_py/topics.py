@@ -42,6 +42,8 @@ DIAGNOSTICS = '/diagnostics'
 GROUND_TRUTH = 'ground_truth'
 #: The plant's end-of-mission message (last step, complete or not).
 MISSION_END = 'mission_end'
+#: The plant's timing of each step of a real-time run (``dsn_interfaces/StepTiming``).
+TIMING = 'timing'
 #: Simulated time ``t * T`` (rosgraph_msgs/Clock).
 CLOCK = '/clock'
 #: Start-up barrier: every node but the robot says its endpoints have matched ...
@@ -153,6 +155,7 @@ QOS = {
                             durability=DurabilityPolicy.VOLATILE),
     GROUND_TRUTH: SINK_QOS,
     MISSION_END: SINK_QOS,
+    TIMING: SINK_QOS,
     CLOCK: CLOCK_QOS,
     READY: BARRIER_QOS,
     START: BARRIER_QOS,
@@ -179,6 +182,7 @@ TYPES: dict[str, type] = {
     DIAGNOSTICS: DiagnosticArray,
     GROUND_TRUTH: wire.GroundTruth,
     MISSION_END: wire.MissionEnd,
+    TIMING: wire.StepTiming,
     CLOCK: Clock,
     READY: wire.Ready,
     START: wire.Start,
