@@ -25,6 +25,18 @@
 #   --foxglove-host HOST
 #                       the address the live view binds to; anything but 127.0.0.1 lets
 #                       other machines watch the run, unauthenticated [127.0.0.1]
+#   --realtime          real time: the plant releases a step every dt / RATE seconds of
+#                       wall clock and the sensors' consensus rounds run against deadlines
+#                       (a value that misses its round is not used; docs/PROTOCOL.md) [off:
+#                       lock-step, every step waits for every message]
+#   --rate RATE         with --realtime: speed as a multiple of the scenario's own rate
+#                       (the seed's dt = 0.01 s: RATE 1 = 100 Hz) [1]
+#   --loss P            emulated message loss (lock-step or real time): each consensus value
+#                       is dropped with probability P, 0 <= P < 1, by the hash of
+#                       dsn_core.loss [0]
+#   --slow SENSOR:SECONDS
+#                       fault injection: that sensor's consensus values go out SECONDS late
+#                       (with --realtime its neighbours miss them); repeatable [none]
 #   --help              print this help and exit (also -h)
 #
 # Starts the recorder, one sensor_node per sensor used by the scenario's tasks, the robot_node
@@ -72,11 +84,15 @@ RECORD=1
 AUTH=1
 FOXGLOVE_PORT=''
 FOXGLOVE_HOST=''
+REALTIME=0
+RATE=1
+LOSS=0
+SLOW=()
 declare -A CRASH_AT=()
 
 log() { printf '[launch] %s\n' "$*"; }
 usage_error() {
-  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST]; --help explains them)\n' \
+  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--slow SENSOR:SECONDS]; --help explains them)\n' \
     "${PROG}" "$1" "${PROG}" >&2
   exit 2
 }
@@ -92,6 +108,14 @@ while (($#)); do
     --domain-id) need_value "$@"; DOMAIN_ID="$2"; shift 2 ;;
     --no-record) RECORD=0; shift ;;
     --no-auth) AUTH=0; shift ;;
+    --realtime) REALTIME=1; shift ;;
+    --rate) need_value "$@"; RATE="$2"; shift 2 ;;
+    --loss) need_value "$@"; LOSS="$2"; shift 2 ;;
+    --slow)
+      need_value "$@"
+      [[ "$2" =~ ^([0-9]+):([0-9]*\.?[0-9]+)$ ]] ||
+        usage_error "--slow must be SENSOR:SECONDS (an integer, a non-negative number), got '$2'"
+      SLOW+=("$2"); shift 2 ;;
     --foxglove)
       FOXGLOVE_PORT=8765
       if [[ $# -ge 2 && "$2" != -* ]]; then FOXGLOVE_PORT="$2"; shift; fi
@@ -122,6 +146,11 @@ if [[ -n "${FOXGLOVE_PORT}" ]]; then
 elif [[ -n "${FOXGLOVE_HOST}" ]]; then
   usage_error '--foxglove-host needs --foxglove'
 fi
+[[ "${RATE}" =~ ^[0-9]*\.?[0-9]+$ ]] && awk -v r="${RATE}" 'BEGIN { exit !(r >= 0.01 && r <= 1000) }' ||
+  usage_error "--rate must be a number in [0.01, 1000], got '${RATE}'"
+((REALTIME)) || [[ "${RATE}" == 1 ]] || usage_error '--rate needs --realtime'
+[[ "${LOSS}" =~ ^[0-9]*\.?[0-9]+$ ]] && awk -v p="${LOSS}" 'BEGIN { exit !(p >= 0 && p < 0.99) }' ||
+  usage_error "--loss must be a probability in [0, 0.99), got '${LOSS}'"
 
 if [[ ! -x "${PY}" || ! -f "${VENV}/.dsn_nav_stamp" || ! -x "${VENV}/bin/recorder_node" ]]; then
   log 'venv missing or incomplete: bootstrapping with scripts/setup.sh'
@@ -160,6 +189,9 @@ NODES_ARGS=(--nodes-out "${OUT}/.nodes" --seed "${SEED}" --bounds "${BOUNDS}" --
   --wall-clock-origin "${T0}" --prefix "${VENV}")
 ((RECORD)) || NODES_ARGS+=(--no-record)
 for i in "${!CRASH_AT[@]}"; do NODES_ARGS+=(--crash-at "${i}:${CRASH_AT[${i}]}"); done
+if ((REALTIME)); then NODES_ARGS+=(--realtime --rate "${RATE}"); fi
+NODES_ARGS+=(--loss "${LOSS}")
+for s in "${SLOW[@]+"${SLOW[@]}"}"; do NODES_ARGS+=(--slow "${s}"); done
 [[ -z "${FOXGLOVE_PORT}" ]] || NODES_ARGS+=(--foxglove "${FOXGLOVE_PORT}" --foxglove-host "${FOXGLOVE_HOST}")
 if ! SENSORS="$("${PY}" -m dsn_system.launch prepare "${SCENARIO}" "${DSN_SCENARIO_CACHE}" \
   "${NODES_ARGS[@]}" 2>&1)"; then
@@ -167,6 +199,9 @@ if ! SENSORS="$("${PY}" -m dsn_system.launch prepare "${SCENARIO}" "${DSN_SCENAR
 fi
 for i in "${!CRASH_AT[@]}"; do
   [[ " ${SENSORS} " == *" ${i} "* ]] || usage_error "--crash-at: ${i} is not a sensor of the scenario (${SENSORS})"
+done
+for s in "${SLOW[@]+"${SLOW[@]}"}"; do
+  [[ " ${SENSORS} " == *" ${s%%:*} "* ]] || usage_error "--slow: ${s%%:*} is not a sensor of the scenario (${SENSORS})"
 done
 
 declare -A PIDS=()

@@ -113,7 +113,8 @@ def _spec(name: str, kind: str) -> TopicSpec:
 def topic_specs(sc: Scenario) -> list[TopicSpec]:
     """Every topic of a run of ``sc`` (the order the bag's connections are made in)."""
     fixed = [topics.READY, topics.START, topics.TASK, topics.REPORT, topics.CONTROL,
-             topics.TRIGGER_STATUS, topics.GROUND_TRUTH, topics.MISSION_END, topics.RECONFIG,
+             topics.TRIGGER_STATUS, topics.GROUND_TRUTH, topics.MISSION_END, topics.TIMING,
+             topics.RECONFIG,
              topics.REJECTIONS, topics.DIAGNOSTICS, *topics.VIEWS]
     out = [_spec(topics.CLOCK, topics.CLOCK)]
     out += [_spec(name, name) for name in fixed]

@@ -27,6 +27,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 
 from dsn_bag import rows as collect
+from dsn_bag.timing import RealTimeLog
 from dsn_core.bounds import BOUND_MODES, NO_RECONFIGURATION
 from dsn_core.errors import ReconfigurationError
 from dsn_core.faults import survivor_network
@@ -40,6 +41,7 @@ from dsn_msgs_py.messages import (
     MissionEnd,
     ReconfigMessage,
     RECORDER,
+    StepTiming,
     TriggerStatus,
 )
 from dsn_runtime.runtime import (
@@ -54,7 +56,8 @@ from dsn_runtime.runtime import (
 #: Parameter defaults (see config/recorder_node.yaml).
 DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'bounds': 'tight', 'out_dir': '',
                             'wall_clock_origin': 0.0, 'bag_dir': '',
-                            'stall_timeout': 10.0}
+                            'stall_timeout': 10.0, 'receipts': False, 'realtime': False,
+                            'rate': 1.0}
 
 
 #: After a stop, how long (s) the recorder waits for the rows up to the stop to complete.
@@ -90,6 +93,18 @@ class RecorderNode(LockStepNode):
             'stall_timeout', DEFAULTS['stall_timeout'],
             'end the run when no step is decided for this long after the start (a node that '
             'hangs without losing its liveliness); 0 = never', float_range=(0.0, 1e6)))
+        self.with_receipts = bool(self.param(
+            'receipts', DEFAULTS['receipts'],
+            "the sensors' estimates carry receipt masks (real time, emulated loss): collect "
+            'the realised pattern (receipts.npz) and its summary'))
+        self.realtime = bool(self.param(
+            'realtime', DEFAULTS['realtime'],
+            "real time: collect the plant's step timing (the summary's realtime entry)"))
+        self.rate = float(self.param('rate', DEFAULTS['rate'],
+                                     "real time: the run's speed as a multiple of the "
+                                     "scenario's own rate, for the summary",
+                                     float_range=(0.01, 1000.0)))
+        self.rt_log = RealTimeLog()
         self.origin = origin if origin > 0 else self.t_created
         self._last_progress = time.monotonic()
         self._last_rows = 0
@@ -135,6 +150,9 @@ class RecorderNode(LockStepNode):
             DiagnosticArray, topics.REJECTIONS, self._on_rejections,
             topics.QOS[topics.REJECTIONS])
         essential = list(self.subs[:4])
+        if self.realtime:
+            self.subs.append(sub(topics.TIMING, self._on_timing, topics.TIMING))
+            essential.append(self.subs[-1])
         for i in self.ids:
             name = topics.estimate_topic(i)
             self.subs.append(sub(name, self._on_estimate_of(name), 'estimate'))
@@ -230,9 +248,20 @@ class RecorderNode(LockStepNode):
         self.diags[d.t] = d
         self._check_done()
 
+    def _on_timing(self, msg: bytes) -> None:
+        self.counts[topics.TIMING] += 1
+        try:
+            s = StepTiming.decode(msg)
+        except DecodeError as exc:
+            self._reject(exc)
+            return
+        if self._keep_first('timing', s.t, self.rt_log.timing):
+            self.rt_log.keep_timing(s)
+
     def _on_estimate_of(self, topic: str) -> Any:
         sender = int(topic.split('/')[0].split('_')[1])
-        decode = Estimate.decoder(self.scenario.n, frozenset((sender,)))
+        rounds = max(t.network.L for t in self.scenario.tasks) if self.with_receipts else 0
+        decode = Estimate.decoder(self.scenario.n, frozenset((sender,)), rounds)
 
         def cb(msg: bytes) -> None:
             self.counts[topic] += 1
@@ -246,6 +275,7 @@ class RecorderNode(LockStepNode):
             except DecodeError as exc:
                 self._reject(exc)
                 return
+            self.rt_log.keep_estimate(e)
             self._check_done()
         return cb
 
@@ -367,12 +397,21 @@ class RecorderNode(LockStepNode):
             extra['estimates_lost'] = lost
             extra['dead_sensors'] = sorted(f['sensor'] for f in self.faults)
             extra['stop_reason'] = self.stop_reason
+        receipts = None
+        if self.with_receipts:
+            receipts = self.rt_log.pattern(sc, got.diags)
+            extra['receipt_pattern'] = 'recorded (real time)' if self.realtime else \
+                'emulated loss (sensors)'
+            extra['uncertified_steps'] = int(np.sum(~np.isfinite(rec.arrays()['h_c'])))
+        if self.realtime:
+            extra['realtime'] = self.rt_log.summary(sc, got.diags, rate=self.rate)
         if self.bag is not None:
             extra['bag'] = str(self.bag.path)
             extra['bag_message_counts'] = dict(sorted(self.bag.counts.items()))
             extra['bag_messages_total'] = int(sum(self.bag.counts.values()))
         return RunResult(scenario=sc, seed=self.seed, bounds=self.mode, arrays=rec.arrays(),
-                         switch_times=switches, mission_complete=complete, extra=extra)
+                         switch_times=switches, mission_complete=complete, extra=extra,
+                         receipts=receipts)
 
     def write(self, out: Path) -> dict[str, Any]:
         """Write ``summary.json`` and ``trajectory.npz``; return the summary."""
@@ -387,6 +426,8 @@ class RecorderNode(LockStepNode):
                            bound_violations=0,
                            bound_violations_by_kind={'estimation': 0, 'tracking': 0})
         write_run(out, summary, res.arrays)
+        if res.receipts is not None:
+            res.write_receipts(out)
         self.written = True
         return summary
 

@@ -11,10 +11,20 @@ the robot's control ``u(t)`` (lock-step; see docs/PROTOCOL.md):
 
 ``w`` and every ``v_i`` come from the named seed streams of :mod:`dsn_core.rng`, so the numbers
 are those of :func:`dsn_core.simulate.simulate`.
+
+Real time (``realtime:=true``, docs/PROTOCOL.md "Real time"): step ``t`` is *released* (the
+above done for ``control(t)``) at its tick ``(t - 1) * dt / rate`` after step 1's release, or
+when ``control(t)`` arrives if that is later. A control that misses its tick is counted
+(``control_late``) and the plant holds ``x(t)`` until it comes: it never applies another
+control, so the state is always the one :func:`~dsn_core.simulate.simulate` computes, and the
+tight bound keeps its assumptions (``u(t) = K (x_hat_s(t) - r(t)) + u_r(t)`` is what acts).
+Later ticks keep the absolute schedule, so a late step is caught up. Each release is recorded
+on ``timing`` (``StepTiming``).
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -24,7 +34,16 @@ from dsn_core.estimator import measure
 from dsn_core.simulate import plant_step
 from dsn_msgs_py import topics, views
 from dsn_msgs_py.errors import DecodeError
-from dsn_msgs_py.messages import clock_frame, Control, GroundTruth, Measurement, MissionEnd, PLANT
+from dsn_msgs_py.messages import (
+    clock_frame,
+    Control,
+    GroundTruth,
+    Measurement,
+    MissionEnd,
+    PLANT,
+    StepTiming,
+)
+from dsn_runtime import realtime
 from dsn_runtime.runtime import (
     cached_scenario,
     existing_scenario,
@@ -34,7 +53,8 @@ from dsn_runtime.runtime import (
 )
 
 #: Parameter defaults (see config/plant_node.yaml).
-DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'horizon': 0}
+DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'horizon': 0, 'realtime': False,
+                            'rate': 1.0}
 
 
 class PlantNode(LockStepNode):
@@ -51,8 +71,21 @@ class PlantNode(LockStepNode):
         horizon = int(self.param('horizon', DEFAULTS['horizon'],
                                  "maximum number of steps (0 = the scenario file's horizon)",
                                  int_range=(0, 10_000_000)))
+        self.realtime = bool(self.param(
+            'realtime', DEFAULTS['realtime'],
+            'release step t at its wall-clock tick (t - 1) dt / rate (or when control(t) '
+            'arrives, if later: counted as late); false = lock-step (on each control)'))
+        rate = float(self.param('rate', DEFAULTS['rate'],
+                                "real time: the run's speed as a multiple of the scenario's own "
+                                'rate', float_range=(0.01, 1000.0)))
         sc = cached_scenario(str(scenario_path(path)))
         self.scenario = sc
+        self.period = realtime.wall_period(sc.dt, rate)
+        #: Real time: the monotonic time of step 1's release, and the control waiting for its
+        #: tick with its arrival time.
+        self.t0: float | None = None
+        self.waiting: tuple[Control, float] | None = None
+        self.alarm = realtime.OneShot(self, self._release) if self.realtime else None
         self.seed = sc.seed if seed < 0 else seed
         self.horizon = sc.horizon if horizon == 0 else horizon
         self.ids = sc.sensor_ids
@@ -73,6 +106,8 @@ class PlantNode(LockStepNode):
                                         topics.QOS[topics.GROUND_TRUTH])
         self.pub_end = self.publisher(topics.TYPES[topics.MISSION_END], topics.MISSION_END,
                                       topics.QOS[topics.MISSION_END])
+        self.pub_timing = (self.publisher(topics.TYPES[topics.TIMING], topics.TIMING,
+                                          topics.QOS[topics.TIMING]) if self.realtime else None)
         # The standard view of the true state (dsn_msgs_py.views), beside each ground truth,
         # in the coordinates of the task in force for that step.
         self.pub_odom = self.publisher(topics.TYPES[topics.ODOM_TRUTH], topics.ODOM_TRUTH,
@@ -84,6 +119,8 @@ class PlantNode(LockStepNode):
             self.require_readers(pub, 1, f'measurement subscriber (sensor {i})')
         self.require_readers(self.pub_truth, 2, 'ground-truth subscribers (robot, recorder)')
         self.require_readers(self.pub_end, 1, 'mission-end subscriber (recorder)')
+        if self.pub_timing is not None:
+            self.require_readers(self.pub_timing, 1, 'timing subscriber (recorder)')
         self.require_readers(self.pub_clock, 0, 'clock subscribers')  # the bag's, if recorded
         self.require_readers(self.pub_odom, 0, 'true odometry readers')  # the bag's, if recorded
         self.require(self.sub_control.get_publisher_count, 1, 'control publisher (robot)')
@@ -95,7 +132,11 @@ class PlantNode(LockStepNode):
         self._publish_truth(1, 1)
         if self.early is not None:
             c, self.early = self.early, None
-            self._step(c)
+            if self.realtime:
+                self.waiting = (c, time.monotonic())
+                self._release()
+            else:
+                self._step(c)
 
     def _on_control(self, msg: bytes) -> None:
         try:
@@ -110,7 +151,7 @@ class PlantNode(LockStepNode):
             if not 1 <= c.eta_next <= len(self.scenario.tasks):
                 raise DecodeError('control', f'eta_next {c.eta_next} is not a task',
                                   code='content')
-            if self.early is not None:
+            if self.early is not None or self.waiting is not None:
                 raise DecodeError('control', f'step {c.t} already received', code='duplicate')
         except DecodeError as exc:
             self.reject(exc)
@@ -120,6 +161,29 @@ class PlantNode(LockStepNode):
             # the recorder) has matched, or the measurements of step 1 would be lost.
             self.early = c
             return
+        if self.realtime:
+            self.waiting = (c, time.monotonic())
+            self._release()
+            return
+        self._step(c)
+
+    def _release(self) -> None:
+        """Real time: release the waiting control's step at its tick (now, if it is past)."""
+        if self.waiting is None or self.alarm is None or self.pub_timing is None:
+            return
+        c, arrived = self.waiting
+        now = time.monotonic()
+        if self.t0 is None:
+            self.t0 = arrived
+        tick = self.t0 + (c.t - 1) * self.period
+        if now < tick:
+            self.alarm.at(tick)
+            return
+        self.waiting = None
+        t0 = self.t0
+        self.pub_timing.publish(StepTiming(t=c.t, scheduled=tick - t0, control_in=arrived - t0,
+                                           release=now - t0, control_late=arrived > tick
+                                           ).encode())
         self._step(c)
 
     def _step(self, c: Control) -> None:

@@ -43,10 +43,12 @@ from __future__ import annotations
 from collections.abc import Mapping
 import os
 import signal
+import time
 from typing import Any
 
 from dsn_core import rng
 from dsn_core.estimator import Array, as_value, HandOver, Reconfiguration, SensorEstimator, Value
+from dsn_core.loss import LossModel
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import (
@@ -57,6 +59,7 @@ from dsn_msgs_py.messages import (
     ReconfigMessage,
     TaskSwitch,
 )
+from dsn_runtime import realtime
 from dsn_runtime.runtime import (
     cached_scenario,
     existing_scenario,
@@ -66,7 +69,10 @@ from dsn_runtime.runtime import (
 )
 
 #: Parameter defaults (see config/sensor_node.yaml).
-DEFAULTS: dict[str, Any] = {'sensor_id': 1, 'scenario': '', 'seed': -1, 'crash_at': ''}
+DEFAULTS: dict[str, Any] = {'sensor_id': 1, 'scenario': '', 'seed': -1, 'crash_at': '',
+                            'realtime': False, 'rate': 1.0,
+                            'consensus_budget': realtime.DEFAULT_BUDGET, 'publish_delay': 0.0,
+                            'loss_probability': 0.0, 'loss_seed': -1}
 
 
 def parse_crash_at(value: object) -> tuple[int, int, bool] | None:
@@ -123,6 +129,7 @@ class SensorNode(LockStepNode):
             'consensus round L of step T (L = the number of rounds: after x_hat(T+1)); '
             '"T:L:hang" = hang there (a busy loop, liveliness kept); empty = never',
             validate=_crash_problem))
+        self._declare_timing()
         sc = cached_scenario(str(scenario_path(path)))
         i = self.sensor_id
         if i not in sc.sensors:
@@ -140,6 +147,19 @@ class SensorNode(LockStepNode):
         self.read_consensus = Consensus.reader(sc.n, frozenset(self.all_neighbours))
         self.frame_consensus = Consensus.framer(sc.n)
         self.frame_estimate = Estimate.framer(sc.n, sc.dt)
+        #: Emulated loss (lock-step): the hash of dsn_core.loss decides which values are used.
+        self.loss = (LossModel(self.loss_p, self.seed if self.loss_seed < 0 else self.loss_seed)
+                     if self.loss_p > 0 else None)
+        #: Estimates carry the receipt masks of their step (the robot certifies with them).
+        self.with_receipts = self.realtime or self.loss is not None
+        self.period = realtime.wall_period(sc.dt, self.rate)
+        # Receipt masks of the rounds of the step in progress; values that came too late.
+        self.step_masks: list[int] = []
+        self.late = 0
+        self.step_deadline = 0.0
+        #: The round whose deadline passed ((gen, t, round)): it closes with what is in.
+        self.expired: tuple[int, int, int] | None = None
+        self.alarm = realtime.OneShot(self, self._on_deadline) if self.realtime else None
         self.frame_report = Estimate.report_framer(sc.n, sc.dt)
         # L of each task's network (a crash re-design keeps L), by epoch.
         self.rounds_in = {k: t.network.L for k, t in enumerate(sc.tasks, start=1)}
@@ -176,9 +196,14 @@ class SensorNode(LockStepNode):
         self.window = len(sc.sensors) + 2
 
         self.pub_cons = None
+        self.send_cons: Any = None
         if self.all_neighbours:
             self.pub_cons = self.publisher(topics.TYPES['consensus'], topics.consensus_topic(i),
                                            topics.QOS['consensus'])
+            self.send_cons = self.pub_cons.publish
+            if self.publish_delay > 0:
+                self.send_cons = realtime.DelayedOutlet(self.pub_cons.publish,
+                                                        self.publish_delay).bind(self).publish
         self.pub_est = self.publisher(topics.TYPES['estimate'], topics.estimate_topic(i),
                                       topics.QOS['estimate'])
         # Every sensor can become the reporting one after a crash fault.
@@ -208,6 +233,33 @@ class SensorNode(LockStepNode):
         for j, sub in zip(self.all_neighbours, self.sub_cons, strict=True):
             self.require(sub.get_publisher_count, 1, f'consensus publisher of sensor {j}')
         self.start_gate(i)
+
+    def _declare_timing(self) -> None:
+        """The real-time and emulated-loss parameters (docs/PROTOCOL.md, "Real time")."""
+        self.realtime = bool(self.param(
+            'realtime', DEFAULTS['realtime'],
+            'run the consensus rounds against wall-clock deadlines (a value that misses its '
+            'round is not used, and counted); false = lock-step (wait for every value)'))
+        self.rate = float(self.param(
+            'rate', DEFAULTS['rate'], "real time: the run's speed as a multiple of the "
+            "scenario's own rate (wall step period = dt / rate)", float_range=(0.01, 1000.0)))
+        self.budget = float(self.param(
+            'consensus_budget', DEFAULTS['consensus_budget'],
+            'real time: share of the wall step period the L rounds may take, from the start '
+            'of the step (round deadlines share it out adaptively)', float_range=(0.01, 1.0)))
+        self.publish_delay = float(self.param(
+            'publish_delay', DEFAULTS['publish_delay'],
+            'fault injection for tests (s): every consensus value goes out this much later '
+            '(a slow sensor; its neighbours miss its values in real time); 0 = none',
+            float_range=(0.0, 10.0)))
+        self.loss_p = float(self.param(
+            'loss_probability', DEFAULTS['loss_probability'],
+            'emulated message loss (lock-step): each neighbour value is dropped with this '
+            'probability by the counter-based hash of dsn_core.loss; 0 = none',
+            float_range=(0.0, 0.99)))
+        self.loss_seed = int(self.param(
+            'loss_seed', DEFAULTS['loss_seed'], 'seed of the emulated loss (-1 = the run seed)',
+            int_range=(-1, 2**62)))
 
     # -- callbacks (short: decode, check against the protocol, buffer, advance) -----------
     def _on_measurement(self, msg: bytes) -> None:
@@ -264,6 +316,10 @@ class SensorNode(LockStepNode):
         if gen < me:
             return  # computed before a reconfiguration: superseded (protocol traffic)
         now, cur = self.t, self.round
+        if self.realtime and gen == me and (t < now or (t == now and cur is not None
+                                                        and rnd < cur - 1)):
+            self.late += 1  # its round has closed without it: too late, never used
+            return
         try:
             if rnd >= rounds:
                 raise DecodeError('consensus', f'round {rnd} >= L of task {epoch}',
@@ -434,18 +490,24 @@ class SensorNode(LockStepNode):
                 self.value = as_value(est.local_update(self.t, m.y))
                 self.neigh = est.neighbours
                 self.round = 1
+                self.step_masks = []
+                self.step_deadline = time.monotonic() + self.budget * self.period
                 self._publish_consensus(0)
+                self._arm_round()
             else:
                 key = (self.gen, self.t, self.round - 1)
-                got = self.cons.get(key)
-                if got is None or len(got) < len(self.neigh):
+                got = self.cons.get(key) or {}
+                if (len(got) < len(self.neigh)
+                        and self.expired != (self.gen, self.t, self.round)):
                     return
-                del self.cons[key]
+                self.cons.pop(key, None)
+                heard = self._received(got)
                 assert self.value is not None  # set by the local update of round 0
-                self.value = est.consensus(self.value, [(j, got[j]) for j in self.neigh])
+                self.value = est.consensus(self.value, [(j, got[j]) for j in heard])
                 if self.round < est.rounds:
                     self._publish_consensus(self.round)
                     self.round += 1
+                    self._arm_round()
                 else:
                     est.finish_step(self.value)
                     self.t += 1
@@ -453,16 +515,52 @@ class SensorNode(LockStepNode):
                     self.value = None
                     self._publish_estimate(self.t)
 
+    def _received(self, got: Mapping[int, object]) -> list[int]:
+        """The neighbours round ``self.round`` uses (ascending): those whose value is in (and,
+        with emulated loss, that the loss hash lets through); records the round's mask."""
+        heard = [j for j in self.neigh if j in got]
+        if self.loss is not None:
+            heard = [j for j in heard
+                     if self.loss.received(self.t, self.round or 0, self.sensor_id, j)]
+        if self.with_receipts:
+            self.step_masks.append(sum(1 << k for k, j in enumerate(self.neigh) if j in heard))
+        if self.alarm is not None:
+            self.alarm.cancel()
+            self.expired = None
+        return heard
+
+    def _arm_round(self) -> None:
+        """Real time: the deadline of the round now waiting for its values."""
+        if self.alarm is None or self.round is None:
+            return
+        left = self.est.rounds - self.round + 1
+        self.alarm.at(realtime.round_deadline(time.monotonic(), self.step_deadline, left))
+
+    def _on_deadline(self) -> None:
+        """The round in progress is due: it closes with the values that are in."""
+        if self.round is None:
+            return
+        self.expired = (self.gen, self.t, self.round)
+        self._advance()
+
     def _publish_consensus(self, rnd: int) -> None:
-        if self.pub_cons is not None and self.neigh:
-            self.pub_cons.publish(self.frame_consensus(self.t, rnd, self.sensor_id,
-                                                       self.est.eta, self.value, self.gen))
+        if self.send_cons is not None and self.neigh:
+            self.send_cons(self.frame_consensus(self.t, rnd, self.sensor_id, self.est.eta,
+                                                self.value, self.gen))
         if self.crash_at is not None and self.crash_at[:2] == (self.t, rnd):
             self._crash()
 
     def _publish_estimate(self, t: int) -> None:
         xhat = self.est.xhat
-        self.pub_est.publish(self.frame_estimate(t, self.sensor_id, self.est.eta, xhat, self.gen))
+        if self.with_receipts and t > 1:
+            masks, self.step_masks = tuple(self.step_masks), []
+            late, self.late = self.late, 0
+            frame = Estimate.framer(self.scenario.n, self.scenario.dt, len(masks))
+            self.pub_est.publish(frame(t, self.sensor_id, self.est.eta, xhat, self.gen, masks,
+                                       late))
+        else:
+            self.pub_est.publish(self.frame_estimate(t, self.sensor_id, self.est.eta, xhat,
+                                                     self.gen))
         if self.est.is_reporting:
             self.pub_report.publish(self.frame_report(t, self.sensor_id, self.est.eta, xhat,
                                                       self.gen))

@@ -86,6 +86,15 @@ def port_in_use(host: str, port: int | None) -> str:
     return ''
 
 
+def _slow(text: str) -> tuple[int, float]:
+    sensor, _, delay = text.partition(':')
+    try:
+        return int(sensor), float(delay)
+    except ValueError:
+        msg = f'expected SENSOR:SECONDS, got {text!r}'
+        raise argparse.ArgumentTypeError(msg) from None
+
+
 def _crash(text: str) -> tuple[int, str]:
     sensor, _, rest = text.partition(':')
     if not sensor.isdigit() or not rest:
@@ -100,7 +109,9 @@ def write_nodes(out: BinaryIO, args: argparse.Namespace) -> None:
                       bounds=args.bounds, record=args.record, out_dir=args.out,
                       bag_dir=str(Path(args.out) / 'bag'),
                       wall_clock_origin=args.wall_clock_origin, crash_at=dict(args.crash_at),
-                      foxglove_port=args.foxglove, foxglove_host=args.foxglove_host)
+                      foxglove_port=args.foxglove, foxglove_host=args.foxglove_host,
+                      realtime=args.realtime, rate=args.rate, loss=args.loss,
+                      slow=dict(args.slow))
     for spec in specs:
         for f in [spec.name, *spec.argv(Path(args.prefix))]:
             out.write(f.encode() + b'\0')
@@ -204,6 +215,16 @@ def _parser() -> argparse.ArgumentParser:
         q.add_argument('--crash-at', type=_crash, action='append', default=[],
                        metavar='SENSOR:T:L[:hang]', help='fault injection (repeatable; '
                        'default: none)')
+        q.add_argument('--realtime', action='store_true',
+                       help='real time: wall-clock steps, consensus rounds with deadlines')
+        q.add_argument('--rate', type=float, default=1.0,
+                       help="real time: speed as a multiple of the scenario's rate "
+                       '(default: %(default)s)')
+        q.add_argument('--loss', type=float, default=0.0, metavar='P',
+                       help='emulated message loss probability (default: %(default)s)')
+        q.add_argument('--slow', type=_slow, action='append', default=[],
+                       metavar='SENSOR:SECONDS', help="delay that sensor's consensus values "
+                       '(fault injection; repeatable)')
         q.add_argument('--foxglove', type=int, default=None, metavar='PORT',
                        help='add the live view on this TCP port (0: any free one)')
         q.add_argument('--foxglove-host', default='', metavar='HOST',

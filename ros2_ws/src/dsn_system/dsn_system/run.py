@@ -82,7 +82,8 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
               wall_clock_origin: float | None = None, horizon: int = 0,
               crash_at: Mapping[int, str] | None = None,
               auth_key_file: str = '', foxglove_port: int | None = None,
-              foxglove_host: str = '') -> list[NodeSpec]:
+              foxglove_host: str = '', realtime: bool = False, rate: float = 1.0,
+              loss: float = 0.0, slow: Mapping[int, float] | None = None) -> list[NodeSpec]:
     """Every node of a run of scenario file ``scenario`` (designed: ``sc``), in start order.
 
     Parameters
@@ -105,12 +106,25 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
         With a port (0: any free one), the run has a live view: the Foxglove WebSocket bridge
         (:mod:`dsn_system.foxglove_bridge`) serving every topic on ``foxglove_host`` (empty:
         its default, 127.0.0.1). It is no protocol node: nothing of the run depends on it.
+    realtime, rate
+        Real time (docs/PROTOCOL.md): the plant releases a step every ``dt / rate`` seconds of
+        wall clock and the sensors' rounds run against deadlines.
+    loss
+        Emulated message loss (lock-step): each neighbour value is dropped with this
+        probability (the hash of :mod:`dsn_core.loss`, the run's seed).
+    slow
+        Fault injection: sensor id -> seconds every consensus value of it goes out late.
+
+    A run with receipts (real time or loss) has the sensors put their receipt masks on their
+    estimates and the robot and the collector read them (``receipts``).
     """
     common: dict[str, Any] = {'scenario': str(scenario)}
     if record is not None:
         common['recorded'] = record
     key: dict[str, Any] = {'auth_key_file': auth_key_file} if auth_key_file else {}
-    rec: dict[str, Any] = {**common, 'seed': seed, 'bounds': bounds}
+    clock: dict[str, Any] = {'realtime': True, 'rate': float(rate)} if realtime else {}
+    receipts: dict[str, Any] = {'receipts': True} if realtime or loss > 0 else {}
+    rec: dict[str, Any] = {**common, 'seed': seed, 'bounds': bounds, **receipts, **clock}
     if out_dir:
         rec['out_dir'] = out_dir
     if wall_clock_origin is not None:
@@ -120,12 +134,16 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
     nodes = [NodeSpec(*RECORDER, {**rec, **key})]
     crashes = dict(crash_at or {})
     for i in sc.sensor_ids:
-        p: dict[str, Any] = {**common, 'sensor_id': i, 'seed': seed}
+        p: dict[str, Any] = {**common, 'sensor_id': i, 'seed': seed, **clock}
         if i in crashes:
             p['crash_at'] = crashes[i]
+        if loss > 0:
+            p['loss_probability'] = float(loss)
+        if slow and i in slow:
+            p['publish_delay'] = float(slow[i])
         nodes.append(NodeSpec(f'sensor_{i}', *SENSOR, {**p, **key}))
-    nodes.append(NodeSpec(*ROBOT, {**common, 'bounds': bounds, **key}))
-    plant: dict[str, Any] = {**common, 'seed': seed}
+    nodes.append(NodeSpec(*ROBOT, {**common, 'bounds': bounds, **receipts, **clock, **key}))
+    plant: dict[str, Any] = {**common, 'seed': seed, **clock}
     if horizon:
         plant['horizon'] = horizon
     nodes.append(NodeSpec(*PLANT, {**plant, **key}))

@@ -17,6 +17,16 @@ from ``k`` on), news only (a sensor of a later network; a member stuck in the pr
 skips to its start), or the end of the mission (``stop``: the survivors cannot go on). A
 second death before ``go`` starts the recovery again. Reports are taken only from the
 reporting sensor of the configuration in force; no step is decided during a recovery.
+
+Receipts (real time or emulated loss; parameter ``receipts``): consensus rounds may miss
+values, so the tight bound must follow the realised pattern (SPEC 5.6). Every member's
+estimate ``x_hat_i(t + 1)`` carries the masks of its rounds of step ``t``; the robot subscribes
+to every estimate topic and hands a step's masks to the controller once every member's are in
+(:meth:`~dsn_core.controller.TaskSwitchController.receive_masks`). Step ``t`` is decided once
+the masks of step ``t - 1`` are in; in real time it waits for them at most ``mask_wait`` of the
+wall step period after the report, and then decides without them: no certificate for that step
+(it cannot count as inside the target). ``TriggerStatus.masks_through`` records how far the
+masks were known at each decision, so a replay reproduces every bound.
 """
 
 from __future__ import annotations
@@ -25,9 +35,11 @@ from collections.abc import Mapping
 import time
 from typing import Any
 
-from dsn_core.bounds import BOUND_MODES
+import numpy as np
+
+from dsn_core.bounds import BOUND_MODES, DEFAULT_WINDOW
 from dsn_core.controller import Decision, TaskSwitchController
-from dsn_core.errors import ReconfigurationError
+from dsn_core.errors import DsnCoreError, ReconfigurationError
 from dsn_msgs_py import topics, views
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import (
@@ -43,6 +55,7 @@ from dsn_msgs_py.messages import (
     TaskSwitch,
     TriggerStatus,
 )
+from dsn_runtime import realtime
 from dsn_runtime.runtime import (
     cached_scenario,
     choice,
@@ -54,7 +67,8 @@ from dsn_runtime.runtime import (
 
 #: Parameter defaults (see config/robot_node.yaml).
 DEFAULTS: dict[str, Any] = {'scenario': '', 'bounds': 'tight', 'probe_after': 2.0,
-                            'answer_timeout': 1.0}
+                            'answer_timeout': 1.0, 'receipts': False, 'realtime': False,
+                            'rate': 1.0, 'mask_wait': 0.25, 'window': DEFAULT_WINDOW}
 
 
 class RobotNode(LockStepNode):
@@ -78,9 +92,19 @@ class RobotNode(LockStepNode):
             'answer_timeout', DEFAULTS['answer_timeout'],
             'a member that has not answered a halt within this long (s) is taken for dead',
             float_range=(0.05, 1e6)))
+        self._declare_receipts()
         sc = cached_scenario(str(scenario_path(path)))
         self.scenario = sc
-        self.controller = TaskSwitchController(sc, bounds=self.mode)
+        self.controller = TaskSwitchController(sc, bounds=self.mode, lossy=self.receipts,
+                                               window=self.window)
+        self.period = realtime.wall_period(sc.dt, self.rate)
+        #: Receipt masks by step and sender; the first step whose masks are not handed over.
+        self.masks: dict[int, dict[int, tuple[int, ...]]] = {}
+        self.mask_next = 1
+        #: Real time: the step whose masks the robot has stopped waiting for.
+        self.mask_expired = 0
+        self.mask_alarm = (realtime.OneShot(self, self._on_mask_deadline)
+                           if self.receipts and self.realtime else None)
         ids = list(sc.sensor_ids)
         # Any sensor can become the reporting one after a crash fault.
         self.reporters = ids
@@ -114,6 +138,14 @@ class RobotNode(LockStepNode):
                                            topics.QOS[topics.RECONFIG])
         self.sub_report = self.subscribe(topics.TYPES[topics.REPORT], topics.REPORT,
                                          self._on_report, topics.QOS[topics.REPORT])
+        self.sub_est = []
+        if self.receipts:
+            rounds = max(t.network.L for t in sc.tasks)
+            self.decode_estimate = {i: Estimate.decoder(sc.n, frozenset((i,)), rounds)
+                                    for i in ids}
+            self.sub_est = [self.subscribe(topics.TYPES['estimate'], topics.estimate_topic(i),
+                                           self._on_estimate_of(i), topics.QOS['estimate'])
+                            for i in ids]
         # Standard views of the estimate (dsn_msgs_py.views; not protocol, nobody in the loop
         # reads them): odometry every step, markers and path throttled by simulated steps.
         self.proj = {k.index: views.Projection.of(k.D, sc.A, sc.dt) for k in sc.tasks}
@@ -135,6 +167,8 @@ class RobotNode(LockStepNode):
         self.require(self.sub_report.get_publisher_count, len(self.reporters),
                      'report publishers (reporting sensors)')
         self.require(self.sub_truth.get_publisher_count, 1, 'ground-truth publisher (plant)')
+        for i, sub in zip(ids, self.sub_est, strict=False):
+            self.require(sub.get_publisher_count, 1, f'estimate publisher (sensor {i})')
         self.require_readers(self.pub_reconfig, len(ids) + 1,
                              'reconfiguration subscribers (sensors, recorder)')
         self.announce_alive('robot')
@@ -142,6 +176,78 @@ class RobotNode(LockStepNode):
             self.watch_alive(f'sensor_{i}', self._on_sensor_lost)
         # The start-up barrier: every sensor process, the plant and the recorder.
         self.start_gate(ROBOT, coordinate=[*ids, PLANT, RECORDER])
+
+    def _declare_receipts(self) -> None:
+        """The receipt parameters (real time, emulated loss)."""
+        self.receipts = bool(self.param(
+            'receipts', DEFAULTS['receipts'],
+            "the sensors' consensus may miss values (real time or emulated loss): their "
+            'estimates carry receipt masks and the tight bound follows the realised pattern'))
+        self.realtime = bool(self.param(
+            'realtime', DEFAULTS['realtime'],
+            "real time: wait for a step's masks at most mask_wait (else decide it without a "
+            'certificate); false = wait for them'))
+        self.rate = float(self.param('rate', DEFAULTS['rate'],
+                                     "real time: the run's speed as a multiple of the "
+                                     "scenario's own rate", float_range=(0.01, 1000.0)))
+        self.mask_wait = float(self.param(
+            'mask_wait', DEFAULTS['mask_wait'],
+            'real time: how long after the report the robot waits for the masks of the '
+            'previous step, as a share of the wall step period', float_range=(0.0, 10.0)))
+        self.window = int(self.param(
+            'window', DEFAULTS['window'], 'K of the realised-pattern bound (steps, SPEC 5.6)',
+            int_range=(1, 100_000)))
+
+    def _on_estimate_of(self, sensor: int) -> Any:
+        decode = self.decode_estimate[sensor]
+
+        def on_estimate(msg: bytes) -> None:
+            try:
+                e = decode(msg)
+            except DecodeError as exc:
+                self._reject(exc)
+                return
+            if e.t < 2 or e.gen != self.gen or e.t - 1 < self.mask_next:
+                return  # x_hat(1), another configuration, or a step already handed over
+            self.masks.setdefault(e.t - 1, {})[e.sender] = e.receipts
+            if self._deliver_masks():
+                self._advance()
+        return on_estimate
+
+    def _deliver_masks(self) -> bool:
+        """Hand every step whose members' masks are all in to the controller, in order;
+        return whether any was handed over."""
+        ctl = self.controller
+        moved = False
+        while True:
+            k = max(self.mask_next, ctl.t_start)
+            got = self.masks.get(k, {})
+            net = ctl.network
+            if any(i not in got for i in net.members):
+                self.mask_next = k
+                for old in [j for j in self.masks if j < k]:
+                    del self.masks[old]
+                return moved
+            try:
+                arr = np.array([got[i] for i in net.members], dtype=np.uint64).T
+                ctl.receive_masks(k, arr.reshape(net.L, net.size))
+            except (ValueError, DsnCoreError) as exc:
+                self._reject(DecodeError('estimate', f'receipts of step {k}: {exc}',
+                                         code='content'))
+                return moved
+            del self.masks[k]
+            self.mask_next = k + 1
+            moved = True
+
+    def _masks_due(self, t: int) -> bool:
+        """Whether step ``t`` still waits for the masks of step ``t - 1``."""
+        if not self.receipts or t - 1 < max(self.controller.t_start, 1):
+            return False
+        return self.mask_next <= t - 1 and self.mask_expired != t
+
+    def _on_mask_deadline(self) -> None:
+        self.mask_expired = self.t
+        self._advance()
 
     def _on_report(self, msg: bytes) -> None:
         try:
@@ -345,6 +451,13 @@ class RobotNode(LockStepNode):
                 return
             x_true = g.x
             del self.truth[t]
+        if self._masks_due(t):
+            if self.mask_alarm is not None and self.mask_alarm.due is None:
+                self.mask_alarm.at(time.monotonic() + self.mask_wait * self.period)
+            return
+        if self.mask_alarm is not None:
+            self.mask_alarm.cancel()
+        masks_through = self.mask_next - 1 if self.receipts else 0
         del self.reports[t]
         try:
             dec = self.controller.step(t, rep.xhat, x_true=x_true)
@@ -365,7 +478,8 @@ class RobotNode(LockStepNode):
             radius=self.scenario.task(dec.eta).radius, h_e=b.h_e, h_c=b.h_c,
             g_e=dec.g_e, g_c=dec.g_c, hbar_e=b.hbar_e, hbar_c=b.hbar_c, dwell=dec.dwell_count,
             hit=dec.hit, mission_complete=dec.mission_complete, r=dec.r_eval, gen=self.gen,
-            members=_changed(dec.members, self.scenario.task(dec.eta).network.members)).encode(dt))
+            members=_changed(dec.members, self.scenario.task(dec.eta).network.members),
+            masks_through=masks_through).encode(dt))
         self._publish_views(dec, rep.xhat)
         self.t += 1
         self.last_decision = time.monotonic()

@@ -1,0 +1,118 @@
+"""What a run with receipts records beyond its rows (the live recorder and ``dsn-nav replay``
+share this): every member's receipt masks and late values by step, the plant's timing of each
+step (real time), and from them the realised receipt pattern and the real-time summary.
+
+The pattern (:meth:`RealTimeLog.pattern`) is what :func:`dsn_core.simulate.simulate` needs to
+reproduce the run bit for bit: the masks of every step (from the members' estimates) and, for
+the decisions the robot took without the previous step's masks, how far they were known
+(``TriggerStatus.masks_through``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dsn_core.loss import full_masks, RecordedReceipts
+from dsn_core.scenario import Scenario
+from dsn_msgs_py.messages import Estimate, StepTiming, TriggerStatus
+
+
+def _popcount(x: int) -> int:
+    return bin(int(x)).count('1')
+
+
+def percentile(values: list[float], q: float) -> float | None:
+    """The ``q``-th percentile (0..100, linear interpolation, numpy's default); None if
+    empty."""
+    return float(np.percentile(values, q)) if values else None
+
+
+@dataclass
+class RealTimeLog:
+    """Receipts, late values and step timing of one run."""
+
+    #: (consensus step t, sender) -> the masks of its L rounds (from ``x_hat(t + 1)``).
+    receipts: dict[tuple[int, int], tuple[int, ...]] = field(default_factory=dict)
+    #: (estimate step, sender) -> values that came after their round had closed.
+    late: dict[tuple[int, int], int] = field(default_factory=dict)
+    #: step -> the plant's timing of its release.
+    timing: dict[int, StepTiming] = field(default_factory=dict)
+
+    def keep_estimate(self, e: Estimate) -> None:
+        """Note the receipts and late count an estimate carries (``x_hat(1)`` has none)."""
+        if e.t >= 2 and e.receipts:
+            self.receipts[(e.t - 1, e.sender)] = tuple(int(m) for m in e.receipts)
+        if e.late:
+            self.late[(e.t, e.sender)] = int(e.late)
+
+    def keep_timing(self, s: StepTiming) -> None:
+        """Note the plant's timing of step ``s.t``."""
+        self.timing[s.t] = s
+
+    def pattern(self, sc: Scenario, diags: Mapping[int, TriggerStatus]) -> RecordedReceipts:
+        """The receipt pattern of the decided steps: masks of every step whose members' masks
+        are all in (over the network of ``eta_next``), and the late-mask decisions."""
+        rec = RecordedReceipts()
+        for t in sorted(diags):
+            d = diags[t]
+            rec.note_known(t, d.masks_through)
+            if d.mission_complete:
+                continue
+            net = sc.task(d.eta_next).network
+            rows = [self.receipts.get((t, i)) for i in net.members]
+            if any(r is None or len(r) != net.L for r in rows):
+                continue
+            rec.record(t, np.array(rows, dtype=np.uint64).T.reshape(net.L, net.size))
+        return rec
+
+    def summary(self, sc: Scenario, diags: Mapping[int, TriggerStatus], *,
+                rate: float | None) -> dict[str, Any]:
+        """The ``realtime`` entry of ``summary.json``: deadline misses per kind, late values,
+        step latency, the achieved rate and the share of steps that met every deadline."""
+        pattern = self.pattern(sc, diags)
+        short_rounds = missing = 0
+        short_steps: set[int] = set()
+        for t, masks in pattern:
+            net = sc.task(diags[t].eta_next).network
+            full = full_masks(net)
+            gap = full & ~masks
+            bits = sum(_popcount(int(g)) for g in gap.flat)
+            missing += bits
+            short_rounds += int(np.count_nonzero(gap))
+            if bits:
+                short_steps.add(t)
+        mask_late = sorted(t for t, d in diags.items() if d.masks_through < t - 1)
+        tm = self.timing
+        latency = [tm[t + 1].control_in - tm[t].release for t in sorted(tm) if t + 1 in tm]
+        late_control = sorted(t for t, s in tm.items() if s.control_late)
+        steps = sorted(tm)
+        span = tm[steps[-1]].release - tm[steps[0]].release if len(steps) > 1 else 0.0
+        per_s = (len(steps) - 1) / span if span > 0 else None
+        judged = [t for t in steps if t + 1 in tm]
+        on_time = [t for t in judged if t not in short_steps and not tm[t + 1].control_late
+                   and (t + 1) not in mask_late]
+        return {
+            'rate': rate,
+            'wall_step_period_s': None if rate is None else sc.dt / rate,
+            'steps_released': len(steps),
+            'deadline_misses': {
+                'consensus_values': missing,
+                'consensus_rounds': short_rounds,
+                'steps_with_missed_values': len(short_steps),
+                'control': len(late_control),
+                'masks': len(mask_late),
+            },
+            'late_values': int(sum(self.late.values())),
+            'step_latency_s': {'p50': percentile(latency, 50), 'p99': percentile(latency, 99),
+                               'max': max(latency) if latency else None},
+            'achieved_steps_per_second': per_s,
+            'achieved_rate': None if per_s is None else per_s * sc.dt,
+            'steps_on_time': len(on_time),
+            'steps_judged': len(judged),
+            'on_time_fraction': len(on_time) / len(judged) if judged else None,
+            'first_late_steps': sorted(set(judged) - set(on_time))[:20],
+        }
