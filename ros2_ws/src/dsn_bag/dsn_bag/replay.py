@@ -25,9 +25,11 @@ from dsn_bag import layout
 from dsn_bag import rows as collect
 from dsn_bag.errors import VerifyError
 from dsn_bag.reader import RunBag
+from dsn_bag.timing import RealTimeLog
 from dsn_core import rng
 from dsn_core.controller import TaskSwitchController
 from dsn_core.estimator import Array, SensorEstimator, Value
+from dsn_core.loss import received_neighbours
 from dsn_core.simulate import RunResult, write_run
 from dsn_msgs_py import messages as m
 from dsn_msgs_py import topics
@@ -217,9 +219,12 @@ class _Recorded:
         #: Frames whose authentication tag was checked (with ``auth``).
         self.tags = 0
         self.truth: dict[int, np.ndarray] = {}
+        #: Receipt masks and late values of a run with receipts (real time, emulated loss).
+        self.rt = RealTimeLog()
         self.end: m.MissionEnd | None = None
         self.duplicates: list[str] = []
         rows = {i: sc.sensors[i].C.shape[0] for i in ids}
+        rounds = max(t.network.L for t in sc.tasks)
         decode_report = m.Estimate.report_decoder(sc.n, frozenset(reporters))
         openers: dict[str, Any] = {}
         for topic, stamp, raw in rb.messages():
@@ -253,8 +258,12 @@ class _Recorded:
                     c = m.Consensus.decode(msg, n=sc.n, senders=(_sensor_of(topic),))
                     self._put(self.cons, (c.sender, c.t, c.rnd), c, topic)
                 elif kind == 'estimate':
-                    e = m.Estimate.decode(msg, n=sc.n, senders=(_sensor_of(topic),))
+                    e = m.Estimate.decode(msg, n=sc.n, senders=(_sensor_of(topic),),
+                                          rounds=rounds)
                     self._put(self.est, (e.sender, e.t), e, topic)
+                    self.rt.keep_estimate(e)
+                elif kind == topics.TIMING:
+                    self.rt.keep_timing(m.StepTiming.decode(msg))
                 elif kind == topics.REPORT:
                     e = decode_report(msg)
                     self._put(self.report, e.t, e, topic)
@@ -308,6 +317,13 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
     Everything else is computed and compared: report, control, trigger status, task message (and
     that there is none where the core does not switch), each consensus value of each round,
     each estimate, and the switching times.
+
+    A run with receipts (real time, emulated loss) also gives its *receipt pattern*: the masks
+    each member's estimate carries (which neighbour values each round used) and, from the
+    trigger status, how far the robot knew them at each decision. Round ``l`` is then
+    recomputed from the values its mask says arrived, and the robot's bound from the masks it
+    had, so every estimate, bound, control and switch is checked bit for bit; only the timing
+    is not reproducible.
     """
     with RunBag(path) as rb:
         sc = rb.scenario
@@ -323,7 +339,10 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
         raise VerifyError(f'duplicate recorded message: {rec.duplicates[0]}')
     checked = dict.fromkeys(('report', 'control', 'trigger_status', 'task', 'measurement',
                              'consensus', 'estimate'), 0)
-    robot = TaskSwitchController(sc, bounds=bounds)
+    pattern = rec.rt.pattern(sc, rec.diag) if rec.rt.receipts else None
+    robot = TaskSwitchController(sc, bounds=bounds, lossy=pattern is not None)
+    # Masks of the steps the robot has not been given yet (a receipts run), in order.
+    pending: list[tuple[int, Any]] = []
     sensors = {i: SensorEstimator(sc, i, rng.initial_estimate(sc, seed, i))
                for i in sorted(sc.sensors)}
     for i in sc.task(1).network.members:
@@ -354,6 +373,8 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
                 rec.get({}, t, topics.GROUND_TRUTH, t)
             c = rec.get(rec.control, t, topics.CONTROL, t)
             d = rec.get(rec.diag, t, topics.TRIGGER_STATUS, t)
+            while pattern is not None and pending and pending[0][0] <= pattern.masks_known(t):
+                robot.receive_masks(*pending.pop(0))
             dec = robot.step(t, xhat_s, x_true=x_true)
             steps = t
             if c.eta_next != dec.eta_next or c.mission_complete != dec.mission_complete \
@@ -403,10 +424,18 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
                     sensors[i].receive_handover(h)
             vals: dict[int, Array | Value] = {i: sensors[i].local_update(t, ys[i])
                                                for i in net.members}
+            masks = None
+            if pattern is not None:
+                masks = pattern.masks(net, t)
+                if masks is None:
+                    rec.get({}, t, 'receipts (the members\' estimates)', t + 1)
+                pending.append((t, masks))
             for rnd in range(net.L + 1):
                 if rnd > 0:
-                    vals = {i: sensors[i].consensus(vals[i], [(j, vals[j])
-                                                              for j in net.neighbours(i)])
+                    heard = {i: net.neighbours(i) if masks is None else
+                             received_neighbours(net, i, int(masks[rnd - 1, a]))
+                             for a, i in enumerate(net.members)}
+                    vals = {i: sensors[i].consensus(vals[i], [(j, vals[j]) for j in heard[i]])
                             for i in net.members}
                 if rnd == net.L:
                     break
