@@ -14,7 +14,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
     package_data={package_name: ['py.typed']},
-    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'matplotlib'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'matplotlib', 'pillow'],
     zip_safe=True,
     maintainer='dsn_nav maintainers',
     maintainer_email='maintainers@users.noreply.dsnnav.example',

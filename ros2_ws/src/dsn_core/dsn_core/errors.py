@@ -62,3 +62,8 @@ class LossModelError(DsnCoreError, ValueError):
 class ReconfigurationError(DsnCoreError):
     """The survivors of a crash cannot carry on (not connected, not collectively detectable,
     nobody left): the mission must stop, with this reason."""
+
+
+class RunFilesError(DsnCoreError, ValueError):
+    """A run directory lacks a file a command needs, or holds one that does not fit the run
+    (e.g. the loss figures asked for without a ``receipts.npz``)."""
