@@ -155,6 +155,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--receipts', type=Path, default=None, metavar='NPZ',
                    help='replay the receipt masks of a run (its receipts.npz, written by '
                    'simulate with --loss or --receipts); excludes --loss')
+    s.add_argument('--figures', action='store_true',
+                   help='also draw the message-loss figures into --out: links_lost.png (which '
+                   'links lost values when) and error_vs_bound.png (the errors against the '
+                   'bounds certified for the realised pattern); needs --loss or --receipts')
     _window_option(s)
 
     m = sub.add_parser('montecarlo', help='many runs (vectorised): metrics CSV and figures')
@@ -292,6 +296,9 @@ def cmd_certify(args: argparse.Namespace) -> int:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from dsn_core.simulate import simulate
+    if args.figures and args.loss is None and args.receipts is None:
+        raise UsageError('--figures: the message-loss figures need a receipt pattern; give '
+                         '--loss P or --receipts NPZ')
     sc = load_scenario(args.scenario)
     out = out_dir(args.out)
     seed = sc.seed if args.seed is None else args.seed
@@ -322,8 +329,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
               f'without a certificate; {CERTIFIED_NOTE}')
     if s.get('stop_reason'):
         print(f"mission stopped: {s['stop_reason']}")
-    from dsn_core.figures import run_figures
+    from dsn_core.figures import loss_figures, run_figures
     made = run_figures(sc, res.arrays, out, title=f'{sc.name} seed {seed} ({args.bounds})')
+    if args.figures:
+        made += loss_figures(out, out, scenario=sc)
     print(f'wrote {out / "summary.json"}, {out / "trajectory.npz"} and '
           + ', '.join(p.name for p in made))
     return 0
