@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Regenerate the numbers and figures of docs/RESULTS.md from the seed scenario:
 # certify (text + JSON), 100 Monte Carlo runs per bound mode, and the Fig. 6 comparison;
-# and the message-loss sweeps of docs/RELIABILITY.md (LOSS_RUNS runs per p, default 1000:
-# about 1.5 h per scenario on 2 cores; the committed sweeps say how many runs they used).
+# and for docs/RELIABILITY.md the figures of one run with message loss and the loss sweeps
+# (LOSS_RUNS runs per p, default 1000: about 1.5 h per scenario on 2 cores; the committed
+# sweeps say how many runs they used).
 # Outputs go to docs/results/ (figures are committed so the docs render without a run).
 set -euo pipefail
 # shellcheck source=scripts/env.sh
@@ -36,6 +37,12 @@ loss_runs="${LOSS_RUNS:-1000}"
 if (( loss_runs < 1000 )); then
   echo "warning: LOSS_RUNS=${loss_runs} < 1000 runs per p (the sweep the docs ask for)" >&2
 fi
+# docs/RELIABILITY.md "Message loss": one seed-scenario run at p = 0.2, which links lost values
+# when and the errors against the bound certified for that pattern (the run's arrays stay in out/).
+echo "+ dsn-nav simulate ${scenario} --loss 0.2 --figures --out out/results_loss_run"
+dsn-nav simulate "${scenario}" --loss 0.2 --figures --out out/results_loss_run
+mkdir -p "${out}/loss_run"
+cp out/results_loss_run/{summary.json,links_lost.png,error_vs_bound.png} "${out}/loss_run/"
 echo "+ dsn-nav losssweep ${scenario} --runs ${loss_runs}"
 dsn-nav losssweep "${scenario}" --runs "${loss_runs}" --out "${out}/loss"
 echo "+ dsn-nav losssweep scenarios/mixed.yaml --runs ${loss_runs}"
