@@ -156,5 +156,8 @@ def _analyze(args: argparse.Namespace) -> None:
         from dsn_bag.view import render
         made.append(render(args.bag, out / 'view.png', title=f"{s['scenario']} seed "
                            f"{s['seed']} ({s['bounds']}): the mission view"))
+        if res.receipts is not None:
+            from dsn_core.figures import loss_figures
+            made += loss_figures(out, scenario=res.scenario)
     print(f'wrote {out / "summary.json"}, {out / "trajectory.npz"} and '
           + ', '.join(p.name for p in made))

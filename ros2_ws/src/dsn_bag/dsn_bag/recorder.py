@@ -55,7 +55,7 @@ class BagRecorder:
     """
 
     def __init__(self, node: LockStepNode, path: Path | str, scenario: Scenario, *, seed: int,
-                 bounds: str) -> None:
+                 bounds: str, realtime: bool = False) -> None:
         self.node = node
         self.scenario = scenario
         ns = node.get_namespace()
@@ -72,8 +72,10 @@ class BagRecorder:
         reporters = {t.network.reporting for t in scenario.tasks}
         # How many publishers each topic must have matched before the run may start.
         # Every node (sensors, plant, robot, this one) has a /diagnostics status publisher.
+        # Only the real-time plant publishes its step timing.
         need = {topics.READY: len(ids) + 2, topics.REPORT: len(reporters),
-                topics.DIAGNOSTICS: len(ids) + 3, topics.REJECTIONS: 0}
+                topics.DIAGNOSTICS: len(ids) + 3, topics.REJECTIONS: 0,
+                topics.TIMING: int(realtime)}
         self.subs = []
         for spec in specs:
             msg_type = topics.TYPES[spec.kind]

@@ -167,7 +167,8 @@ class RecorderNode(LockStepNode):
         if bag_dir:
             # Imported here: dsn_bag (rosbags) is only needed when recording.
             from dsn_bag.recorder import BagRecorder
-            self.bag = BagRecorder(self, bag_dir, sc, seed=self.seed, bounds=self.mode)
+            self.bag = BagRecorder(self, bag_dir, sc, seed=self.seed, bounds=self.mode,
+                                   realtime=self.realtime)
         self.start_gate(RECORDER)
 
     def on_ready(self) -> None:

@@ -110,6 +110,7 @@ class _Parts(collect.Collected):
     end: m.MissionEnd | None = None
     counts: dict[str, int] = field(default_factory=dict)
     rejected: int = 0
+    rt: RealTimeLog = field(default_factory=RealTimeLog)
 
 
 def _collect(rb: RunBag) -> _Parts:
@@ -117,7 +118,8 @@ def _collect(rb: RunBag) -> _Parts:
     ids = sc.sensor_ids
     est_topics = {topics.estimate_topic(i): i for i in ids}
     wanted = {topics.GROUND_TRUTH, topics.CONTROL, topics.TRIGGER_STATUS, topics.MISSION_END,
-              topics.TASK, topics.RECONFIG, *est_topics}
+              topics.TASK, topics.RECONFIG, topics.TIMING, *est_topics}
+    rounds = max(t.network.L for t in sc.tasks)
     parts = _Parts(counts={k: 0 for k in sorted(wanted)})
     for topic, _, raw in rb.messages(wanted):
         parts.counts[topic] += 1
@@ -136,9 +138,12 @@ def _collect(rb: RunBag) -> _Parts:
                 parts.end = m.MissionEnd.decode(msg)
             elif topic == topics.RECONFIG:
                 parts.note_reconfig(m.ReconfigMessage.decode(msg, sensors=frozenset(sc.sensors)))
+            elif topic == topics.TIMING:
+                parts.rt.keep_timing(m.StepTiming.decode(msg))
             elif topic in est_topics:
-                e = m.Estimate.decode(msg, n=sc.n, senders=(est_topics[topic],))
+                e = m.Estimate.decode(msg, n=sc.n, senders=(est_topics[topic],), rounds=rounds)
                 collect.keep_estimate(parts.estimates, e)
+                parts.rt.keep_estimate(e)
         except DecodeError:
             parts.rejected += 1
     return parts
@@ -160,15 +165,23 @@ def analyze(path: Path | str, out: Path | str | None = None) -> RunResult:
             'rejected_messages': p.rejected,
             'source_bag': str(rb.path),
         }
+        pattern = None
+        if p.rt.receipts:
+            pattern = p.rt.pattern(sc, p.diags)
+            extra['receipt_pattern'] = 'recorded'
+            extra['uncertified_steps'] = int(np.sum(~np.isfinite(rec.arrays()['h_c'])))
+        if p.rt.timing:
+            extra['realtime'] = p.rt.summary(sc, p.diags, rate=None)
         res = RunResult(scenario=sc, seed=rb.seed, bounds=rb.bounds, arrays=rec.arrays(),
                         switch_times=switches,
                         mission_complete=bool(finished and p.end is not None
                                               and p.end.mission_complete),
-                        extra=extra)
+                        extra=extra, receipts=pattern)
     if out is not None:
         if res.steps == 0:
             raise VerifyError(f'{path}: no complete step recorded: nothing to analyze')
         write_run(Path(out), res.summary(), res.arrays)
+        res.write_receipts(Path(out))
     return res
 
 

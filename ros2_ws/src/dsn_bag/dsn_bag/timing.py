@@ -72,7 +72,13 @@ class RealTimeLog:
     def summary(self, sc: Scenario, diags: Mapping[int, TriggerStatus], *,
                 rate: float | None) -> dict[str, Any]:
         """The ``realtime`` entry of ``summary.json``: deadline misses per kind, late values,
-        step latency, the achieved rate and the share of steps that met every deadline."""
+        step latency, the achieved rate and the share of steps that met every deadline
+        (``rate`` None: read off the plant's schedule).
+
+        Step ``t`` is *on time* when every value of its consensus rounds arrived in time, the
+        robot had the masks of step ``t`` when it decided ``t + 1``, and ``control(t + 1)``
+        reached the plant before its tick. Its latency is from the release of ``y(t)`` to the
+        arrival of ``control(t + 1)``."""
         pattern = self.pattern(sc, diags)
         short_rounds = missing = 0
         short_steps: set[int] = set()
@@ -87,6 +93,9 @@ class RealTimeLog:
                 short_steps.add(t)
         mask_late = sorted(t for t, d in diags.items() if d.masks_through < t - 1)
         tm = self.timing
+        if rate is None and len(tm) > 1:  # the plant's own schedule says it
+            first, last = min(tm), max(tm)
+            rate = round(sc.dt * (last - first) / (tm[last].scheduled - tm[first].scheduled), 6)
         latency = [tm[t + 1].control_in - tm[t].release for t in sorted(tm) if t + 1 in tm]
         late_control = sorted(t for t, s in tm.items() if s.control_late)
         steps = sorted(tm)

@@ -1,0 +1,114 @@
+"""Real time and message loss over ROS (issue 15): every node its own process (launch.sh).
+
+What is asserted holds whatever the machine's load does to the timing: a real-time run's
+numbers are a function of its recorded receipt pattern (which values arrived in time, which
+masks the robot had), so the run must equal ``simulate()`` fed that pattern, bit for bit, its
+bag must verify, and the certificate must hold (no bound violation) for the pattern that
+actually happened. How *many* deadlines are met is load-dependent and measured by
+``scripts/bench_realtime.sh``, not asserted here.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_ros_system import assert_same_run
+
+from dsn_bag import replay
+from dsn_core.loss import full_masks, LossModel, RecordedReceipts
+from dsn_core.scenario import load_scenario
+from dsn_core.simulate import load_trajectory, simulate
+
+from helpers import assert_no_node_left, finish, launch, PAPER
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def _run(tmp_path: Path, domain: int, *flags: str) -> tuple[Path, dict]:
+    out = tmp_path / 'run'
+    proc = launch('--scenario', str(PAPER), '--seed', '1', '--out', str(out), '--timeout',
+                  '200', '--domain-id', str(domain), *flags)
+    rc, log = finish(proc, timeout=240)
+    assert rc == 0, log
+    assert_no_node_left(json.loads((out / 'nodes.json').read_text()))
+    return out, json.loads((out / 'summary.json').read_text())
+
+
+def _pattern(out: Path) -> RecordedReceipts:
+    with np.load(out / 'receipts.npz') as f:
+        return RecordedReceipts.from_arrays(dict(f))
+
+
+def _assert_reproduced(out: Path, summary: dict, pattern: object) -> None:
+    """The run equals simulate() with ``pattern``, its bag verifies (tags included), and the
+    certificate held at every step."""
+    sc = load_scenario(PAPER)
+    ref = simulate(sc, 1, receipts=pattern)  # type: ignore[arg-type]
+    assert_same_run(load_trajectory(out / 'trajectory.npz'), ref.arrays)
+    assert summary['switch_times'] == ref.switch_times
+    assert summary['mission_complete'] and summary['bound_violations'] == 0
+    rep = replay.verify(out / 'bag', key=(out / '.auth_key').read_bytes())
+    assert rep.mission_complete and rep.steps == ref.steps and rep.tags_checked > 0
+
+
+@pytest.mark.timeout(300)
+def test_lockstep_with_emulated_loss_equals_simulate_with_the_same_pattern(tmp_path,
+                                                                          ros_domain_id):
+    """--loss 0.2: the sensors drop values by the hash of dsn_core.loss (and still wait for
+    every value, so the run is deterministic): the run is simulate(receipts=LossModel)."""
+    out, summary = _run(tmp_path, ros_domain_id, '--loss', '0.2')
+    model = LossModel(0.2, 1)
+    _assert_reproduced(out, summary, model)
+    # The masks the sensors reported are the model's own.
+    sc = load_scenario(PAPER)
+    rec = _pattern(out)
+    assert len(rec) == summary['steps'] - 1
+    switches = summary['switch_times'][:-1]
+    for t, masks in rec:
+        net = sc.task(1 + sum(s <= t for s in switches)).network  # in force during step t
+        assert np.array_equal(masks, model.masks(net, t)), t
+    assert summary['uncertified_steps'] == 0
+
+
+@pytest.mark.timeout(300)
+def test_realtime_seed_mission_is_certified_and_reproduced_from_its_pattern(tmp_path,
+                                                                           ros_domain_id):
+    """--realtime at the scenario's own rate (100 Hz): the mission completes with no bound
+    violation, the realtime summary is filled in, and the bag's pattern reproduces the run."""
+    out, summary = _run(tmp_path, ros_domain_id, '--realtime')
+    rt = summary['realtime']
+    assert rt['rate'] == 1.0 and rt['steps_released'] == summary['steps']
+    assert rt['steps_judged'] == summary['steps'] - 1
+    assert 0 <= rt['on_time_fraction'] <= 1
+    assert rt['step_latency_s']['p50'] > 0 and rt['achieved_steps_per_second'] > 0
+    _assert_reproduced(out, summary, _pattern(out))
+
+
+@pytest.mark.timeout(300)
+def test_a_slow_sensor_loses_its_values_but_the_certificate_holds(tmp_path, ros_domain_id):
+    """Sensor 2's consensus values go out 30 ms late at a quarter of real time (40 ms steps,
+    rounds within 20 ms): its neighbours 1 and 3 miss them, the bound follows the realised
+    pattern, the mission completes, and sensor 2 stays alive (never taken for dead)."""
+    out, summary = _run(tmp_path, ros_domain_id, '--realtime', '--rate', '0.25', '--slow',
+                        '2:0.03')
+    pattern = _pattern(out)
+    sc = load_scenario(PAPER)
+    net = sc.task(1).network
+    full = full_masks(net)
+    lost_from_2 = 0
+    for t, masks in pattern:
+        if t >= summary['switch_times'][0]:
+            break
+        for a, i in enumerate(net.members):
+            if 2 in net.neighbours(i):
+                k = net.neighbours(i).index(2)
+                lost_from_2 += int(np.sum(((full[:, a] & ~masks[:, a]) >> np.uint64(k)) & 1))
+    assert lost_from_2 > 0.5 * (summary['switch_times'][0] - 1) * 2 * net.L
+    assert summary['realtime']['late_values'] > 0
+    assert 'faults' not in summary or summary['faults'] == []
+    log = (out / 'logs' / 'robot.log').read_text()
+    assert 'not alive any more' not in log
+    _assert_reproduced(out, summary, pattern)
