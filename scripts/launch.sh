@@ -149,6 +149,9 @@ fi
 [[ "${RATE}" =~ ^[0-9]*\.?[0-9]+$ ]] && awk -v r="${RATE}" 'BEGIN { exit !(r >= 0.01 && r <= 1000) }' ||
   usage_error "--rate must be a number in [0.01, 1000], got '${RATE}'"
 ((REALTIME)) || [[ "${RATE}" == 1 ]] || usage_error '--rate needs --realtime'
+if ((REALTIME)) && ((${#CRASH_AT[@]})); then
+  usage_error '--crash-at cannot be combined with --realtime (the crash recovery is lock-step)'
+fi
 [[ "${LOSS}" =~ ^[0-9]*\.?[0-9]+$ ]] && awk -v p="${LOSS}" 'BEGIN { exit !(p >= 0 && p < 0.99) }' ||
   usage_error "--loss must be a probability in [0, 0.99), got '${LOSS}'"
 

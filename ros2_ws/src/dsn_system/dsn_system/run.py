@@ -24,6 +24,8 @@ ROBOT = ('robot', 'robot_controller_node', 'robot_node')
 PLANT = ('plant', 'dsn_plant_sim', 'plant_node')
 #: The live view (``launch.sh --foxglove``), last: it reads the run once it has started.
 FOXGLOVE = ('foxglove', 'dsn_system', 'foxglove_bridge')
+#: Niceness of the sinks (collector, live view) in real time: the loop's nodes go first.
+SINK_NICE = 10
 #: The address the live view binds to unless told otherwise: this machine only.
 DEFAULT_HOST = '127.0.0.1'
 SENSOR = ('dsn_sensor_node', 'sensor_node')
@@ -35,7 +37,8 @@ class NodeSpec:
 
     ``name`` is the node name (``__node:=``); ``package`` and ``executable`` the console script
     and its ``share/<package>/config/<executable>.yaml``; ``params`` the parameters this run sets
-    (on top of that YAML); ``remaps`` topic remappings ``from -> to``.
+    (on top of that YAML); ``remaps`` topic remappings ``from -> to``; ``nice`` the process's
+    scheduling niceness (its own process only; 0: as launched).
     """
 
     name: str
@@ -43,6 +46,7 @@ class NodeSpec:
     executable: str
     params: dict[str, Any]
     remaps: dict[str, str] = field(default_factory=dict)
+    nice: int = 0
 
     def ros_args(self) -> list[str]:
         """``-r __node:=NAME``, then ``-p KEY:=VALUE`` per parameter, ``-r FROM:=TO`` per remap."""
@@ -59,7 +63,8 @@ class NodeSpec:
 
     def argv(self, prefix: Path) -> list[str]:
         """The command line starting this node from the install ``prefix`` (the venv)."""
-        return [str(prefix / 'bin' / self.executable), '--ros-args', '--params-file',
+        niced = ['nice', '-n', str(self.nice)] if self.nice else []
+        return [*niced, str(prefix / 'bin' / self.executable), '--ros-args', '--params-file',
                 str(self.params_file(prefix)), *self.ros_args()]
 
     def cli_args(self) -> list[str]:
@@ -116,7 +121,10 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
         Fault injection: sensor id -> seconds every consensus value of it goes out late.
 
     A run with receipts (real time or loss) has the sensors put their receipt masks on their
-    estimates and the robot and the collector read them (``receipts``).
+    estimates and the robot and the collector read them (``receipts``). In real time the
+    collector (and the live view) run at niceness :data:`SINK_NICE`: they are sinks outside the
+    loop, and on a machine with fewer cores than processes the loop's nodes get the CPU first
+    (the collector catches up between steps; its readers are KEEP_ALL, so it loses nothing).
     """
     common: dict[str, Any] = {'scenario': str(scenario)}
     if record is not None:
@@ -131,7 +139,8 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
         rec['wall_clock_origin'] = wall_clock_origin
     if record and bag_dir:
         rec['bag_dir'] = bag_dir
-    nodes = [NodeSpec(*RECORDER, {**rec, **key})]
+    sink = SINK_NICE if realtime else 0
+    nodes = [NodeSpec(*RECORDER, {**rec, **key}, nice=sink)]
     crashes = dict(crash_at or {})
     for i in sc.sensor_ids:
         p: dict[str, Any] = {**common, 'sensor_id': i, 'seed': seed, **clock}
@@ -151,5 +160,5 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
         live: dict[str, Any] = {'scenario': str(scenario), 'port': foxglove_port}
         if foxglove_host:
             live['host'] = foxglove_host
-        nodes.append(NodeSpec(*FOXGLOVE, live))
+        nodes.append(NodeSpec(*FOXGLOVE, live, nice=sink))
     return nodes
