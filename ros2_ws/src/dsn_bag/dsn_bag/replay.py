@@ -441,7 +441,7 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
             if pattern is not None:
                 masks = pattern.masks(net, t)
                 if masks is None:
-                    rec.get({}, t, 'receipts (the members\' estimates)', t + 1)
+                    rec.get({}, t, "receipts (the members' estimates)", t + 1)
                 pending.append((t, masks))
             for rnd in range(net.L + 1):
                 if rnd > 0:
