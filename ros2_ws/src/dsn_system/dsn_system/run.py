@@ -24,8 +24,6 @@ ROBOT = ('robot', 'robot_controller_node', 'robot_node')
 PLANT = ('plant', 'dsn_plant_sim', 'plant_node')
 #: The live view (``launch.sh --foxglove``), last: it reads the run once it has started.
 FOXGLOVE = ('foxglove', 'dsn_system', 'foxglove_bridge')
-#: Niceness of the sinks (collector, live view) in real time: the loop's nodes go first.
-SINK_NICE = 10
 #: The address the live view binds to unless told otherwise: this machine only.
 DEFAULT_HOST = '127.0.0.1'
 SENSOR = ('dsn_sensor_node', 'sensor_node')
@@ -121,10 +119,10 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
         Fault injection: sensor id -> seconds every consensus value of it goes out late.
 
     A run with receipts (real time or loss) has the sensors put their receipt masks on their
-    estimates and the robot and the collector read them (``receipts``). In real time the
-    collector (and the live view) run at niceness :data:`SINK_NICE`: they are sinks outside the
-    loop, and on a machine with fewer cores than processes the loop's nodes get the CPU first
-    (the collector catches up between steps; its readers are KEEP_ALL, so it loses nothing).
+    estimates and the robot and the collector read them (``receipts``). The collector keeps
+    its normal priority in real time too: run at niceness 10 it fell so far behind that Fast DDS
+    lost 94 of one sensor's consensus samples to the bag (first and last steps of that sensor's
+    task), so a lower priority is not a free way to give the loop the CPU.
     """
     common: dict[str, Any] = {'scenario': str(scenario)}
     if record is not None:
@@ -139,8 +137,7 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
         rec['wall_clock_origin'] = wall_clock_origin
     if record and bag_dir:
         rec['bag_dir'] = bag_dir
-    sink = SINK_NICE if realtime else 0
-    nodes = [NodeSpec(*RECORDER, {**rec, **key}, nice=sink)]
+    nodes = [NodeSpec(*RECORDER, {**rec, **key})]
     crashes = dict(crash_at or {})
     for i in sc.sensor_ids:
         p: dict[str, Any] = {**common, 'sensor_id': i, 'seed': seed, **clock}
@@ -160,5 +157,5 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
         live: dict[str, Any] = {'scenario': str(scenario), 'port': foxglove_port}
         if foxglove_host:
             live['host'] = foxglove_host
-        nodes.append(NodeSpec(*FOXGLOVE, live, nice=sink))
+        nodes.append(NodeSpec(*FOXGLOVE, live))
     return nodes
