@@ -35,8 +35,7 @@ class NodeSpec:
 
     ``name`` is the node name (``__node:=``); ``package`` and ``executable`` the console script
     and its ``share/<package>/config/<executable>.yaml``; ``params`` the parameters this run sets
-    (on top of that YAML); ``remaps`` topic remappings ``from -> to``; ``nice`` the process's
-    scheduling niceness (its own process only; 0: as launched).
+    (on top of that YAML); ``remaps`` topic remappings ``from -> to``.
     """
 
     name: str
@@ -44,7 +43,6 @@ class NodeSpec:
     executable: str
     params: dict[str, Any]
     remaps: dict[str, str] = field(default_factory=dict)
-    nice: int = 0
 
     def ros_args(self) -> list[str]:
         """``-r __node:=NAME``, then ``-p KEY:=VALUE`` per parameter, ``-r FROM:=TO`` per remap."""
@@ -61,8 +59,7 @@ class NodeSpec:
 
     def argv(self, prefix: Path) -> list[str]:
         """The command line starting this node from the install ``prefix`` (the venv)."""
-        niced = ['nice', '-n', str(self.nice)] if self.nice else []
-        return [*niced, str(prefix / 'bin' / self.executable), '--ros-args', '--params-file',
+        return [str(prefix / 'bin' / self.executable), '--ros-args', '--params-file',
                 str(self.params_file(prefix)), *self.ros_args()]
 
     def cli_args(self) -> list[str]:
