@@ -15,12 +15,14 @@ import numpy as np
 import pytest
 
 from dsn_core.bounds import (
+    _lambda_squarings,
     check_window,
     error_system,
     GRAM_SQUARINGS,
     norm_bound,
     psd_lambda_max_bound,
     RealisedRecursion,
+    RealisedRun,
     selectors,
     SHARP_TERMS,
     tight_coefficients,
@@ -51,6 +53,29 @@ def test_lambda_max_bound_dominates_and_is_close(c):
     assert np.allclose(psd_lambda_max_bound(np.moveaxis(G1, 0, -1)),
                        np.sum(v * v, axis=(1, 2)), rtol=1e-10, atol=0)
     assert np.all(psd_lambda_max_bound(np.zeros((c, c, 3))) == 0.0)
+
+
+@pytest.mark.parametrize('c', [3, 4, 5, 6, 7, 16, 20])
+def test_lambda_squarings_equals_the_lambda_max_bound(c):
+    """The single run's bound (normalised once, batch first) is psd_lambda_max_bound's to
+    rounding: so it dominates lambda_max and is as close; scale does not matter."""
+    gen = np.random.default_rng(50 + c)
+    B = 300
+    X = gen.normal(size=(B, c + 2, c)) * np.exp(gen.normal(scale=3.0, size=(B, 1, c)))
+    G = np.transpose(X, (0, 2, 1)) @ X
+    exact = np.linalg.eigvalsh(G)[:, -1]
+    Ge = np.moveaxis(G, 0, -1)                                          # (c, c, B)
+    ref = psd_lambda_max_bound(Ge)
+    got = _lambda_squarings(Ge)
+    assert np.allclose(got, ref, rtol=1e-12, atol=0)
+    assert np.all(got >= exact * (1 - 1e-13))
+    for scale in (1e-290, 1e290):                 # no overflow, no underflow
+        big = _lambda_squarings(Ge[..., :20] * scale)
+        assert np.all(np.isfinite(big)) and np.all(big >= exact[:20] * scale * (1 - 1e-13))
+    assert np.all(_lambda_squarings(np.zeros((c, c, 3))) == 0.0)
+    bad = Ge[..., :3].copy()
+    bad[0, 0, 0], bad[1, 0, 1], bad[0, 0, 2] = np.inf, np.nan, 1e308 * 10
+    assert np.all(np.isposinf(_lambda_squarings(bad)))
 
 
 @pytest.mark.parametrize('r,c', [(1, 4), (4, 1), (2, 4), (4, 4), (20, 4), (4, 16), (20, 20)])
@@ -119,23 +144,35 @@ def test_recursion_equals_spec_formula_on_random_patterns(which, eta, K, paper, 
     ref = _naive(system, D, Ws, eps0, c0, sc.q_w, sc.q_v, K, independent=indep)
     rec = RealisedRecursion(system, D, independent=indep, eps0=np.array([eps0]),
                             c0=np.array([c0]), q_w=sc.q_w, q_v=sc.q_v, window=K)
+    one = RealisedRun(system, D, independent=indep, eps0=eps0, c0=c0, q_w=sc.q_w, q_v=sc.q_v,
+                      window=K)
     got = [rec.bounds]
+    got_one = [(one.bounds, one.z)]
     for W in Ws:
         got.append(rec.push(W[None]))
-    for m, (r, b) in enumerate(zip(ref, got, strict=True)):
+        got_one.append((one.push(W), one.z))
+    worst = 1.0
+    for m, (r, b, (o, oz)) in enumerate(zip(ref, got, got_one, strict=True)):
         exact = {'c': r['c'], 'De_s': r['De_s'], 'Dc': r['Dc'], 'z': r['z'],
                  'e': max(r[f'e{k}'] for k in range(net.size))}
         ours = {'c': b.hbar_c[0], 'De_s': b.h_e[0], 'Dc': b.h_c[0], 'z': b.z[0],
                 'e': b.hbar_e[0]}
+        single = {'c': o.hbar_c, 'De_s': o.h_e, 'Dc': o.h_c, 'z': oz, 'e': o.hbar_e}
         for name, x in exact.items():
             # Never below the formula; within the norm bounds' slack above it (the window
-            # terms compound it through Z, a few percent).
-            assert ours[name] >= x * (1 - 1e-12), (m, name)
-            assert ours[name] <= x * 1.15 + 1e-15, (m, name, ours[name] / x)
+            # terms compound it through Z, a few percent). Both implementations.
+            for impl, y in (('batched', ours[name]), ('single', single[name])):
+                assert y >= x * (1 - 1e-12), (impl, m, name)
+                assert y <= x * 1.15 + 1e-15, (impl, m, name, y / x)
+                worst = max(worst, y / x if x > 0 else 1.0)
+            # The single run computes the same terms with the same norm bounds.
+            assert single[name] == pytest.approx(ours[name], rel=1e-12, abs=1e-300), (m, name)
+    assert worst < 1.15
 
 
+@pytest.mark.parametrize('impl', ['batched', 'single'])
 @pytest.mark.parametrize('which', ['paper', 'mixed'])
-def test_lossless_pattern_recursion_equals_spec_5_2(which, paper, mixed):
+def test_lossless_pattern_recursion_equals_spec_5_2(which, impl, paper, mixed):
     sc = paper if which == 'paper' else mixed
     for eta in (1, 2):
         net = sc.task(eta).network
@@ -143,14 +180,18 @@ def test_lossless_pattern_recursion_equals_spec_5_2(which, paper, mixed):
         coef = tight_coefficients(sc, eta)
         W = step_matrices(net, full_masks(net))
         eps0, c0 = (math.sqrt(net.size) * sc.q_x, sc.q_r) if eta == 1 else (0.2, 0.3)
-        rec = RealisedRecursion(system, sc.task(eta).D, independent=(eta == 1),
-                                eps0=np.array([eps0]), c0=np.array([c0]), q_w=sc.q_w,
-                                q_v=sc.q_v, window=60)
+        kw = dict(independent=(eta == 1), q_w=sc.q_w, q_v=sc.q_v, window=60)
+        rec = RealisedRecursion(system, sc.task(eta).D, eps0=np.array([eps0]),
+                                c0=np.array([c0]), **kw)
+        one = RealisedRun(system, sc.task(eta).D, eps0=eps0, c0=c0, **kw)
         for m in range(0, 130):
             if m:
-                rec.push(W[None])
+                if impl == 'batched':
+                    rec.push(W[None])
+                else:
+                    one.push(W)
             ref = coef.bounds(m, eps0, c0)
-            b = rec.bounds.row(0)
+            b = rec.bounds.row(0) if impl == 'batched' else one.bounds
             for name in ('hbar_e', 'hbar_c', 'h_e', 'h_c', 'e_s'):
                 x, y = getattr(ref, name), getattr(b, name)
                 assert y >= x * (1 - 1e-9), (eta, m, name)
@@ -235,6 +276,13 @@ def test_non_finite_is_no_certificate(paper):
     for name in ('hbar_e', 'hbar_c', 'h_e', 'h_c', 'e_s', 'z'):
         assert np.all(np.isposinf(getattr(b, name))), name
     assert np.isposinf(b.window_gain[0])
+    one = RealisedRun(system, sc.task(1).D, independent=True, eps0=20.0, c0=0.1, q_w=sc.q_w,
+                      q_v=sc.q_v, window=3)
+    for _ in range(8):
+        o = one.push(huge[0])
+    for name in ('hbar_e', 'hbar_c', 'h_e', 'h_c', 'e_s'):
+        assert math.isinf(getattr(o, name)) and getattr(o, name) > 0, name
+    assert math.isinf(one.z) and math.isinf(one.window_gain)
     # A robot whose bound is inf never counts the step as inside the target.
     robot = TaskSwitchController(sc, lossy=True)
     dec = robot.step(1, sc.task(1).reference.r[0])
@@ -253,6 +301,43 @@ def test_window_is_validated(bad, paper):
         TaskSwitchController(paper, lossy=True, window=bad)
     with pytest.raises(DsnCoreError, match='window'):
         run_montecarlo(paper, 1, horizon=3, loss=LossModel(0.1, 1), window=bad)
+
+
+@pytest.mark.parametrize('which,eta,K', [('paper', 1, 100), ('mixed', 2, 30), ('mixed', 1, 7)])
+def test_batched_runs_equal_single_runs(which, eta, K, paper, mixed):
+    """R > 1 (the Monte Carlo engine): every row is the single run's recursion for its own
+    pattern, also for a run that enters later and after another one left."""
+    sc = paper if which == 'paper' else mixed
+    net = sc.task(eta).network
+    system = error_system(sc, eta)
+    D = sc.task(eta).D
+    kw = dict(independent=(eta == 1), q_w=sc.q_w, q_v=sc.q_v, window=K)
+    loss = [LossModel(p, 40 + r) for r, p in enumerate((0.1, 0.3, 0.5))]
+    eps0, c0 = np.array([3.0, 1.0, 0.5]), np.array([0.2, 0.3, 0.4])
+    rec = RealisedRecursion(system, D, eps0=eps0[:2], c0=c0[:2], **kw)
+    ones = [RealisedRun(system, D, eps0=float(eps0[r]), c0=float(c0[r]), **kw)
+            for r in range(3)]
+    alive = [0, 1]
+    steps = 2 * K + 20
+    for t in range(1, steps + 1):
+        if t == 6:                                 # run 2 enters at its m = 0
+            rec.add(eps0[2:], c0[2:])
+            alive.append(2)
+        if t == steps // 2:                        # run 0 leaves
+            rec.keep(np.array([False, True, True]))
+            alive.remove(0)
+        Ws = [step_matrices(net, loss[r].masks(net, t)) for r in alive]
+        b = rec.push(np.stack(Ws))
+        for row, (r, W) in enumerate(zip(alive, Ws, strict=True)):
+            o = ones[r].push(W)
+            for name in ('hbar_e', 'hbar_c', 'h_e', 'h_c', 'e_s'):
+                assert getattr(o, name) == pytest.approx(getattr(b, name)[row], rel=1e-12), (
+                    t, r, name)
+            assert ones[r].z == pytest.approx(b.z[row], rel=1e-12)
+            if ones[r].m > K:
+                assert ones[r].window_gain == pytest.approx(b.window_gain[row], rel=1e-12)
+            else:
+                assert math.isnan(ones[r].window_gain) and math.isnan(b.window_gain[row])
 
 
 # --- the certificate holds --------------------------------------------------------------------

@@ -3,8 +3,9 @@
 Three modes, all computable by the robot alone:
 
 ``tight``  (default) exact transition-matrix bounds of the error system (SPEC 5.2), and under
-           message loss the same for the realised receipt pattern (SPEC 5.6,
-           :class:`RealisedRecursion`, used by :class:`TightBounds` from a task's first loss on);
+           message loss the same for the realised receipt pattern (SPEC 5.6: batched over
+           Monte Carlo runs, :class:`RealisedRecursion`; for the robot's single run,
+           :class:`RealisedRun`, used by :class:`TightBounds` from a task's first loss on);
 ``paper``  Algorithm 3 with Theorem 1's parameters (SPEC 5.1), astronomically conservative;
 ``oracle`` the true distance to the target, *simulation only* (SPEC 5.3).
 
@@ -357,6 +358,8 @@ GRAM_SQUARINGS = 4
 _ROUND_MARGIN = 1e-12
 #: Terms of the noise sum bounded through their Gram matrix (the older ones: Frobenius).
 SHARP_TERMS = 20
+#: Below this trace a Gram matrix's ``lambda_max`` is bounded by its trace (no normalising).
+_TINY_TRACE = 1e-290
 #: Gram orders and batch sizes squared entry by entry (others go through ``np.matmul``).
 _ELEMENTWISE_MAX = 6
 _ELEMENTWISE_MIN_BATCH = 4096
@@ -720,6 +723,289 @@ class RealisedRecursion:
                            window_gain=gain)
 
 
+def _lambda_squarings(G: Array, squarings: int = GRAM_SQUARINGS) -> Array:
+    """:func:`psd_lambda_max_bound` of PSD ``G`` (c, c, B) for ``c >= 3``, normalised once.
+
+    With ``H = G / tr(G)`` (every entry and eigenvalue in [-1, 1], ``lambda_max(H) >= 1/c``, so
+    neither overflow nor underflow in the ``k`` squarings), ``lambda_max(G) <= tr(G)
+    ||H^(2^k)||_F^(2^-k) = ||G^(2^k)||_F^(2^-k)``: the same bound as
+    :func:`psd_lambda_max_bound` (over-estimate at most ``rank^(1/2^(k+1))``, exact for rank
+    one) without its normalisation at every squaring. A relative ``1e-12`` covers rounding.
+    ``tr(G)`` itself (a bound) is used where it is below :data:`_TINY_TRACE` (``1 / tr(G)``
+    would overflow); anything non-finite (an entry, an overflow) gives ``inf``. Orders up to
+    :data:`_ELEMENTWISE_MAX` are squared by one ``einsum`` C loop with the batch innermost,
+    larger ones by ``np.matmul``. Only C-level numpy calls: this runs every robot step.
+    """
+    c, B = G.shape[0], G.shape[2]
+    tr = G.trace()
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        inv = 1.0 / np.maximum(tr, _TINY_TRACE)
+        if c <= _ELEMENTWISE_MAX:
+            H = G * inv
+            for _ in range(squarings):
+                H = np.einsum('ikb,kjb->ijb', H, H)
+            f2 = np.add.reduce((H * H).reshape(c * c, B))
+        else:
+            H = G.transpose(2, 0, 1) * inv[:, None, None]
+            for _ in range(squarings):
+                H = H @ H
+            f2 = np.add.reduce((H * H).reshape(B, c * c), axis=1)
+        out = np.where(tr >= _TINY_TRACE, tr * f2 ** (0.5 ** (squarings + 1)), tr)
+        out *= 1.0 + _ROUND_MARGIN
+    return np.where(np.isfinite(out), out, np.inf)
+
+
+def _lambda_bound(G: Array) -> Array:
+    """Upper bounds on ``lambda_max`` of PSD ``G`` (c, c, B) of any order ``c``: the closed
+    forms of :func:`psd_lambda_max_bound` for ``c <= 2``, else :func:`_lambda_squarings`."""
+    return psd_lambda_max_bound(G) if G.shape[0] <= 2 else _lambda_squarings(G)
+
+
+@dataclass(frozen=True)
+class _Family:
+    """How :class:`RealisedRun` bounds ``||X[rows_s]||_2`` of every selector ``s`` for
+    matrices ``X`` (augmented rows, ``cols`` columns), with :func:`norm_bound`'s choice: the
+    Euclidean norm for one row or column (``vec``), the Gram ``X_s^T X_s`` when ``X_s`` has
+    more rows than columns (``col``), else ``X_s X_s^T``, a diagonal block of ``X X^T``
+    (``row``: per order, the selectors and their entries' flat indices (r, r, k))."""
+
+    vec: NDArray[np.int64]
+    col: tuple[int, ...]
+    row: tuple[tuple[int, NDArray[np.int64], NDArray[np.int64]], ...]
+
+
+class RealisedRun:
+    """SPEC 5.6 for one run: what the robot computes every step (:class:`TightBounds`).
+
+    The same bounds as :class:`RealisedRecursion` with ``R = 1`` (the same terms and the same
+    norm bounds, equal up to rounding; tested), with the state laid out for one run so that a
+    step is a few dozen numpy calls on preallocated arrays instead of a few hundred:
+
+    - the state rows are *augmented* with the projected rows ``D e_s`` and ``D c`` (``Psi``
+      gets ``D`` times its ``e_s`` and ``c`` rows), so every selector is a set of rows;
+    - the stored products ``Phi(m, m-j+1) [J_w, J_v(m-j)]`` are one (rows, K, C) array in age
+      order (``j = 1 .. K``), advanced by one product into a second buffer, shifted by one age
+      (the oldest drops out, the new term enters at age 1), so the :data:`SHARP_TERMS` recent
+      terms are a slice;
+    - the Frobenius bounds of all ``K`` terms and selectors come from two products (a row
+      membership and a column-group matrix applied to the squared terms), the Gram matrices of
+      the recent terms from one outer product and one membership product per column block;
+    - every ``lambda_max`` bound of a step (noise, head or window) is one batched computation
+      per matrix order, normalised once (:func:`_lambda_squarings`).
+
+    ``Phi(m, m-K)`` is the two-stack window of :class:`RealisedRecursion`. After each
+    :meth:`push` (and at ``m = 0``): :attr:`bounds`, :attr:`z` (the bound on ``||z||``),
+    :attr:`e` (per member) and :attr:`window_gain` (``||Phi(m, m-K)||``, NaN while
+    ``m <= K``). Non-finite is ``inf``: no certificate. Parameters as
+    :class:`RealisedRecursion`, with ``eps0`` and ``c0`` floats.
+    """
+
+    def __init__(self, system: ErrorSystem, D: Array, *, independent: bool, eps0: float,
+                 c0: float, q_w: float, q_v: float, window: int = DEFAULT_WINDOW) -> None:
+        sy = self.sys = system
+        self.K = K = check_window(window)
+        self.q_w, self.q_v = float(q_w), float(q_v)
+        self.eps0, self.c0 = float(eps0), float(c0)
+        n, N, dim = sy.n, sy.N, sy.dim
+        Nn = N * n
+        Dm = np.asarray(D, dtype=float)
+        p = Dm.shape[0]
+        dimA = dim + 2 * p
+        aug = np.zeros((dimA, dim))                  # rows: z, D e_s, D c
+        aug[:dim] = np.eye(dim)
+        aug[dim:dim + p, sy.s * n:(sy.s + 1) * n] = Dm
+        aug[dim + p:, Nn:] = Dm
+        self._aug, self._D, self._p, self._dimA = aug, Dm, p, dimA
+        # Selector rows of the augmented state, in the order of selectors().
+        self._rows = [slice(k * n, (k + 1) * n) for k in range(N)] + [
+            slice(dim, dim + p), slice(Nn, dim), slice(dim + p, dimA), slice(0, dim)]
+        assert [s.name for s in selectors(sy, Dm)] == [f'e{k}' for k in range(N)] + [
+            'De_s', 'c', 'Dc', 'z']
+        S = self._S = len(self._rows)
+        self._memb = np.zeros((S, dimA))
+        for k, r in enumerate(self._rows):
+            self._memb[k, r] = 1.0
+        Mv = sy.G_blk.shape[1]
+        self._C = C = n + Mv
+        cols = sy.v_cols
+        self._vblocks = [(int(a), int(b)) for a, b in zip(cols[:-1], cols[1:], strict=True)]
+        cm = np.zeros((C, 2 + N))                    # column groups: w, v, v_0 .. v_{N-1}
+        cm[:n, 0] = 1.0
+        cm[n:, 1] = 1.0
+        for i, (a, b) in enumerate(self._vblocks):
+            cm[n + a:n + b, 2 + i] = 1.0
+        self._colgroups = cm
+        J_E = sy.J_E_indep if independent else sy.J_E_same
+        self._nE = J_E.shape[1]
+        # Psi with its projected rows; the c rows (and their projection) are constant.
+        self._psiA = np.zeros((dimA, dim))
+        self._psiA[Nn:dim] = sy.c_rows
+        self._psiA[dim + p:] = Dm @ sy.c_rows
+        self._psi_top = self._psiA[:Nn].reshape(N, n * dim)
+        inner = np.zeros((Nn, dim))
+        inner[:, :Nn] = sy.inner
+        self._inner = inner.reshape(N, n * dim)
+        self._G = sy.G_blk.reshape(N, n * Mv)
+        self._JwA = aug @ sy.J_w
+        self._augE = aug[:, :Nn]
+        self._head = aug @ np.hstack([J_E, sy.J_c])
+        self._head2 = np.empty_like(self._head)
+        self._ring = np.zeros((dimA, K, C))
+        self._ring2 = np.zeros((dimA, K, C))
+        self._sq = np.empty((dimA, K, C))
+        self._back = np.eye(dim)
+        self._back2 = np.empty((dim, dim))
+        self._front = np.zeros((K, dim, dim))
+        self._hist = np.zeros((K, N, N))
+        self._z = np.zeros(K + 1)
+        self._f_hi = 0
+        self.m = 0
+        self._families = {c: self._family(c) for c in {self._nE, n, dim}}
+        self.window_gain = math.nan
+        self.bounds = self._evaluate(None)
+
+    def _family(self, cols: int) -> _Family:
+        vec: list[int] = []
+        col: list[int] = []
+        row: dict[int, list[int]] = {}
+        for k, r in enumerate(self._rows):
+            nr = r.stop - r.start
+            if nr == 1 or cols == 1:
+                vec.append(k)
+            elif nr <= cols:
+                row.setdefault(nr, []).append(k)
+            else:
+                col.append(k)
+        blocks = []
+        for order, ks in row.items():
+            a = np.arange(order)
+            st = np.array([self._rows[k].start for k in ks])
+            idx = ((st[None, None, :] + a[:, None, None]) * self._dimA
+                   + st[None, None, :] + a[None, :, None])
+            blocks.append((order, np.array(ks), idx))
+        return _Family(vec=np.array(vec, dtype=np.int64), col=tuple(col), row=tuple(blocks))
+
+    def push(self, W_L: Array) -> Bounds:
+        """Advance by one step with the consensus product ``W_L`` (N, N); returns the bounds
+        at the new local step (overflow is no certificate: ``inf``)."""
+        with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+            return self._push(np.asarray(W_L, dtype=float).reshape(self.sys.N, self.sys.N))
+
+    def _push(self, W: Array) -> Bounds:
+        sy, K, dim, n = self.sys, self.K, self.sys.dim, self.sys.n
+        s, p, C, dimA = sy.s, self._p, self._C, self._dimA
+        psiA = self._psiA
+        np.matmul(W, self._inner, out=self._psi_top)                    # (W (x) I_n) inner
+        np.matmul(self._D, psiA[s * n:(s + 1) * n], out=psiA[dim:dim + p])
+        if self.m < K:
+            np.matmul(psiA, self._head[:dim], out=self._head2)
+            self._head, self._head2 = self._head2, self._head
+        ring, new = self._ring, self._ring2
+        # Ages 1 .. K-1 become 2 .. K (the oldest term drops out); the new term is age 1.
+        np.matmul(psiA, ring[:dim, :K - 1].reshape(dim, (K - 1) * C),
+                  out=new[:, 1:].reshape(dimA, (K - 1) * C))
+        new[:, 0, :n] = self._JwA
+        new[:, 0, n:] = self._augE @ (W @ self._G).reshape(sy.N * n, C - n)
+        self._ring, self._ring2 = new, ring
+        self._hist[self.m % K] = W
+        np.matmul(psiA[:dim], self._back, out=self._back2)
+        self._back, self._back2 = self._back2, self._back
+        self.m += 1
+        if self.m >= K and self.m - K >= self._f_hi:
+            self._transfer()
+        window = None
+        if self.m > K:
+            window = self._aug @ (self._back @ self._front[(self.m - K) % K])
+        self.bounds = self._evaluate(window)
+        return self.bounds
+
+    def _transfer(self) -> None:
+        """The back (exactly ``K`` factors) becomes the front's suffix products, as in
+        :meth:`RealisedRecursion._transfer`."""
+        K, m = self.K, self.m
+        P = self.sys.psi(self._hist)
+        acc = None
+        for i in range(K):
+            slot = (m - 1 - i) % K
+            acc = P[slot] if acc is None else acc @ P[slot]
+            self._front[slot] = acc
+        self._f_hi = m
+        self._back = np.eye(self.sys.dim)
+
+    def _family_grams(self, X: Array, fam: _Family, norms: Array,
+                      pieces: dict[int, list[tuple[Array, Any]]], tag: int) -> None:
+        """Queue the Gram matrices of every selector of ``X`` (one (c, c, k) piece per order,
+        tagged ``(tag, selectors)``); the ``vec`` selectors' norms go straight to ``norms``."""
+        rows = self._rows
+        for k in fam.vec:
+            Xs = X[rows[k]]
+            norms[k] = math.sqrt(float(np.sum(Xs * Xs)))
+        if fam.row:
+            GA = (X @ X.T).reshape(-1)
+            for order, ks, idx in fam.row:
+                pieces.setdefault(order, []).append((GA[idx], (tag, ks)))
+        for k in fam.col:
+            Xs = X[rows[k]]
+            G = Xs.T @ Xs
+            pieces.setdefault(G.shape[0], []).append((G[:, :, None], (tag, np.array([k]))))
+
+    def _evaluate(self, window: Array | None) -> Bounds:
+        sy, K, n, N = self.sys, self.K, self.sys.n, self.sys.N
+        S, C, dimA = self._S, self._C, self._dimA
+        ring = self._ring
+        sq = np.multiply(ring, ring, out=self._sq)
+        T = ((self._memb @ sq.reshape(dimA, K * C)).reshape(S * K, C)
+             @ self._colgroups).reshape(S, K, 2 + N)
+        np.sqrt(T, out=T)                 # Frobenius norms: w, v, v_i per (selector, age)
+        J = min(SHARP_TERMS, K)
+        Xt = ring[:, :J].transpose(2, 0, 1)                              # (C, dimA, J)
+        pieces: dict[int, list[tuple[Array, Any]]] = {}
+        for col, (a, b) in ((0, (0, n)), (1, (n, C))):
+            X = Xt[a:b]
+            outer = (X[:, None] * X[None, :]).reshape((b - a) ** 2, dimA, J)
+            G = np.matmul(self._memb, outer).reshape(b - a, b - a, S * J)
+            pieces.setdefault(b - a, []).append((G, -1 - col))
+            if col == 1:
+                for i, (va, vb) in enumerate(self._vblocks):
+                    if vb - va > 1:
+                        pieces.setdefault(vb - va, []).append((G[va:vb, va:vb], 2 + i))
+        norms = [np.empty(S), np.empty(S)]
+        if window is None:
+            parts = [self._head[:, :self._nE], self._head[:, self._nE:]]
+        else:
+            parts = [window]
+        for tag, P in enumerate(parts):
+            self._family_grams(P, self._families[P.shape[1]], norms[tag], pieces, tag)
+        for group in pieces.values():
+            G = group[0][0] if len(group) == 1 else np.concatenate([g for g, _ in group],
+                                                                    axis=2)
+            root = np.sqrt(_lambda_bound(G))
+            start = 0
+            for g, what in group:
+                r = root[start:start + g.shape[2]]
+                start += g.shape[2]
+                if isinstance(what, tuple):               # a head or window family
+                    norms[what[0]][what[1]] = r
+                else:                                     # recent noise terms: sharpen
+                    col = -1 - what if what < 0 else what
+                    view = T[:, :J, col]
+                    np.minimum(view, r.reshape(S, J), out=view)
+        add = np.add.reduce
+        nv = np.minimum(math.sqrt(N) * T[..., 1], add(T[..., 2:], axis=-1))
+        noise = add(T[..., 0], axis=-1) * self.q_w + add(nv, axis=-1) * self.q_v
+        if window is None:
+            out = norms[0] * self.eps0 + norms[1] * self.c0 + noise
+        else:
+            out = norms[0] * self._z[(self.m - K) % (K + 1)] + noise
+            gain = float(norms[0][-1])
+            self.window_gain = gain if math.isfinite(gain) else math.inf
+        v = [x if math.isfinite(x) else math.inf for x in out.tolist()]
+        self._z[self.m % (K + 1)] = v[-1]
+        self.e = np.array(v[:N])
+        self.z = v[-1]
+        return Bounds(hbar_e=max(v[:N]), hbar_c=v[N + 1], h_e=v[N], h_c=v[N + 2], e_s=v[sy.s])
+
+
 def _merge(new: BoundsBatch, old: BoundsBatch, rows: NDArray[np.bool_]) -> BoundsBatch:
     """``new`` with the rows ``rows`` taken from ``old`` (which has exactly those rows)."""
     out = {}
@@ -743,7 +1029,7 @@ class TightBounds:
     ``lossy=True`` the consensus of every local step must be reported (:meth:`record`, the
     realised ``W_L``; ``None`` while the step's masks are unknown): local step ``m`` is
     certified only if every step ``< m`` of the task is known, uses the coefficients while
-    none of them lost a value, and from the first loss on the :class:`RealisedRecursion` (SPEC
+    none of them lost a value, and from the first loss on the :class:`RealisedRun` (SPEC
     5.6), started then and replayed over the lossless prefix, so a lossless run keeps its
     speed and its bits.
     """
@@ -771,7 +1057,7 @@ class TightBounds:
         self._W: dict[int, Array | None] = {}      # chain step -> W_L (None: lost mask)
         self._first_loss: int | None = None
         self._known = 0                             # chain steps 0 .. known-1 are all known
-        self._rec: RealisedRecursion | None = None
+        self._rec: RealisedRun | None = None
         self._realised: list[Bounds] = []           # recursion bounds at chain steps
 
     def start_task(self, eta: int, info: SwitchInfo, network: Network | None = None) -> None:
@@ -810,7 +1096,7 @@ class TightBounds:
             return
         self._W[k] = None if W_L is None else np.array(W_L, dtype=float)
         if W_L is not None and lost and (self._first_loss is None or k < self._first_loss):
-            if self._rec is not None and k < int(self._rec.m[0]):
+            if self._rec is not None and k < self._rec.m:
                 self._rec = None                      # a late mask changed the past: replay
                 self._realised = []
             self._first_loss = k
@@ -821,16 +1107,16 @@ class TightBounds:
         """Run the recursion up to chain step ``k`` (every step ``< k`` is known)."""
         if self._rec is None:
             sysm = error_system(self.scenario, self.eta, self.network)
-            self._rec = RealisedRecursion(
+            self._rec = RealisedRun(
                 sysm, self.scenario.task(self.eta).D, independent=self.independent,
-                eps0=np.array([self.eps0]), c0=np.array([self.c0]), q_w=self.scenario.q_w,
-                q_v=self.scenario.q_v, window=self.window)
-            self._realised = [self._rec.bounds.row(0)]
+                eps0=self.eps0, c0=self.c0, q_w=self.scenario.q_w, q_v=self.scenario.q_v,
+                window=self.window)
+            self._realised = [self._rec.bounds]
         rec = self._rec
-        while int(rec.m[0]) < k:
-            W = self._W[int(rec.m[0])]
+        while rec.m < k:
+            W = self._W[rec.m]
             assert W is not None
-            self._realised.append(rec.push(W[None]).row(0))
+            self._realised.append(rec.push(W))
 
     def certified(self, m: int) -> bool:
         """Whether local step ``m`` has a certificate (every earlier mask known, finite)."""
