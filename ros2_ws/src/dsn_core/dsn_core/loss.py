@@ -94,6 +94,33 @@ def full_masks(network: Network) -> MaskArray:
     return np.tile(full, (network.L, 1)).astype(np.uint64)
 
 
+#: Networks whose derived arrays (:func:`_derived`) are kept.
+_DERIVED_NETWORKS = 64
+_derived_cache: dict[tuple[int, str], tuple[Network, Any]] = {}
+
+
+def _derived(network: Network, kind: str) -> Any:
+    """A read-only array derived from ``network`` alone (``'full'``: :func:`full_masks`,
+    ``'slots'``: :func:`_slots`), computed once per network object: the robot checks and
+    converts a step's masks every step, and recomputing these was most of that cost. Keyed by
+    identity (a network is immutable), for the last :data:`_DERIVED_NETWORKS` networks."""
+    key = (id(network), kind)
+    hit = _derived_cache.get(key)
+    if hit is not None and hit[0] is network:
+        return hit[1]
+    if kind == 'full':
+        value: Any = full_masks(network)
+        value.flags.writeable = False
+    else:
+        value = _slots(network)
+        for arr in (value.recv, value.send, value.row, value.col, value.bit):
+            arr.flags.writeable = False
+    if len(_derived_cache) >= 2 * _DERIVED_NETWORKS:
+        _derived_cache.pop(next(iter(_derived_cache)))
+    _derived_cache[key] = (network, value)
+    return value
+
+
 @dataclass(frozen=True)
 class AllReceived:
     """Lock-step: every value arrives (SPEC section 4 exactly)."""
@@ -223,7 +250,7 @@ def check_masks(network: Network, masks: MaskArray, t: int) -> None:
         raise LossModelError('masks', f'step {t}: shape {masks.shape}, network '
                                       f'{network.name!r} needs (L, N) = '
                                       f'{(network.L, network.size)}')
-    if np.any(masks & ~full_masks(network)):
+    if np.any(masks & ~_derived(network, 'full')):
         raise LossModelError('masks', f"step {t}: a bit beyond a member's degree in network "
                                       f'{network.name!r}')
 
@@ -391,7 +418,7 @@ def round_matrices(network: Network, masks: ArrayLike) -> Array:
         received links (:func:`dsn_core.estimator.consensus_round`) up to rounding.
     """
     m = np.asarray(masks, dtype=np.uint64)
-    sl = _slots(network)
+    sl: _Slots = _derived(network, 'slots')
     N = network.size
     W = np.zeros((*m.shape[:-1], N, N))
     if sl.recv.size:
@@ -417,7 +444,7 @@ def step_matrices(network: Network, masks: ArrayLike) -> Array:
 def lost_any(network: Network, masks: ArrayLike) -> NDArray[np.bool_]:
     """Whether a step's ``(..., L, N)`` masks miss any value (``(...)`` bool)."""
     m = np.asarray(masks, dtype=np.uint64)
-    return np.asarray(np.any(m != full_masks(network), axis=(-2, -1)))
+    return np.asarray(np.any(m != _derived(network, 'full'), axis=(-2, -1)))
 
 
 def mask_bytes(network: Network) -> int:
