@@ -76,6 +76,12 @@ def test_lambda_squarings_equals_the_lambda_max_bound(c):
     bad = Ge[..., :3].copy()
     bad[0, 0, 0], bad[1, 0, 1], bad[0, 0, 2] = np.inf, np.nan, 1e308 * 10
     assert np.all(np.isposinf(_lambda_squarings(bad)))
+    # One matrix at a time (the single run's whole-state Grams take a scalar path for c > 6).
+    for k in range(3):
+        one = _lambda_squarings(Ge[..., k:k + 1])
+        assert one.shape == (1,) and one[0] == pytest.approx(ref[k], rel=1e-12)
+        assert np.isposinf(_lambda_squarings(bad[..., k:k + 1]))[0]
+    assert _lambda_squarings(Ge[..., :1] * 1e-300)[0] >= exact[0] * 1e-300 * (1 - 1e-13)
 
 
 @pytest.mark.parametrize('r,c', [(1, 4), (4, 1), (2, 4), (4, 4), (20, 4), (4, 16), (20, 20)])

@@ -737,6 +737,8 @@ def _lambda_squarings(G: Array, squarings: int = GRAM_SQUARINGS) -> Array:
     larger ones by ``np.matmul``. Only C-level numpy calls: this runs every robot step.
     """
     c, B = G.shape[0], G.shape[2]
+    if B == 1 and c > _ELEMENTWISE_MAX:
+        return np.array([_lambda_squarings_one(G[:, :, 0], squarings)])
     tr = G.trace()
     with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
         inv = 1.0 / np.maximum(tr, _TINY_TRACE)
@@ -753,6 +755,23 @@ def _lambda_squarings(G: Array, squarings: int = GRAM_SQUARINGS) -> Array:
         out = np.where(tr >= _TINY_TRACE, tr * f2 ** (0.5 ** (squarings + 1)), tr)
         out *= 1.0 + _ROUND_MARGIN
     return np.where(np.isfinite(out), out, np.inf)
+
+
+def _lambda_squarings_one(G: Array, squarings: int) -> float:
+    """:func:`_lambda_squarings` of one matrix ``G`` (c, c), on 2-D arrays and floats (the
+    head's and the window's whole-state Gram: a third of the batched path's cost)."""
+    tr = float(G.trace())
+    if not math.isfinite(tr):
+        return math.inf
+    if tr < _TINY_TRACE:
+        out = tr
+    else:
+        H = G * (1.0 / tr)
+        for _ in range(squarings):
+            H = H @ H
+        out = tr * float(np.vdot(H, H)) ** (0.5 ** (squarings + 1))
+    out *= 1.0 + _ROUND_MARGIN
+    return out if math.isfinite(out) else math.inf
 
 
 def _lambda_bound(G: Array) -> Array:
@@ -958,7 +977,7 @@ class RealisedRun:
              @ self._colgroups).reshape(S, K, 2 + N)
         np.sqrt(T, out=T)                 # Frobenius norms: w, v, v_i per (selector, age)
         J = min(SHARP_TERMS, K)
-        Xt = ring[:, :J].transpose(2, 0, 1)                              # (C, dimA, J)
+        Xt = np.ascontiguousarray(ring[:, :J].transpose(2, 0, 1))       # (C, dimA, J)
         pieces: dict[int, list[tuple[Array, Any]]] = {}
         for col, (a, b) in ((0, (0, n)), (1, (n, C))):
             X = Xt[a:b]
