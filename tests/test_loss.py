@@ -162,6 +162,29 @@ def test_bad_masks_are_refused(paper):
         RecordedReceipts({1: np.array([[-1]])})
 
 
+def test_per_network_arrays_are_kept_per_network_and_read_only(paper, mixed):
+    """check_masks, lost_any and round_matrices reuse a network's full masks and slots: each
+    network gets its own, callers cannot change them, full_masks stays a fresh array."""
+    for sc in (paper, mixed):
+        for task in sc.tasks:
+            net = task.network
+            full = full_masks(net)
+            full[0, 0] = 0                             # the caller's copy only
+            assert not lost_any(net, full_masks(net)) and lost_any(net, full)
+            lossless = np.linalg.matrix_power(np.eye(net.size) - net.alpha * net.laplacian,
+                                              net.L)
+            first = step_matrices(net, full_masks(net))
+            for _ in range(2):                         # computed, then reused
+                again = step_matrices(net, full_masks(net))
+                assert np.array_equal(again, first)
+                assert np.allclose(again, lossless, rtol=0, atol=1e-14)
+                check_masks(net, full_masks(net), 1)
+    big = full_masks(mixed.task(1).network)
+    if big.shape != full_masks(paper.task(1).network).shape:
+        with pytest.raises(LossModelError):
+            check_masks(paper.task(1).network, big, 2)
+
+
 def test_recorded_receipts_round_trip_and_unknown_steps(paper, mixed):
     rec = RecordedReceipts()
     rec.record(3, LossModel(0.3, 1).masks(paper.task(1).network, 3))
