@@ -380,3 +380,37 @@ def test_bad_loss_flags_are_one_line_exit_2(argv, words, capsys):
     assert err.startswith('dsn-nav: error: ')
     assert words in err
     assert err.count('\n') == 1
+
+
+def test_a_deferred_decision_is_the_decision_bit_for_bit():
+    """TaskSwitchController.step(defer=True) + complete() (the real-time robot: control out
+    before the bounds) gives every step's decision, bounds and f bit for bit as step(), on a
+    lossy pattern through all three switches."""
+    import dataclasses
+
+    from dsn_core.controller import DEFERRED, TaskSwitchController
+    from dsn_core.scenario import load_scenario
+
+    from helpers import PAPER
+    sc = load_scenario(PAPER)
+    run = simulate(sc, 1, receipts=LossModel(0.2, 1))
+    plain = TaskSwitchController(sc, lossy=True)
+    lazy = TaskSwitchController(sc, lossy=True)
+    deferred = 0
+    for k, t in enumerate(run.arrays['t'].tolist()):
+        xhat = run.arrays['x'][k]  # any estimate sequence: the same for both
+        a = plain.step(t, xhat)
+        b = lazy.step(t, xhat, defer=True)
+        deferred += b.bounds is DEFERRED
+        b = lazy.complete(b)
+        assert dataclasses.astuple(a.bounds) == dataclasses.astuple(b.bounds)
+        assert (a.f, a.hit, a.eta_next, a.dwell_count, a.mission_complete) == \
+            (b.f, b.hit, b.eta_next, b.dwell_count, b.mission_complete)
+        assert a.u.tobytes() == b.u.tobytes()
+        if a.mission_complete:
+            break
+        net = plain.network
+        for c in (plain, lazy):
+            c.receive_masks(t, run.receipts.masks(net, t))
+    assert plain.switch_times == lazy.switch_times and len(plain.switch_times) == 3
+    assert deferred > 500

@@ -9,6 +9,7 @@ bounds of the chosen mode, counts the dwell, decides a switch (returning the han
 from __future__ import annotations
 
 from collections.abc import Collection
+import dataclasses
 from dataclasses import dataclass
 import math
 
@@ -37,6 +38,12 @@ def vector_norm(v: Array) -> float:
     it as ``sqrt(v . v)`` too, here without its argument dispatch (a third of the cost; the
     robot evaluates two every step)."""
     return math.sqrt(v.dot(v))
+
+
+#: The bounds of a deferred decision (:meth:`TaskSwitchController.step` ``defer=True``) until
+#: :meth:`TaskSwitchController.complete` fills them in: zeros, so ``f = min(g_e, g_c)``, which
+#: is above the radius whenever a decision is deferred (never a hit).
+DEFERRED = Bounds(h_e=0.0, h_c=0.0, hbar_e=0.0, hbar_c=0.0, e_s=0.0)
 
 
 def trigger_value(h_e: float, g_e: float, h_c: float, g_c: float) -> float:
@@ -160,10 +167,18 @@ class TaskSwitchController:
         self.tracker.record(m, step_matrices(self.network, masks),
                             lost=bool(lost_any(self.network, masks)))
 
-    def step(self, t: int, xhat_s: Array, *, x_true: Array | None = None) -> Decision:
+    def step(self, t: int, xhat_s: Array, *, x_true: Array | None = None,
+             defer: bool = False) -> Decision:
         """Run Algorithm 1 at step ``t`` (1-based) with the received ``x_hat_s(t)``.
 
         ``x_true`` is needed (and only used) by the ``oracle`` mode.
+
+        ``defer=True`` (the real-time robot): when ``min(g_e, g_c) > R_eta`` the trigger cannot
+        fire whatever the bounds (``f >= min(g_e, g_c)``: bounds are non-negative and rounding
+        is monotone), so the bounds are not computed here; the decision (no hit, ``u``) is the
+        same, and :meth:`complete` fills in ``bounds`` and ``f`` afterwards, bit for bit what
+        ``defer=False`` gives. The control can go out first: under loss the realised-pattern
+        recursion is most of the robot's work.
         """
         if self.done:
             raise DsnCoreError(f'step {t}: the mission is already complete')
@@ -171,9 +186,10 @@ class TaskSwitchController:
         task = sc.task(self.eta)
         m = t - self.t_start
         r, u_r = task.reference.at(m)
-        bd = self.tracker.at(m)
         g_e = vector_norm(task.D @ xhat_s - task.center)
         g_c = vector_norm(task.D @ r - task.center)
+        deferred = defer and self.mode != 'oracle' and min(g_e, g_c) > task.radius
+        bd = DEFERRED if deferred else self.tracker.at(m)
         if self.mode == 'oracle':
             if x_true is None:
                 raise DsnCoreError('the oracle bound mode needs the true state (simulation only)')
@@ -217,6 +233,16 @@ class TaskSwitchController:
                         bounds=bd, r_eval=r_eval, dwell_count=count, hit=hit,
                         handover=handover, mission_complete=complete,
                         members=members_eval)
+
+
+    def complete(self, dec: Decision) -> Decision:
+        """``dec`` with the bounds and ``f`` that :meth:`step` ``(defer=True)`` left out (call it
+        before the next step); a decision that has them is returned as it is."""
+        if dec.bounds is not DEFERRED:
+            return dec
+        bd = self.tracker.at(dec.m)
+        return dataclasses.replace(dec, bounds=bd,
+                                   f=trigger_value(bd.h_e, dec.g_e, bd.h_c, dec.g_c))
 
 
 def finite(x: float) -> float | None:

@@ -460,7 +460,9 @@ class RobotNode(LockStepNode):
         masks_through = self.mask_next - 1 if self.receipts else 0
         del self.reports[t]
         try:
-            dec = self.controller.step(t, rep.xhat, x_true=x_true)
+            # Real time: the control goes out before the bounds are computed when they cannot
+            # change the decision (TaskSwitchController.step defer); same numbers.
+            dec = self.controller.step(t, rep.xhat, x_true=x_true, defer=self.realtime)
         except ReconfigurationError as exc:  # the next task's survivors cannot start it
             self._stop(t, self.controller.eta + 1, exc)
             return
@@ -472,6 +474,7 @@ class RobotNode(LockStepNode):
         dt = self.scenario.dt
         self.pub_control.publish(Control(t=t, eta_next=dec.eta_next, u=dec.u,
                                          mission_complete=dec.mission_complete).encode(dt))
+        dec = self.controller.complete(dec)
         b = dec.bounds
         self.pub_trigger.publish(TriggerStatus(
             t=t, eta=dec.eta, eta_next=dec.eta_next, m=dec.m, f=dec.f,
