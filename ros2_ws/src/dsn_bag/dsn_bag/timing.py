@@ -93,9 +93,10 @@ class RealTimeLog:
                 short_steps.add(t)
         mask_late = sorted(t for t, d in diags.items() if d.masks_through < t - 1)
         tm = self.timing
-        if rate is None and len(tm) > 1:  # the plant's own schedule says it
-            first, last = min(tm), max(tm)
-            rate = round(sc.dt * (last - first) / (tm[last].scheduled - tm[first].scheduled), 6)
+        if rate is None and len(tm) > 1:  # the plant's own schedule says it: the period
+            ticks = [tm[t].scheduled for t in sorted(tm)]  # between on-time ticks
+            period = float(np.median(np.diff(ticks)))
+            rate = round(sc.dt / period, 6) if period > 0 else None
         latency = [tm[t + 1].control_in - tm[t].release for t in sorted(tm) if t + 1 in tm]
         late_control = sorted(t for t, s in tm.items() if s.control_late)
         steps = sorted(tm)

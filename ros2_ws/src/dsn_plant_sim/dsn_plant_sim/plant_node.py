@@ -13,12 +13,13 @@ the robot's control ``u(t)`` (lock-step; see docs/PROTOCOL.md):
 are those of :func:`dsn_core.simulate.simulate`.
 
 Real time (``realtime:=true``, docs/PROTOCOL.md "Real time"): step ``t`` is *released* (the
-above done for ``control(t)``) at its tick ``(t - 1) * dt / rate`` after step 1's release, or
-when ``control(t)`` arrives if that is later. A control that misses its tick is counted
-(``control_late``) and the plant holds ``x(t)`` until it comes: it never applies another
-control, so the state is always the one :func:`~dsn_core.simulate.simulate` computes, and the
-tight bound keeps its assumptions (``u(t) = K (x_hat_s(t) - r(t)) + u_r(t)`` is what acts).
-Later ticks keep the absolute schedule, so a late step is caught up. Each release is recorded
+above done for ``control(t)``) at its tick, one wall step period ``dt / rate`` after the
+previous tick, or when ``control(t)`` arrives if that is later. A control that misses its tick
+is counted (``control_late``) and the plant holds ``x(t)`` until it comes: it never applies
+another control, so the state is always the one :func:`~dsn_core.simulate.simulate` computes,
+and the tight bound keeps its assumptions (``u(t) = K (x_hat_s(t) - r(t)) + u_r(t)`` is what
+acts). The plant's time stood still meanwhile, so the next tick is one period after that late
+release (no catch-up burst: one late control costs one late step). Each release is recorded
 on ``timing`` (``StepTiming``).
 """
 
@@ -81,9 +82,10 @@ class PlantNode(LockStepNode):
         sc = cached_scenario(str(scenario_path(path)))
         self.scenario = sc
         self.period = realtime.wall_period(sc.dt, rate)
-        #: Real time: the monotonic time of step 1's release, and the control waiting for its
-        #: tick with its arrival time.
+        #: Real time: the monotonic time of step 1's release, the tick of the step waiting, and
+        #: the control waiting for it with its arrival time.
         self.t0: float | None = None
+        self.tick = 0.0
         self.waiting: tuple[Control, float] | None = None
         self.alarm = realtime.OneShot(self, self._release) if self.realtime else None
         self.seed = sc.seed if seed < 0 else seed
@@ -174,16 +176,17 @@ class PlantNode(LockStepNode):
         c, arrived = self.waiting
         now = time.monotonic()
         if self.t0 is None:
-            self.t0 = arrived
-        tick = self.t0 + (c.t - 1) * self.period
+            self.t0 = self.tick = arrived
+        tick = self.tick
         if now < tick:
             self.alarm.at(tick)
             return
         self.waiting = None
         t0 = self.t0
+        late = arrived > tick
         self.pub_timing.publish(StepTiming(t=c.t, scheduled=tick - t0, control_in=arrived - t0,
-                                           release=now - t0, control_late=arrived > tick
-                                           ).encode())
+                                           release=now - t0, control_late=late).encode())
+        self.tick = (now if late else tick) + self.period
         self._step(c)
 
     def _step(self, c: Control) -> None:

@@ -48,7 +48,7 @@ from typing import Any
 
 from dsn_core import rng
 from dsn_core.estimator import Array, as_value, HandOver, Reconfiguration, SensorEstimator, Value
-from dsn_core.loss import LossModel
+from dsn_core.loss import emulated_masks, LossModel
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import (
@@ -156,6 +156,7 @@ class SensorNode(LockStepNode):
         # Receipt masks of the rounds of the step in progress; values that came too late.
         self.step_masks: list[int] = []
         self.late = 0
+        self.loss_row: Any = None
         self.step_deadline = 0.0
         #: The round whose deadline passed ((gen, t, round)): it closes with what is in.
         self.expired: tuple[int, int, int] | None = None
@@ -491,6 +492,11 @@ class SensorNode(LockStepNode):
                 self.neigh = est.neighbours
                 self.round = 1
                 self.step_masks = []
+                if self.loss is not None:  # this step's emulated receipts, in one call
+                    net = est.net
+                    self.loss_row = emulated_masks(net, self.loss.seed, self.t,
+                                                   self.loss.probability
+                                                   )[:, net.members.index(self.sensor_id)]
                 self.step_deadline = time.monotonic() + self.budget * self.period
                 self._publish_consensus(0)
                 self._arm_round()
@@ -520,8 +526,8 @@ class SensorNode(LockStepNode):
         with emulated loss, that the loss hash lets through); records the round's mask."""
         heard = [j for j in self.neigh if j in got]
         if self.loss is not None:
-            heard = [j for j in heard
-                     if self.loss.received(self.t, self.round or 0, self.sensor_id, j)]
+            let = int(self.loss_row[(self.round or 1) - 1])
+            heard = [j for k, j in enumerate(self.neigh) if j in got and (let >> k) & 1]
         if self.with_receipts:
             self.step_masks.append(sum(1 << k for k, j in enumerate(self.neigh) if j in heard))
         if self.alarm is not None:
