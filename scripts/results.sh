@@ -3,7 +3,7 @@
 # certify (text + JSON), 100 Monte Carlo runs per bound mode, and the Fig. 6 comparison;
 # and for docs/RELIABILITY.md the figures of one run with message loss and the loss sweeps
 # (LOSS_RUNS runs per p, default 1000: about 1.5 h per scenario on 2 cores; the committed
-# sweeps say how many runs they used).
+# sweeps say how many runs they used); the real-time run and benchmark of issue 15.
 # Outputs go to docs/results/ (figures are committed so the docs render without a run).
 set -euo pipefail
 # shellcheck source=scripts/env.sh
@@ -32,6 +32,18 @@ bash scripts/launch.sh --out out/results_view
 dsn-nav replay analyze out/results_view/bag --figures --out out/results_view/analyze
 mkdir -p "${out}/view"
 cp out/results_view/analyze/view.png "${out}/view/view.png"
+# docs/PERFORMANCE.md / RELIABILITY.md, real time: one seed mission at the scenario's own rate
+# (100 Hz; on this 2-core machine many values miss their rounds), drawn from its bag (which
+# links lost values when, the error against the bound of the realised pattern), and the
+# benchmark of the highest rate with >= 99 % of the steps on time.
+echo "+ scripts/launch.sh --realtime --out out/results_realtime; replay analyze --figures"
+bash scripts/launch.sh --realtime --out out/results_realtime
+dsn-nav replay analyze out/results_realtime/bag --figures --out out/results_realtime/analyze
+mkdir -p "${out}/realtime"
+cp out/results_realtime/analyze/{summary.json,links_lost.png,error_vs_bound.png} \
+  "${out}/realtime/"
+echo "+ scripts/bench_realtime.sh"
+bash scripts/bench_realtime.sh --out out/results_bench_realtime | tee "${out}/realtime/bench.txt"
 # docs/RELIABILITY.md: emulated message loss, the bound certified for the realised pattern.
 loss_runs="${LOSS_RUNS:-1000}"
 if (( loss_runs < 1000 )); then

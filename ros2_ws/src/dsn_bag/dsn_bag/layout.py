@@ -77,6 +77,8 @@ META_BOUNDS = 'dsn_nav.bounds'
 META_DT = 'dsn_nav.dt'
 META_NAMESPACE = 'dsn_nav.namespace'
 META_FINISHED = 'dsn_nav.run_finished'
+#: Real time: the run's rate (a multiple of the scenario's own; absent: lock-step).
+META_RATE = 'dsn_nav.realtime_rate'
 #: Set by ``dsn-nav replay repair`` on a bag it rebuilt: ``'true'``, and how many complete
 #: messages it recovered from the damaged file.
 META_REPAIRED = 'dsn_nav.repaired'

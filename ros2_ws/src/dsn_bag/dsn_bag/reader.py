@@ -63,6 +63,9 @@ class RunBag:
         self.seed = int(self.custom[layout.META_SEED])
         self.bounds = self.custom[layout.META_BOUNDS]
         self.finished = self.custom.get(layout.META_FINISHED) == 'true'
+        rate = self.custom.get(layout.META_RATE)
+        #: A real-time run's rate (a multiple of the scenario's own); None: lock-step.
+        self.rate = float(rate) if rate is not None else None
         #: Rebuilt by ``dsn-nav replay repair`` after its recorder was killed.
         self.repaired = self.custom.get(layout.META_REPAIRED) == 'true'
         self.scenario = self._scenario()

@@ -28,7 +28,7 @@ import numpy as np
 
 from dsn_bag import rows as collect
 from dsn_bag.timing import RealTimeLog
-from dsn_core.bounds import BOUND_MODES, NO_RECONFIGURATION
+from dsn_core.bounds import BOUND_MODES, DEFAULT_WINDOW, NO_RECONFIGURATION
 from dsn_core.errors import ReconfigurationError
 from dsn_core.faults import survivor_network
 from dsn_core.simulate import RunResult, write_run
@@ -168,7 +168,8 @@ class RecorderNode(LockStepNode):
             # Imported here: dsn_bag (rosbags) is only needed when recording.
             from dsn_bag.recorder import BagRecorder
             self.bag = BagRecorder(self, bag_dir, sc, seed=self.seed, bounds=self.mode,
-                                   realtime=self.realtime)
+                                   realtime=self.realtime,
+                                   rate=self.rate if self.realtime else None)
         self.start_gate(RECORDER)
 
     def on_ready(self) -> None:
@@ -404,6 +405,7 @@ class RecorderNode(LockStepNode):
             extra['receipt_pattern'] = 'recorded (real time)' if self.realtime else \
                 'emulated loss (sensors)'
             extra['uncertified_steps'] = int(np.sum(~np.isfinite(rec.arrays()['h_c'])))
+            extra['window'] = DEFAULT_WINDOW  # the robot's default (launch.sh sets no other)
         if self.realtime:
             extra['realtime'] = self.rt_log.summary(sc, got.diags, rate=self.rate)
         if self.bag is not None:

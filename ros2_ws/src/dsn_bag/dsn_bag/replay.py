@@ -27,6 +27,7 @@ from dsn_bag.errors import VerifyError
 from dsn_bag.reader import RunBag
 from dsn_bag.timing import RealTimeLog
 from dsn_core import rng
+from dsn_core.bounds import DEFAULT_WINDOW
 from dsn_core.controller import TaskSwitchController
 from dsn_core.estimator import Array, SensorEstimator, Value
 from dsn_core.loss import received_neighbours
@@ -169,9 +170,10 @@ def analyze(path: Path | str, out: Path | str | None = None) -> RunResult:
         if p.rt.receipts:
             pattern = p.rt.pattern(sc, p.diags)
             extra['receipt_pattern'] = 'recorded'
+            extra['window'] = DEFAULT_WINDOW  # the robot's default (launch.sh sets no other)
             extra['uncertified_steps'] = int(np.sum(~np.isfinite(rec.arrays()['h_c'])))
         if p.rt.timing:
-            extra['realtime'] = p.rt.summary(sc, p.diags, rate=None)
+            extra['realtime'] = p.rt.summary(sc, p.diags, rate=rb.rate)
         res = RunResult(scenario=sc, seed=rb.seed, bounds=rb.bounds, arrays=rec.arrays(),
                         switch_times=switches,
                         mission_complete=bool(finished and p.end is not None

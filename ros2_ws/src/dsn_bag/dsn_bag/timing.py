@@ -73,7 +73,7 @@ class RealTimeLog:
                 rate: float | None) -> dict[str, Any]:
         """The ``realtime`` entry of ``summary.json``: deadline misses per kind, late values,
         step latency, the achieved rate and the share of steps that met every deadline
-        (``rate`` None: read off the plant's schedule).
+        (``rate``: the run's, for the record; None if unknown).
 
         Step ``t`` is *on time* when every value of its consensus rounds arrived in time, the
         robot had the masks of step ``t`` when it decided ``t + 1``, and ``control(t + 1)``
@@ -93,10 +93,6 @@ class RealTimeLog:
                 short_steps.add(t)
         mask_late = sorted(t for t, d in diags.items() if d.masks_through < t - 1)
         tm = self.timing
-        if rate is None and len(tm) > 1:  # the plant's own schedule says it: the period
-            ticks = [tm[t].scheduled for t in sorted(tm)]  # between on-time ticks
-            period = float(np.median(np.diff(ticks)))
-            rate = round(sc.dt / period, 6) if period > 0 else None
         latency = [tm[t + 1].control_in - tm[t].release for t in sorted(tm) if t + 1 in tm]
         late_control = sorted(t for t, s in tm.items() if s.control_late)
         steps = sorted(tm)
