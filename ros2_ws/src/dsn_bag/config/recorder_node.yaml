@@ -37,6 +37,21 @@
     # liveliness within ~0.5 s). 0 = never. Unit: s. Range: 0..1e6. Default: 10.0.
     stall_timeout: 10.0
 
+    # receipts: the sensors' estimates carry receipt masks (real time, emulated loss):
+    # collect the realised pattern (receipts.npz) and its counts for summary.json.
+    # Unit: none. Default: false.
+    receipts: false
+
+    # realtime: collect the plant's step timing into summary.json's realtime entry (deadline
+    # misses, latency, achieved rate); the run is on the wall clock (docs/PROTOCOL.md, "Real
+    # time"; scripts/launch.sh --realtime); false = lock-step. Unit: none. Default: false.
+    realtime: false
+
+    # rate: with realtime, the run's speed as a multiple of the scenario's own rate: the wall
+    # step period is dt / rate (the seed's dt = 0.01 s: rate 1 = 100 Hz).
+    # Unit: none (a ratio). Range: 0.01..1000. Default: 1.0.
+    rate: 1.0
+
     # recorded: the collector records every topic of the run into a bag (scripts/launch.sh
     # sets it unless --no-record), i.e. one more reader on each topic this node publishes;
     # the start-up gate then waits for that reader too (matched counts must be exact).

@@ -17,6 +17,17 @@
     # Unit: steps (of T = plant.dt seconds). Range: 0..10000000. Default: 0.
     horizon: 0
 
+    # realtime: release step t at its wall-clock tick, one wall step after the previous one (or
+    # when control(t) arrives, if later: counted as late; the plant holds x(t) meanwhile) and
+    # publish its timing on `timing`; run on the wall clock (docs/PROTOCOL.md, "Real time";
+    # scripts/launch.sh --realtime); false = lock-step. Unit: none. Default: false.
+    realtime: false
+
+    # rate: with realtime, the run's speed as a multiple of the scenario's own rate: the wall
+    # step period is dt / rate (the seed's dt = 0.01 s: rate 1 = 100 Hz).
+    # Unit: none (a ratio). Range: 0.01..1000. Default: 1.0.
+    rate: 1.0
+
     # recorded: the collector records every topic of the run into a bag (scripts/launch.sh
     # sets it unless --no-record), i.e. one more reader on each topic this node publishes;
     # the start-up gate then waits for that reader too (matched counts must be exact).

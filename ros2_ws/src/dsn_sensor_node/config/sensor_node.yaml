@@ -24,6 +24,37 @@
     # only the robot's round timeout finds it). Empty = never. Unit: none. Default: "".
     crash_at: ""
 
+    # realtime: run the consensus rounds against wall-clock deadlines: a neighbour value that
+    # misses its round is not used, and counted; run on the wall clock (docs/PROTOCOL.md, "Real
+    # time"; scripts/launch.sh --realtime); false = lock-step. Unit: none. Default: false.
+    realtime: false
+
+    # rate: with realtime, the run's speed as a multiple of the scenario's own rate: the wall
+    # step period is dt / rate (the seed's dt = 0.01 s: rate 1 = 100 Hz).
+    # Unit: none (a ratio). Range: 0.01..1000. Default: 1.0.
+    rate: 1.0
+
+    # consensus_budget: with realtime, the share of the wall step period the L rounds may
+    # take, counted from the start of the step; the rounds share it out adaptively (a round
+    # may wait about twice its fair share of the time left). Unit: none (a fraction).
+    # Range: 0.01..1. Default: 0.5.
+    consensus_budget: 0.5
+
+    # publish_delay: fault injection for tests: every consensus value of this sensor goes out
+    # this much later (a slow sensor; in real time its neighbours miss its values).
+    # Unit: s. Range: 0..10. Default: 0.0.
+    publish_delay: 0.0
+
+    # loss_probability: emulated message loss (lock-step, scripts/launch.sh --loss P): each
+    # neighbour value is dropped with this probability by the counter-based hash of
+    # dsn_core.loss (the sensor still waits for every value, so the run is deterministic);
+    # the estimates then carry the receipt masks. Unit: none. Range: 0..0.99. Default: 0.0.
+    loss_probability: 0.0
+
+    # loss_seed: seed of the emulated loss; -1 = the run's seed. Unit: none.
+    # Range: -1..2^62. Default: -1.
+    loss_seed: -1
+
     # recorded: the collector records every topic of the run into a bag (scripts/launch.sh
     # sets it unless --no-record), i.e. one more reader on each topic this node publishes;
     # the start-up gate then waits for that reader too (matched counts must be exact).

@@ -26,6 +26,31 @@
     # too. Unit: s. Range: 0.05..1e6. Default: 1.0.
     answer_timeout: 1.0
 
+    # receipts: the sensors' consensus may miss values (real time or emulated loss): every
+    # member's estimate carries its receipt masks, the robot subscribes to the estimate
+    # topics and its tight bound follows the realised pattern (SPEC 5.6); a step whose
+    # earlier masks are not all known has no certificate. Unit: none. Default: false.
+    receipts: false
+
+    # realtime: wait for a step's masks at most mask_wait, then decide it without a certificate;
+    # run on the wall clock (docs/PROTOCOL.md, "Real time"; scripts/launch.sh --realtime); false
+    # = lock-step. Unit: none. Default: false.
+    realtime: false
+
+    # rate: with realtime, the run's speed as a multiple of the scenario's own rate: the wall
+    # step period is dt / rate (the seed's dt = 0.01 s: rate 1 = 100 Hz).
+    # Unit: none (a ratio). Range: 0.01..1000. Default: 1.0.
+    rate: 1.0
+
+    # mask_wait: with realtime, how long after the report the robot waits for the members'
+    # masks of the previous step, as a share of the wall step period. Unit: none (a fraction).
+    # Range: 0..10. Default: 0.25.
+    mask_wait: 0.25
+
+    # window: K of the realised-pattern bound (SPEC 5.6): the recursion keeps the products of
+    # the last K steps' consensus matrices. Unit: steps. Range: 1..100000. Default: 100.
+    window: 100
+
     # recorded: the collector records every topic of the run into a bag (scripts/launch.sh
     # sets it unless --no-record), i.e. one more reader on each topic this node publishes;
     # the start-up gate then waits for that reader too (matched counts must be exact).
