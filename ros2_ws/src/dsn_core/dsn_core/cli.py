@@ -20,6 +20,7 @@ from collections.abc import Callable, Sequence
 import csv
 from importlib.metadata import entry_points
 import json
+import os
 from pathlib import Path
 import sys
 import time
@@ -514,6 +515,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DsnCoreError as exc:
         print(f'dsn-nav: error: {exc}', file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:
+        # The reader went away (`dsn-nav replay info BAG | head`): stop quietly, as a Unix
+        # tool does; point stdout at devnull so the interpreter's final flush cannot fail.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except KeyboardInterrupt:
         print('dsn-nav: interrupted', file=sys.stderr)
         return 130
