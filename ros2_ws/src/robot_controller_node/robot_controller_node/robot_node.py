@@ -209,6 +209,12 @@ class RobotNode(LockStepNode):
                 return
             if e.t < 2 or e.gen != self.gen or e.t - 1 < self.mask_next:
                 return  # x_hat(1), another configuration, or a step already handed over
+            if e.t - 1 > self.t:
+                # The sensors' step t needs measurement(t), which needs the control of t: no
+                # member can be ahead of the robot's next decision (buffers stay bounded).
+                self._reject(DecodeError('estimate', f'receipts of step {e.t - 1} while the '
+                                         f'robot decides step {self.t}', code='future'))
+                return
             self.masks.setdefault(e.t - 1, {})[e.sender] = e.receipts
             if self._deliver_masks():
                 self._advance()
