@@ -285,7 +285,8 @@ def _copy_with_one_estimate_altered(src: Path, dst: Path, topic: str, t: int) ->
         for conn, stamp, raw in rd.messages():
             if conn.topic == topic and step_of('estimate', raw) == t:
                 buf = bytearray(raw)
-                off = codec.codec(TYPES['estimate'], (0, load_scenario(PAPER).n)).offsets['x_hat']
+                n = load_scenario(PAPER).n
+                off = codec.codec(TYPES['estimate'], (0, n, 0)).offsets['x_hat']
                 x0 = np.frombuffer(bytes(buf[off:off + 8]), '<f8')[0]
                 buf[off:off + 8] = np.nextafter(x0, np.inf).astype('<f8').tobytes()
                 raw = bytes(buf)

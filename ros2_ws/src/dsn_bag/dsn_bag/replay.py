@@ -119,7 +119,9 @@ def _collect(rb: RunBag) -> _Parts:
     ids = sc.sensor_ids
     est_topics = {topics.estimate_topic(i): i for i in ids}
     wanted = {topics.GROUND_TRUTH, topics.CONTROL, topics.TRIGGER_STATUS, topics.MISSION_END,
-              topics.TASK, topics.RECONFIG, topics.TIMING, *est_topics}
+              topics.TASK, topics.RECONFIG, *est_topics}
+    if rb.rate is not None:  # a real-time run: the plant's timing (as the collector reads it)
+        wanted.add(topics.TIMING)
     rounds = max(t.network.L for t in sc.tasks)
     parts = _Parts(counts={k: 0 for k in sorted(wanted)})
     for topic, _, raw in rb.messages(wanted):
@@ -169,7 +171,8 @@ def analyze(path: Path | str, out: Path | str | None = None) -> RunResult:
         pattern = None
         if p.rt.receipts:
             pattern = p.rt.pattern(sc, p.diags)
-            extra['receipt_pattern'] = 'recorded'
+            extra['receipt_pattern'] = ('recorded (real time)' if rb.rate is not None
+                                        else 'emulated loss (sensors)')  # as the collector
             extra['window'] = DEFAULT_WINDOW  # the robot's default (launch.sh sets no other)
             extra['uncertified_steps'] = int(np.sum(~np.isfinite(rec.arrays()['h_c'])))
         if p.rt.timing:
