@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 import pytest
 
 from dsn_core.certify import certify
-from dsn_core.errors import ScenarioError
+from dsn_core.errors import ScenarioError, UnstableErrorSystemWarning
 from dsn_core.scenario import scenario_from_dict
 
 from helpers import MIXED, PAPER, raw
@@ -106,6 +106,9 @@ def test_mutated_scenarios_load_or_raise_the_validation_error(base, data):
     doc = _mutate(BASES[base], data)
     with warnings.catch_warnings():
         warnings.simplefilter('error')          # a numeric warning is a failure too
+        # ... but not the plain word that a mutated L or plant makes the error system unstable
+        # (tests/test_stability.py tests that warning).
+        warnings.simplefilter('ignore', UnstableErrorSystemWarning)
         try:
             sc = scenario_from_dict(doc, source='fuzz.yaml')
         except ScenarioError as exc:
@@ -113,24 +116,28 @@ def test_mutated_scenarios_load_or_raise_the_validation_error(base, data):
             assert msg.startswith('fuzz.yaml: ') and '\n' not in msg
             event(f'refused: {exc.field.split(".")[0].split("[")[0]}')
             return
-        rep = certify(sc)
+        rep = certify(sc, search_L=False)   # the search over L is test_stability.py's
     event('loaded and certified')
     assert len(rep['tasks']) == len(sc.tasks)
 
 
-def test_a_nudged_unstable_plant_certifies_with_infinite_bounds_and_no_warning():
+def test_a_nudged_unstable_plant_certifies_with_infinite_bounds_and_no_numeric_warning():
     """The case Hypothesis found (issue 13): A[1][1] of the seed x10. The tight coefficients
     stop once ||Psi^m|| passes 1e100 and are +inf from there (no certificate, never NaN), and
     the paper mode's Lyapunov equation, ill-conditioned for the direct solve, is summed as a
-    series instead of warning."""
+    series instead of warning. Loading says, once per network, that its error system is
+    unstable; nothing else warns."""
     from dsn_core.bounds import tight_coefficients
     doc = copy.deepcopy(BASES[0])
     doc['plant']['A'][1][1] *= 10
     doc['horizon'] = 1500  # ||Psi^m|| ~ 1.65^m passes 1e100 near m = 460
     with warnings.catch_warnings():
         warnings.simplefilter('error')
-        sc = scenario_from_dict(doc, source='fuzz.yaml')
-        rep = certify(sc)
+        warnings.simplefilter('always', UnstableErrorSystemWarning)
+        with pytest.warns(UnstableErrorSystemWarning) as unstable:
+            sc = scenario_from_dict(doc, source='fuzz.yaml')
+        assert sorted(w.message.network for w in unstable) == sorted(sc.networks)
+        rep = certify(sc, search_L=False)   # the search over L is test_stability.py's
         tc = tight_coefficients(sc, 1)
         far = tc.bounds(10 ** 12, 0.0, 0.0)
     assert len(rep['tasks']) == len(sc.tasks)

@@ -67,3 +67,38 @@ class ReconfigurationError(DsnCoreError):
 class RunFilesError(DsnCoreError, ValueError):
     """A run directory lacks a file a command needs, or holds one that does not fit the run
     (e.g. the loss figures asked for without a ``receipts.npz``)."""
+
+
+class DsnCoreWarning(UserWarning):
+    """Base class of every warning issued on purpose by dsn_core (``dsn-nav`` prints each as
+    one line ``dsn-nav: warning: ...``)."""
+
+
+class UnstableErrorSystemWarning(DsnCoreWarning):
+    """A task network's error system ``Psi`` (SPEC 5.2) is not Schur stable at its configured
+    ``L``: the estimates diverge and the tight bounds grow without limit, so no trigger fires.
+
+    Attributes
+    ----------
+    network
+        The network's name.
+    L
+        Its configured rounds per step.
+    spectral_radius
+        ``rho(Psi)`` at that ``L``.
+    smallest_stable_L
+        The smallest ``L`` in ``1..L_max`` with ``rho(Psi) < 1`` (``None``: none up to
+        ``L_max``, or not searched).
+    L_max
+        The end of the search (0: not searched, the network is too large to search on
+        loading; see :data:`dsn_core.stability.LOAD_SEARCH_MAX_DIM`).
+    """
+
+    def __init__(self, message: str, *, network: str, L: int, spectral_radius: float,
+                 smallest_stable_L: int | None, L_max: int) -> None:
+        super().__init__(message)
+        self.network = network
+        self.L = L
+        self.spectral_radius = spectral_radius
+        self.smallest_stable_L = smallest_stable_L
+        self.L_max = L_max

@@ -285,13 +285,22 @@ TOP_OPTIONAL = ('description', 'seed', 'horizon', 'trigger')
 
 
 def scenario_from_dict(data: Any, *, source: str = '<dict>') -> Scenario:
-    """Validate a scenario given as a (YAML-like) dictionary; see :func:`load_scenario`."""
+    """Validate a scenario given as a (YAML-like) dictionary; see :func:`load_scenario`.
+
+    Warns (:class:`~dsn_core.errors.UnstableErrorSystemWarning`, once per network) when a task
+    network's error system is unstable at its configured ``L``: such a scenario is valid, but
+    its estimates diverge (:func:`dsn_core.stability.warn_if_unstable`).
+    """
     try:
-        return _build(data, source)
+        sc = _build(data, source)
     except ScenarioError as exc:
         if exc.source is None:      # raised by a design helper that does not know the file
             raise type(exc)(exc.field, exc.problem, source=source) from None
         raise
+    # Imported here: dsn_core.stability builds on dsn_core.bounds, which imports this module.
+    from dsn_core.stability import warn_if_unstable
+    warn_if_unstable(sc, stacklevel=2)
+    return sc
 
 
 def _build(data: Any, source: str) -> Scenario:
