@@ -2,7 +2,11 @@
 
 Per task: the achieved poles, collective detectability, ``alpha`` and ``lambda_c``, Theorem 1's
 required ``L`` against the configured ``L``, the steady-state ``paper`` and ``tight`` bounds,
-and Theorem 2's condition and running-time bound per bound mode (SPEC 5.1, 5.2, 5.5).
+and Theorem 2's condition and running-time bound per bound mode (SPEC 5.1, 5.2, 5.5), and the
+stability of the tight error system ``Psi`` (SPEC 5.2): its spectral radius at the configured
+``L``, whether the trigger can fire, and, when it cannot (or when asked), the smallest ``L`` in
+``1..L_max`` at which ``Psi`` is stable and the smallest at which the trigger can fire
+(:mod:`dsn_core.stability`).
 """
 
 from __future__ import annotations
@@ -19,7 +23,8 @@ from dsn_core.bounds import (
     running_time_bounds,
     tight_coefficients,
 )
-from dsn_core.scenario import Scenario
+from dsn_core.scenario import Scenario, Task
+from dsn_core.stability import DEFAULT_L_MAX, is_stable, search_L
 
 
 def _num(x: float) -> float | None:
@@ -33,8 +38,38 @@ def _poles(p: np.ndarray[Any, Any]) -> list[Any]:
     return out
 
 
-def certify(scenario: Scenario) -> dict[str, Any]:
-    """Certification report of ``scenario`` as a JSON-able dictionary."""
+def _error_system_report(sc: Scenario, task: Task, rho: float, h_c: float, converged: bool, *,
+                         search: bool | None, L_max: int) -> dict[str, Any]:
+    """``error_system`` of a task's certify entry: ``rho(Psi)`` at the configured ``L``, whether
+    the trigger can fire (``Psi`` stable and the converged steady tight ``h_c < R``), and the
+    search over ``L`` (run when ``search`` is true, or when it is ``None`` and ``Psi`` is
+    unstable; ``None`` when not run)."""
+    stable = is_stable(rho)
+    fires = stable and converged and h_c < task.radius
+    out: dict[str, Any] = {'spectral_radius': rho, 'stable': stable, 'trigger_can_fire': fires,
+                           'L_search': None}
+    if search or (search is None and not stable):
+        found = search_L(sc, task.index, L_max=L_max)
+        out['L_search'] = {'L_max': found.L_max,
+                           'smallest_stable_L': found.smallest_stable_L,
+                           'spectral_radius_at_smallest_stable_L':
+                               found.spectral_radius_at_stable_L,
+                           'smallest_firing_L': found.smallest_firing_L}
+    return out
+
+
+def certify(scenario: Scenario, *, search_L: bool | None = None,
+            L_max: int = DEFAULT_L_MAX) -> dict[str, Any]:
+    """Certification report of ``scenario`` as a JSON-able dictionary.
+
+    ``search_L``: search ``L = 1..L_max`` for the smallest stable ``L`` and the smallest at
+    which the trigger can fire, for every task (``True``), for none (``False``) or only for
+    the tasks whose error system is unstable at the configured ``L`` (``None``, the default).
+    The search costs one eigenvalue problem per ``L`` up to the smallest stable one, then the
+    tight coefficients once per ``L`` until the trigger can fire: seconds on the seed when it
+    never can (a radius below the steady bound), which is why a stable but infeasible task is
+    only searched when asked.
+    """
     sc = scenario
     ctrl = paper_controller_parameters(sc)
     rt = {mode: running_time_bounds(sc, mode) for mode in ('tight', 'paper')}
@@ -76,6 +111,8 @@ def certify(scenario: Scenario) -> dict[str, Any]:
             'tight_hbar_e_steady': _num(steady.hbar_e),
             'tight_hbar_c_steady': _num(steady.hbar_c),
             'tight_error_system_spectral_radius': tc.spectral_radius,
+            'error_system': _error_system_report(sc, task, tc.spectral_radius, steady.h_c,
+                                                 tc.converged, search=search_L, L_max=L_max),
             'paper_h_e_steady': _num(pp.D_norm * he_inf),
             'paper_h_c_steady': _num(pp.D_norm * hc_inf),
             'radius': task.radius,
@@ -112,8 +149,33 @@ def certify(scenario: Scenario) -> dict[str, Any]:
             'worst-case initial bounds chained over tasks); null = infeasible within the '
             'horizon.',
             'oracle has no certified bound (it reads the true state: simulation only).',
+            'error_system: spectral radius of the tight error system Psi at the configured L '
+            '(stable: < 1); the trigger can fire when Psi is stable and the steady tight h_c '
+            'is below the radius; L_search (run when Psi is unstable or when asked with '
+            '--search-L, else null) scans L = 1..L_max in order for the smallest stable L and '
+            'the smallest L at which the trigger can fire (null = none up to L_max).',
         ],
     }
+
+
+def _format_error_system(L: int, es: dict[str, Any]) -> str:
+    """The ``error system`` line(s) of a task in :func:`format_certify`."""
+    line = (f"  error system Psi at L = {L}: spectral radius {es['spectral_radius']:.4g} -> "
+            + ('stable' if es['stable'] else 'UNSTABLE (the estimates diverge)')
+            + ('; the trigger can fire' if es['trigger_can_fire'] else
+               '; the trigger cannot fire'))
+    srch = es['L_search']
+    if srch is None:
+        return line + ('' if es['trigger_can_fire'] else
+                       ' (--search-L searches for an L at which it can)')
+    top = srch['L_max']
+    stable = srch['smallest_stable_L']
+    firing = srch['smallest_firing_L']
+    stable_txt = (f"{stable} (spectral radius {srch['spectral_radius_at_smallest_stable_L']:.4g})"
+                  if stable is not None else f'none up to L_max = {top}')
+    firing_txt = str(firing) if firing is not None else f'none up to L_max = {top}'
+    return (f'{line}\n  search L = 1..{top}: smallest stable L = {stable_txt}; smallest L at '
+            f'which the trigger can fire = {firing_txt}')
 
 
 def format_certify(rep: dict[str, Any]) -> str:
@@ -147,6 +209,7 @@ def format_certify(rep: dict[str, Any]) -> str:
             f"{'holds' if t['theorem2_condition']['holds'] else 'fails'}",
             f"  running-time bound (steps): tight {f(t['running_time_bound']['tight'])}, "
             f"paper {f(t['running_time_bound']['paper'])}, oracle n/a (simulation only)",
+            _format_error_system(t['configured_L'], t['error_system']),
         ]
     mb = rep['mission_steps_bound']
     lines.append(f"mission steps bound: tight {f(mb['tight'])}, paper {f(mb['paper'])}")
