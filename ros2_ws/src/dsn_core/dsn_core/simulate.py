@@ -20,6 +20,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -77,8 +78,10 @@ class RunResult:
         """Steps where an error exceeded its bound (SPEC 5.4): a bug or an input outside
         the assumptions, never clipped."""
         a = self.arrays
-        return {'estimation': int(np.sum(a['est_error'] > a['hbar_e'])),
-                'tracking': int(np.sum(a['track_error'] > a['hbar_c']))}
+        # An error that is not finite is a diverged run (stop_reason), not a violated bound.
+        est, trk = a['est_error'], a['track_error']
+        return {'estimation': int(np.sum(np.isfinite(est) & (est > a['hbar_e']))),
+                'tracking': int(np.sum(np.isfinite(trk) & (trk > a['hbar_c'])))}
 
     def summary(self) -> dict[str, Any]:
         """The ``summary.json`` content."""
@@ -262,6 +265,11 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
         ``x_hat(1)``), and the new reporting sensor's ``x_hat(f.t)`` is used; a dead member of a
         later network is left out at its switch. When the survivors cannot carry on, the run
         stops and ``stop_reason`` says why.
+
+    The run also stops, with ``stop_reason`` and ``diverged: true`` in the summary, as soon as
+    the true state or an estimate of the network in force is no longer finite (an unstable
+    error system, :mod:`dsn_core.stability`, overflows): the rows up to the last finite step
+    are kept and nothing is computed on infinities.
     """
     sc = scenario
     H = sc.horizon if horizon is None else horizon
@@ -296,8 +304,16 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
     # redo from an earlier step (Fault.redo).
     starts: dict[int, tuple[Array, dict[int, Array]]] = {}
     keep = len(sc.sensors) + 3
+    diverged = False
     for k in range(H):
         t = k + 1
+        what = non_finite(x, sensors, robot.network.members)
+        if what is not None:
+            # An unstable error system overflows to inf, then NaN: stop with the rows so far
+            # instead of deciding, switching and counting violations on infinities.
+            stop_reason = f'step {t}: {what} is not finite (the run diverged)'
+            diverged = True
+            break
         try:
             if t == 1:
                 xhat_s = _apply_faults(robot, sensors, faults, 1, xhat_s, starts, consensus_step)
@@ -333,10 +349,33 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
     if faults:
         extra['faults'] = [{'t': f.t, 'sensor': f.sensor, 'redo': f.redo_step} for f in faults]
         extra['dead_sensors'] = sorted(robot.dead)
+    if faults or stop_reason is not None:
         extra['stop_reason'] = stop_reason
+    if diverged:
+        extra['diverged'] = True
     return RunResult(scenario=sc, seed=seed, bounds=bounds, arrays=rec.arrays(),
                      switch_times=list(robot.switch_times), mission_complete=complete,
                      extra=extra, receipts=used)
+
+
+@np.errstate(over='ignore', invalid='ignore')     # an overflow is what this looks for
+def non_finite(x: Array, sensors: dict[int, SensorEstimator],
+               members: Sequence[int]) -> str | None:
+    """What is not finite at the start of a step (``None``: everything is): the true state
+    ``x``, the estimate of a member of the network in force, or an error ``||x_hat_i - x||``
+    or ``||x||`` whose norm overflows (entries above ~1e154: every norm the step would take,
+    in the trigger, the bounds' check and the record, is then +inf)."""
+    if not np.isfinite(x).all():
+        return 'the true state x'
+    bad = [i for i in members if not np.isfinite(sensors[i].xhat).all()]
+    if bad:
+        return f"the estimate of sensor{'s' if len(bad) > 1 else ''} {bad}"
+    if not math.isfinite(float(np.linalg.norm(x))):
+        return 'the norm of the true state x'
+    bad = [i for i in members if not math.isfinite(float(np.linalg.norm(sensors[i].xhat - x)))]
+    if bad:
+        return f"the estimation error of sensor{'s' if len(bad) > 1 else ''} {bad}"
+    return None
 
 
 def receipt_summary(receipts: ReceiptPattern, bounds: str, arrays: dict[str, Array],
