@@ -10,7 +10,13 @@ a callable ``register(sub)`` that adds its subparser to ``sub`` (the subparsers 
 Bad input (a scenario that fails validation, a bad
 flag, an unwritable output directory, a path that is not a run's bag) prints one line
 ``dsn-nav: error: ...`` and exits with status 2, never a traceback; ``replay verify`` exits 1
-naming the first recorded message the core does not reproduce.
+naming the first recorded message the core does not reproduce. A warning of the core
+(:class:`~dsn_core.errors.DsnCoreWarning`, e.g. a task network whose error system is unstable
+at its configured ``L``) prints once as one line ``dsn-nav: warning: ...`` on stderr and the
+command goes on. ``simulate`` exits 0 when the run ends (mission complete, horizon reached, or
+stopped by faults; see ``mission_complete`` and ``stop_reason`` in its summary) and
+:data:`EXIT_DIVERGED` (3) when it stopped because the true state or an estimate stopped being
+finite (its files are written, with the rows up to there).
 """
 
 from __future__ import annotations
@@ -24,19 +30,23 @@ import os
 from pathlib import Path
 import sys
 import time
-from typing import Any, NoReturn
+from typing import Any, NoReturn, TextIO
+import warnings
 
 import numpy as np
 
 from dsn_core.bounds import BOUND_MODES, DEFAULT_WINDOW
-from dsn_core.errors import DsnCoreError
+from dsn_core.errors import DsnCoreError, DsnCoreWarning
 from dsn_core.faults import Fault
 from dsn_core.loss import bounds_note, CERTIFIED_NOTE, LossModel, RecordedReceipts
 from dsn_core.scenario import load_scenario, Scenario
+from dsn_core.stability import DEFAULT_L_MAX
 from dsn_core.sweep import DEFAULT_PROBABILITIES
 
 EXIT_USAGE = 2
 EXIT_MISMATCH = 1
+#: ``simulate``: the run stopped because the true state or an estimate stopped being finite.
+EXIT_DIVERGED = 3
 #: Entry-point group of the plugin commands (see the module docstring).
 PLUGIN_GROUP = 'dsn_nav.commands'
 #: Plugin commands the documentation promises: name -> (providing package, help).
@@ -133,6 +143,12 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser('certify', help='gains, Theorem 1 and 2 figures and bounds per task')
     c.add_argument('scenario', type=Path, help=_SCENARIO_HELP)
     c.add_argument('--json', action='store_true', help='print JSON instead of text')
+    c.add_argument('--search-L', action='store_true', dest='search_L',
+                   help='search L = 1..L_MAX for the smallest L at which the error system '
+                   'of each task is stable and its trigger can fire, for every task (default: '
+                   'only for tasks whose error system is unstable at the configured L)')
+    c.add_argument('--L-max', type=_positive_int, default=DEFAULT_L_MAX, dest='L_max',
+                   metavar='L_MAX', help='end of the search over L (default: %(default)s)')
 
     s = sub.add_parser('simulate', help='one run: summary.json and trajectory.npz')
     s.add_argument('scenario', type=Path, help=_SCENARIO_HELP)
@@ -290,7 +306,7 @@ def _end_progress() -> None:
 def cmd_certify(args: argparse.Namespace) -> int:
     from dsn_core.certify import certify, format_certify
     sc = load_scenario(args.scenario)
-    rep = certify(sc)
+    rep = certify(sc, search_L=True if args.search_L else None, L_max=args.L_max)
     print(json.dumps(rep, indent=2) if args.json else format_certify(rep))
     return 0
 
@@ -336,7 +352,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         made += loss_figures(out, out, scenario=sc)
     print(f'wrote {out / "summary.json"}, {out / "trajectory.npz"} and '
           + ', '.join(p.name for p in made))
-    return 0
+    return EXIT_DIVERGED if s.get('diverged') else 0
 
 
 def _load_receipts(path: Path) -> RecordedReceipts:
@@ -502,8 +518,28 @@ COMMANDS = {'certify': cmd_certify, 'simulate': cmd_simulate, 'montecarlo': cmd_
             'compare': cmd_compare, 'losssweep': cmd_losssweep}
 
 
+def _one_line_warnings(shown: Callable[..., None]) -> Callable[..., None]:
+    """A ``warnings.showwarning`` that prints a core warning as one line ``dsn-nav: warning:
+    ...`` and hands any other to ``shown`` (the one in force before)."""
+    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+             file: TextIO | None = None, line: str | None = None) -> None:
+        if issubclass(category, DsnCoreWarning):
+            print(f'dsn-nav: warning: {message}', file=sys.stderr)
+        else:
+            shown(message, category, filename, lineno, file, line)
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
+    with warnings.catch_warnings():     # restores showwarning and the filters on return
+        warnings.showwarning = _one_line_warnings(warnings.showwarning)
+        # Once per text: a scenario loaded twice in one command warns once.
+        warnings.filterwarnings('once', category=DsnCoreWarning)
+        return _main(argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
         handler: Callable[[argparse.Namespace], int] = \
@@ -527,5 +563,5 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == '__main__':
     # Run the imported module, not this __main__ copy: plugins raise dsn_core.cli.UsageError.
-    from dsn_core.cli import main as _main
-    sys.exit(_main())
+    from dsn_core.cli import main as imported_main
+    sys.exit(imported_main())
