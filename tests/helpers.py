@@ -105,3 +105,21 @@ def assert_no_node_left(nodes: dict[str, int]) -> None:
         if stat != 'Z':
             alive.append(name)
     assert not alive, f'still running after launch.sh ended: {alive}'
+
+
+def ring(sensors: int, *, L: int = 5, horizon: int | None = None) -> dict[str, Any]:
+    """The seed scenario with one ``sensors``-sensor ring network used by every task (issue 13):
+    the seed's plant, noise, observer poles and tasks; odd ids measure ``p_x``, even ``p_y``
+    (as in the seed); the ring runs 1-2-...-N-1, sensor N reports."""
+    d = raw(PAPER)
+    net = dict(d['networks'][0])
+    ids = list(range(1, sensors + 1))
+    d['sensors'] = [{'id': i, 'C': [[1, 0, 0, 0]] if i % 2 else [[0, 0, 1, 0]]} for i in ids]
+    net.update(name=f'ring{sensors}', members=ids, reporting=sensors, L=L,
+               edges=[[i, i % sensors + 1] for i in ids])
+    d['networks'] = [net]
+    for task in d['tasks']:
+        task['network'] = net['name']
+    if horizon is not None:
+        d['horizon'] = horizon
+    return d
