@@ -18,7 +18,10 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+import math
 import warnings
+
+import numpy as np
 
 from dsn_core import design
 from dsn_core.bounds import error_system, tight_coefficients
@@ -44,11 +47,13 @@ def is_stable(rho: float) -> bool:
     return rho < 1.0 - design.STABILITY_MARGIN
 
 
+@np.errstate(over='ignore', invalid='ignore')  # an overflowing Psi is +inf, below
 def psi_spectral_radius(scenario: Scenario, eta: int, L: int | None = None) -> float:
-    """``rho(Psi)`` of task ``eta`` with ``L`` rounds per step (default: the configured ``L``)."""
+    """``rho(Psi)`` of task ``eta`` with ``L`` rounds per step (default: the configured ``L``);
+    ``+inf`` when ``Psi`` itself overflows (gains of a valid but extreme scenario)."""
     net = scenario.task(eta).network
-    sysm = error_system(scenario, eta, net if L is None else with_rounds(net, L))
-    return design.spectral_radius(sysm.psi())
+    Psi = error_system(scenario, eta, net if L is None else with_rounds(net, L)).psi()
+    return design.spectral_radius(Psi) if np.isfinite(Psi).all() else math.inf
 
 
 def smallest_stable_L(scenario: Scenario, eta: int, *,
