@@ -34,9 +34,10 @@
 #   --loss P            emulated message loss (lock-step or real time): each consensus value
 #                       is dropped with probability P, 0 <= P < 1, by the hash of
 #                       dsn_core.loss [0]
-#   --slow SENSOR:SECONDS
-#                       fault injection: that sensor's consensus values go out SECONDS late
-#                       (with --realtime its neighbours miss them); repeatable [none]
+#   --slow SENSOR:SECONDS[:FROM_ROUND]
+#                       fault injection: that sensor's consensus values (of the rounds from
+#                       FROM_ROUND on; default all) go out SECONDS late (with --realtime its
+#                       neighbours miss them); repeatable [none]
 #   --help              print this help and exit (also -h)
 #
 # Starts the recorder, one sensor_node per sensor used by the scenario's tasks, the robot_node
@@ -92,7 +93,7 @@ declare -A CRASH_AT=()
 
 log() { printf '[launch] %s\n' "$*"; }
 usage_error() {
-  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--slow SENSOR:SECONDS]; --help explains them)\n' \
+  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--slow SENSOR:SECONDS[:FROM_ROUND]]; --help explains them)\n' \
     "${PROG}" "$1" "${PROG}" >&2
   exit 2
 }
@@ -113,8 +114,8 @@ while (($#)); do
     --loss) need_value "$@"; LOSS="$2"; shift 2 ;;
     --slow)
       need_value "$@"
-      [[ "$2" =~ ^([0-9]+):([0-9]*\.?[0-9]+)$ ]] ||
-        usage_error "--slow must be SENSOR:SECONDS (an integer, a non-negative number), got '$2'"
+      [[ "$2" =~ ^([0-9]+):([0-9]*\.?[0-9]+)(:[0-9]+)?$ ]] ||
+        usage_error "--slow must be SENSOR:SECONDS[:FROM_ROUND] (integers, a non-negative number), got '$2'"
       SLOW+=("$2"); shift 2 ;;
     --foxglove)
       FOXGLOVE_PORT=8765

@@ -91,22 +91,24 @@ def test_realtime_seed_mission_is_certified_and_reproduced_from_its_pattern(tmp_
 
 @pytest.mark.timeout(300)
 def test_a_slow_sensor_loses_its_values_but_the_certificate_holds(tmp_path, ros_domain_id):
-    """Sensor 2's consensus values go out 4 ms late at a quarter of real time (40 ms steps,
-    the rounds within 20 ms): its neighbours 1 and 3 wait for it round after round until the
-    last rounds of a step close without it. The bound follows the realised pattern, the mission
-    completes, and sensor 2 stays alive (never taken for dead).
+    """Sensor 2's last consensus value of each step (round 4, which its neighbours need for
+    their round 5) goes out 30 ms late at a quarter of real time (40 ms steps, the rounds
+    within 20 ms): its neighbours 1 and 3 always close round 5 without it, whatever the load.
+    The bound follows the realised pattern, the mission completes, and sensor 2 stays alive
+    (never taken for dead).
 
     (Were *all* of sensor 2's values lost, the estimates would diverge: the network's gains
     were designed for the lossless graph, and SPEC 5.6 does not promise stability under loss;
     `simulate` with such a pattern never completes, with the bound honestly following the
-    errors up. The delay here is chosen so that the loss is partial.)"""
+    errors up. A uniform delay cannot make the loss partial regardless of load: the first
+    round's deadline, 2/5 of the budget, is earlier than the last round's value arrives.)"""
     out, summary = _run(tmp_path, ros_domain_id, '--realtime', '--rate', '0.25', '--slow',
-                        '2:0.004')
+                        '2:0.03:4')
     pattern = _pattern(out)
     sc = load_scenario(PAPER)
     net = sc.task(1).network
     full = full_masks(net)
-    lost_from_2 = lost_other = 0
+    last_from_2 = lost_from_2 = lost_other = 0
     first_switch = summary['switch_times'][0]
     for t, masks in pattern:
         if t >= first_switch:
@@ -114,12 +116,15 @@ def test_a_slow_sensor_loses_its_values_but_the_certificate_holds(tmp_path, ros_
         gap = full & ~masks
         for a, i in enumerate(net.members):
             for k, j in enumerate(net.neighbours(i)):
-                n = int(np.sum((gap[:, a] >> np.uint64(k)) & np.uint64(1)))
+                bits = (gap[:, a] >> np.uint64(k)) & np.uint64(1)
                 if j == 2:
-                    lost_from_2 += n
+                    lost_from_2 += int(np.sum(bits))
+                    last_from_2 += int(bits[-1])
                 else:
-                    lost_other += n
-    assert lost_from_2 >= first_switch // 2, (lost_from_2, lost_other)  # about a round a step
+                    lost_other += int(np.sum(bits))
+    # Round 5 lost at both neighbours at every step of task 1 (bar the first few, whose
+    # values may still be queued from start-up).
+    assert last_from_2 >= 2 * (first_switch - 1) - 10, (last_from_2, lost_from_2, lost_other)
     assert lost_from_2 > lost_other  # its neighbours lose it most
     assert summary['realtime']['late_values'] > 0
     assert 'faults' not in summary or summary['faults'] == []

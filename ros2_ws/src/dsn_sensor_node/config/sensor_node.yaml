@@ -45,6 +45,11 @@
     # Unit: s. Range: 0..10. Default: 0.0.
     publish_delay: 0.0
 
+    # publish_delay_from: fault injection: publish_delay applies to the values of the rounds
+    # from this one on only (0 = every value; 4 with L = 5: only the last value of a step,
+    # which its neighbours need for their round 5). Unit: none. Range: 0..1000. Default: 0.
+    publish_delay_from: 0
+
     # loss_probability: emulated message loss (lock-step, scripts/launch.sh --loss P): each
     # neighbour value is dropped with this probability by the counter-based hash of
     # dsn_core.loss (the sensor still waits for every value, so the run is deterministic);

@@ -72,6 +72,7 @@ from dsn_runtime.runtime import (
 DEFAULTS: dict[str, Any] = {'sensor_id': 1, 'scenario': '', 'seed': -1, 'crash_at': '',
                             'realtime': False, 'rate': 1.0,
                             'consensus_budget': realtime.DEFAULT_BUDGET, 'publish_delay': 0.0,
+                            'publish_delay_from': 0,
                             'loss_probability': 0.0, 'loss_seed': -1}
 
 
@@ -198,12 +199,13 @@ class SensorNode(LockStepNode):
 
         self.pub_cons = None
         self.send_cons: Any = None
+        self.send_late: Any = None
         if self.all_neighbours:
             self.pub_cons = self.publisher(topics.TYPES['consensus'], topics.consensus_topic(i),
                                            topics.QOS['consensus'])
             self.send_cons = self.pub_cons.publish
             if self.publish_delay > 0:
-                self.send_cons = realtime.DelayedOutlet(self.pub_cons.publish,
+                self.send_late = realtime.DelayedOutlet(self.pub_cons.publish,
                                                         self.publish_delay).bind(self).publish
         self.pub_est = self.publisher(topics.TYPES['estimate'], topics.estimate_topic(i),
                                       topics.QOS['estimate'])
@@ -253,6 +255,10 @@ class SensorNode(LockStepNode):
             'fault injection for tests (s): every consensus value goes out this much later '
             '(a slow sensor; its neighbours miss its values in real time); 0 = none',
             float_range=(0.0, 10.0)))
+        self.publish_delay_from = int(self.param(
+            'publish_delay_from', DEFAULTS['publish_delay_from'],
+            'fault injection: publish_delay applies to the values of rounds >= this one only '
+            '(0 = every value)', int_range=(0, 1000)))
         self.loss_p = float(self.param(
             'loss_probability', DEFAULTS['loss_probability'],
             'emulated message loss (lock-step): each neighbour value is dropped with this '
@@ -551,7 +557,9 @@ class SensorNode(LockStepNode):
 
     def _publish_consensus(self, rnd: int) -> None:
         if self.send_cons is not None and self.neigh:
-            self.send_cons(self.frame_consensus(self.t, rnd, self.sensor_id, self.est.eta,
+            late = self.send_late is not None and rnd >= self.publish_delay_from
+            send = self.send_late if late else self.send_cons
+            send(self.frame_consensus(self.t, rnd, self.sensor_id, self.est.eta,
                                                 self.value, self.gen))
         if self.crash_at is not None and self.crash_at[:2] == (self.t, rnd):
             self._crash()

@@ -86,12 +86,14 @@ def port_in_use(host: str, port: int | None) -> str:
     return ''
 
 
-def _slow(text: str) -> tuple[int, float]:
-    sensor, _, delay = text.partition(':')
+def _slow(text: str) -> tuple[int, tuple[float, int]]:
+    parts = text.split(':')
     try:
-        return int(sensor), float(delay)
+        if len(parts) not in (2, 3):
+            raise ValueError
+        return int(parts[0]), (float(parts[1]), int(parts[2]) if len(parts) == 3 else 0)
     except ValueError:
-        msg = f'expected SENSOR:SECONDS, got {text!r}'
+        msg = f'expected SENSOR:SECONDS[:FROM_ROUND], got {text!r}'
         raise argparse.ArgumentTypeError(msg) from None
 
 
@@ -223,8 +225,9 @@ def _parser() -> argparse.ArgumentParser:
         q.add_argument('--loss', type=float, default=0.0, metavar='P',
                        help='emulated message loss probability (default: %(default)s)')
         q.add_argument('--slow', type=_slow, action='append', default=[],
-                       metavar='SENSOR:SECONDS', help="delay that sensor's consensus values "
-                       '(fault injection; repeatable)')
+                       metavar='SENSOR:SECONDS[:FROM_ROUND]', help="delay that sensor's "
+                       'consensus values (of the rounds from FROM_ROUND on; fault injection; '
+                       'repeatable)')
         q.add_argument('--foxglove', type=int, default=None, metavar='PORT',
                        help='add the live view on this TCP port (0: any free one)')
         q.add_argument('--foxglove-host', default='', metavar='HOST',

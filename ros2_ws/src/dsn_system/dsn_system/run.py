@@ -83,7 +83,8 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
               crash_at: Mapping[int, str] | None = None,
               auth_key_file: str = '', foxglove_port: int | None = None,
               foxglove_host: str = '', realtime: bool = False, rate: float = 1.0,
-              loss: float = 0.0, slow: Mapping[int, float] | None = None) -> list[NodeSpec]:
+              loss: float = 0.0, slow: Mapping[int, tuple[float, int]] | None = None
+              ) -> list[NodeSpec]:
     """Every node of a run of scenario file ``scenario`` (designed: ``sc``), in start order.
 
     Parameters
@@ -113,7 +114,8 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
         Emulated message loss (lock-step): each neighbour value is dropped with this
         probability (the hash of :mod:`dsn_core.loss`, the run's seed).
     slow
-        Fault injection: sensor id -> seconds every consensus value of it goes out late.
+        Fault injection: sensor id -> (seconds, first round): its consensus values of the
+        rounds from that one on (0: all) go out that much late.
 
     A run with receipts (real time or loss) has the sensors put their receipt masks on their
     estimates and the robot and the collector read them (``receipts``). The collector keeps
@@ -143,7 +145,9 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
         if loss > 0:
             p['loss_probability'] = float(loss)
         if slow and i in slow:
-            p['publish_delay'] = float(slow[i])
+            p['publish_delay'] = float(slow[i][0])
+            if slow[i][1]:
+                p['publish_delay_from'] = int(slow[i][1])
         nodes.append(NodeSpec(f'sensor_{i}', *SENSOR, {**p, **key}))
     nodes.append(NodeSpec(*ROBOT, {**common, 'bounds': bounds, **receipts, **clock, **key}))
     plant: dict[str, Any] = {**common, 'seed': seed, **clock}
