@@ -77,7 +77,7 @@ def test_lockstep_with_emulated_loss_equals_simulate_with_the_same_pattern(tmp_p
 def test_realtime_seed_mission_is_certified_and_reproduced_from_its_pattern(tmp_path,
                                                                            ros_domain_id):
     """--realtime at half the scenario's rate (50 Hz: this 2-core machine meets 99 % of the
-    deadlines only at about a quarter, docs/PERFORMANCE.md, so values are lost): the mission
+    deadlines only up to about a third, docs/PERFORMANCE.md, so values are lost): the mission
     completes with no bound violation, the realtime summary is filled in, and the bag's
     pattern reproduces the run."""
     out, summary = _run(tmp_path, ros_domain_id, '--realtime', '--rate', '0.5')
