@@ -44,6 +44,7 @@ from dsn_msgs_py.messages import (
     StepTiming,
     TriggerStatus,
 )
+from dsn_runtime import realtime
 from dsn_runtime.runtime import (
     cached_scenario,
     choice,
@@ -57,7 +58,7 @@ from dsn_runtime.runtime import (
 DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'bounds': 'tight', 'out_dir': '',
                             'wall_clock_origin': 0.0, 'bag_dir': '',
                             'stall_timeout': 10.0, 'receipts': False, 'realtime': False,
-                            'rate': 1.0}
+                            'rate': realtime.DEFAULT_RATE}
 
 
 #: After a stop, how long (s) the recorder waits for the rows up to the stop to complete.
@@ -97,13 +98,8 @@ class RecorderNode(LockStepNode):
             'receipts', DEFAULTS['receipts'],
             "the sensors' estimates carry receipt masks (real time, emulated loss): collect "
             'the realised pattern (receipts.npz) and its summary'))
-        self.realtime = bool(self.param(
-            'realtime', DEFAULTS['realtime'],
-            "real time: collect the plant's step timing (the summary's realtime entry)"))
-        self.rate = float(self.param('rate', DEFAULTS['rate'],
-                                     "real time: the run's speed as a multiple of the "
-                                     "scenario's own rate, for the summary",
-                                     float_range=(0.01, 1000.0)))
+        self.realtime, self.rate = self.clock_params(
+            "real time: collect the plant's step timing (the summary's realtime entry)")
         self.rt_log = RealTimeLog()
         self.origin = origin if origin > 0 else self.t_created
         self._last_progress = time.monotonic()

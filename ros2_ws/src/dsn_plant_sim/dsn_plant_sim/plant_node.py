@@ -55,7 +55,7 @@ from dsn_runtime.runtime import (
 
 #: Parameter defaults (see config/plant_node.yaml).
 DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'horizon': 0, 'realtime': False,
-                            'rate': 1.0}
+                            'rate': realtime.DEFAULT_RATE}
 
 
 class PlantNode(LockStepNode):
@@ -72,13 +72,10 @@ class PlantNode(LockStepNode):
         horizon = int(self.param('horizon', DEFAULTS['horizon'],
                                  "maximum number of steps (0 = the scenario file's horizon)",
                                  int_range=(0, 10_000_000)))
-        self.realtime = bool(self.param(
-            'realtime', DEFAULTS['realtime'],
-            'release step t at its wall-clock tick (t - 1) dt / rate (or when control(t) '
-            'arrives, if later: counted as late); false = lock-step (on each control)'))
-        rate = float(self.param('rate', DEFAULTS['rate'],
-                                "real time: the run's speed as a multiple of the scenario's own "
-                                'rate', float_range=(0.01, 1000.0)))
+        self.realtime, rate = self.clock_params(
+            'release step t at its wall-clock tick, one wall step after the previous one (or '
+            'when control(t) arrives, if later: counted as late); false = lock-step (on each '
+            'control)')
         sc = cached_scenario(str(scenario_path(path)))
         self.scenario = sc
         self.period = realtime.wall_period(sc.dt, rate)

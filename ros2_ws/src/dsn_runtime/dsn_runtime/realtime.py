@@ -1,7 +1,7 @@
 """Wall-clock pieces of the real-time mode (SPEC 8.1, docs/PROTOCOL.md "Real time").
 
-In real time the plant releases step ``t`` at its tick ``(t - 1) * dt / rate`` after the first
-release (or when ``control(t)`` arrives, if later), and each sensor runs its ``L`` consensus
+In real time the plant releases step ``t`` at its tick, one wall step ``dt / rate`` after the
+previous tick (or when ``control(t)`` arrives, if later), and each sensor runs its ``L`` consensus
 rounds against deadlines inside the step: a round closes when every neighbour's value is in or
 when its deadline passes, and uses what arrived (SPEC 5.6). The deadline rule
 (:func:`round_deadline`) is a *step* deadline, ``budget * period`` after the sensor began the
@@ -22,6 +22,9 @@ from dataclasses import dataclass
 import time
 from typing import Any
 
+#: Default speed of a real-time run, a multiple of the scenario's own rate, and its range.
+DEFAULT_RATE = 1.0
+RATE_RANGE = (0.01, 1000.0)
 #: Default share of the wall step period the ``L`` rounds may use (the rest is the report, the
 #: robot's decision and the control's way to the plant).
 DEFAULT_BUDGET = 0.5

@@ -46,6 +46,7 @@ from dsn_core.scenario import load_scenario, Scenario
 from dsn_msgs_py import messages, topics
 from dsn_msgs_py.errors import AuthError, DecodeError, REASONS
 from dsn_msgs_py.messages import Auth, AUTH_KEY_ENV, Ready, Start
+from dsn_runtime import realtime
 
 #: Environment variable naming a directory: at shutdown every node process writes the number
 #: of messages it published per topic to ``<dir>/<node name>.json`` (scripts/launch.sh sets it;
@@ -486,6 +487,17 @@ class LockStepNode(Node):
         if validate is not None:
             self._validators[name] = validate
         return self.declare_parameter(name, default, desc).value
+
+    def clock_params(self, realtime_help: str) -> tuple[bool, float]:
+        """Declare the real-time pair every node of a run shares: ``realtime`` (what it means
+        for this node: ``realtime_help``) and ``rate`` (the run's speed as a multiple of the
+        scenario's own rate; wall step period ``dt / rate``)."""
+        on = bool(self.param('realtime', False, realtime_help))
+        rate = float(self.param('rate', realtime.DEFAULT_RATE,
+                                "real time: the run's speed as a multiple of the scenario's own "
+                                'rate (wall step period = dt / rate)',
+                                float_range=realtime.RATE_RANGE))
+        return on, rate
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:

@@ -70,7 +70,7 @@ from dsn_runtime.runtime import (
 
 #: Parameter defaults (see config/sensor_node.yaml).
 DEFAULTS: dict[str, Any] = {'sensor_id': 1, 'scenario': '', 'seed': -1, 'crash_at': '',
-                            'realtime': False, 'rate': 1.0,
+                            'realtime': False, 'rate': realtime.DEFAULT_RATE,
                             'consensus_budget': realtime.DEFAULT_BUDGET, 'publish_delay': 0.0,
                             'publish_delay_from': 0,
                             'loss_probability': 0.0, 'loss_seed': -1}
@@ -239,13 +239,9 @@ class SensorNode(LockStepNode):
 
     def _declare_timing(self) -> None:
         """The real-time and emulated-loss parameters (docs/PROTOCOL.md, "Real time")."""
-        self.realtime = bool(self.param(
-            'realtime', DEFAULTS['realtime'],
+        self.realtime, self.rate = self.clock_params(
             'run the consensus rounds against wall-clock deadlines (a value that misses its '
-            'round is not used, and counted); false = lock-step (wait for every value)'))
-        self.rate = float(self.param(
-            'rate', DEFAULTS['rate'], "real time: the run's speed as a multiple of the "
-            "scenario's own rate (wall step period = dt / rate)", float_range=(0.01, 1000.0)))
+            'round is not used, and counted); false = lock-step (wait for every value)')
         self.budget = float(self.param(
             'consensus_budget', DEFAULTS['consensus_budget'],
             'real time: share of the wall step period the L rounds may take, from the start '

@@ -68,7 +68,8 @@ from dsn_runtime.runtime import (
 #: Parameter defaults (see config/robot_node.yaml).
 DEFAULTS: dict[str, Any] = {'scenario': '', 'bounds': 'tight', 'probe_after': 2.0,
                             'answer_timeout': 1.0, 'receipts': False, 'realtime': False,
-                            'rate': 1.0, 'mask_wait': 0.25, 'window': DEFAULT_WINDOW}
+                            'rate': realtime.DEFAULT_RATE, 'mask_wait': 0.25,
+                            'window': DEFAULT_WINDOW}
 
 
 class RobotNode(LockStepNode):
@@ -183,13 +184,9 @@ class RobotNode(LockStepNode):
             'receipts', DEFAULTS['receipts'],
             "the sensors' consensus may miss values (real time or emulated loss): their "
             'estimates carry receipt masks and the tight bound follows the realised pattern'))
-        self.realtime = bool(self.param(
-            'realtime', DEFAULTS['realtime'],
+        self.realtime, self.rate = self.clock_params(
             "real time: wait for a step's masks at most mask_wait (else decide it without a "
-            'certificate); false = wait for them'))
-        self.rate = float(self.param('rate', DEFAULTS['rate'],
-                                     "real time: the run's speed as a multiple of the "
-                                     "scenario's own rate", float_range=(0.01, 1000.0)))
+            'certificate); false = wait for them')
         self.mask_wait = float(self.param(
             'mask_wait', DEFAULTS['mask_wait'],
             'real time: how long after the report the robot waits for the masks of the '
