@@ -258,7 +258,7 @@ class RecorderNode(LockStepNode):
 
     def _on_estimate_of(self, topic: str) -> Any:
         sender = int(topic.split('/')[0].split('_')[1])
-        rounds = max(t.network.L for t in self.scenario.tasks) if self.with_receipts else 0
+        rounds = self.scenario.max_rounds if self.with_receipts else 0
         decode = Estimate.decoder(self.scenario.n, frozenset((sender,)), rounds)
 
         def cb(msg: bytes) -> None:

@@ -122,7 +122,7 @@ def _collect(rb: RunBag) -> _Parts:
               topics.TASK, topics.RECONFIG, *est_topics}
     if rb.rate is not None:  # a real-time run: the plant's timing (as the collector reads it)
         wanted.add(topics.TIMING)
-    rounds = max(t.network.L for t in sc.tasks)
+    rounds = sc.max_rounds
     parts = _Parts(counts={k: 0 for k in sorted(wanted)})
     for topic, _, raw in rb.messages(wanted):
         parts.counts[topic] += 1
@@ -242,7 +242,7 @@ class _Recorded:
         self.end: m.MissionEnd | None = None
         self.duplicates: list[str] = []
         rows = {i: sc.sensors[i].C.shape[0] for i in ids}
-        rounds = max(t.network.L for t in sc.tasks)
+        rounds = sc.max_rounds
         decode_report = m.Estimate.report_decoder(sc.n, frozenset(reporters))
         openers: dict[str, Any] = {}
         for topic, stamp, raw in rb.messages():

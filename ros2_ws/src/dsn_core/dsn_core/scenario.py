@@ -151,6 +151,11 @@ class Scenario:
         """Input dimension."""
         return int(self.B.shape[1])
 
+    @property
+    def max_rounds(self) -> int:
+        """The largest ``L`` of the tasks' networks: the most receipt masks a step carries."""
+        return max(t.network.L for t in self.tasks)
+
     def task(self, eta: int) -> Task:
         """Task ``eta`` (1-based)."""
         return self.tasks[eta - 1]

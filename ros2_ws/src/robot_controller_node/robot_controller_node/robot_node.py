@@ -141,7 +141,7 @@ class RobotNode(LockStepNode):
                                          self._on_report, topics.QOS[topics.REPORT])
         self.sub_est = []
         if self.receipts:
-            rounds = max(t.network.L for t in sc.tasks)
+            rounds = sc.max_rounds
             self.decode_estimate = {i: Estimate.decoder(sc.n, frozenset((i,)), rounds)
                                     for i in ids}
             self.sub_est = [self.subscribe(topics.TYPES['estimate'], topics.estimate_topic(i),
