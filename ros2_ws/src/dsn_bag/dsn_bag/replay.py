@@ -30,7 +30,7 @@ from dsn_core import rng
 from dsn_core.bounds import DEFAULT_WINDOW
 from dsn_core.controller import TaskSwitchController
 from dsn_core.estimator import Array, SensorEstimator, Value
-from dsn_core.loss import received_neighbours
+from dsn_core.loss import heard_in_round
 from dsn_core.simulate import RunResult, write_run
 from dsn_msgs_py import messages as m
 from dsn_msgs_py import topics
@@ -450,9 +450,7 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
                 pending.append((t, masks))
             for rnd in range(net.L + 1):
                 if rnd > 0:
-                    heard = {i: net.neighbours(i) if masks is None else
-                             received_neighbours(net, i, int(masks[rnd - 1, a]))
-                             for a, i in enumerate(net.members)}
+                    heard = heard_in_round(net, masks, rnd)
                     vals = {i: sensors[i].consensus(vals[i], [(j, vals[j]) for j in heard[i]])
                             for i in net.members}
                 if rnd == net.L:

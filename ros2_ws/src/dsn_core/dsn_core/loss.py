@@ -420,6 +420,16 @@ def received_neighbours(network: Network, i: int, mask: int) -> tuple[int, ...]:
     return tuple(j for k, j in enumerate(network.neighbours(i)) if (int(mask) >> k) & 1)
 
 
+def heard_in_round(network: Network, masks: MaskArray | None,
+                   rnd: int) -> dict[int, tuple[int, ...]]:
+    """Member -> the neighbours whose values round ``rnd`` (1-based) used, by the step's
+    ``(L, N)`` masks (``None``: lock-step, every neighbour)."""
+    if masks is None:
+        return {i: network.neighbours(i) for i in network.members}
+    return {i: received_neighbours(network, i, int(masks[rnd - 1, a]))
+            for a, i in enumerate(network.members)}
+
+
 def mask_of(network: Network, i: int, received: Iterable[int]) -> int:
     """The mask of ``i`` that says exactly the neighbours ``received`` arrived."""
     got = set(received)

@@ -35,10 +35,10 @@ from dsn_core.estimator import measure, SensorEstimator
 from dsn_core.faults import Fault
 from dsn_core.loss import (
     bounds_note,
+    heard_in_round,
     LossModel,
     MaskArray,
     ReceiptPattern,
-    received_neighbours,
     RecordedReceipts,
 )
 from dsn_core.scenario import Network, Scenario
@@ -409,10 +409,8 @@ def sensor_step(sc: Scenario, net: Network, sensors: dict[int, SensorEstimator],
     masks = None if receipts is None else receipts.masks(net, t)
     if receipts is not None and masks is None:
         raise LossModelError('receipts', f'step {t}: no masks, the run cannot be reproduced')
-    full = {i: net.neighbours(i) for i in net.members}
     for rnd in range(net.L):
-        heard = full if masks is None else {
-            i: received_neighbours(net, i, int(masks[rnd, a])) for a, i in enumerate(net.members)}
+        heard = heard_in_round(net, masks, rnd + 1)
         vals = {i: sensors[i].consensus(vals[i], [(j, vals[j]) for j in heard[i]])
                 for i in net.members}
     for i in net.members:
