@@ -38,11 +38,25 @@
 #                       fault injection: that sensor's consensus values (of the rounds from
 #                       FROM_ROUND on; default all) go out SECONDS late (with --realtime its
 #                       neighbours miss them); repeatable [none]
+#   --hosts N|FILE      spread the run over N emulated hosts (each network's sensors on one,
+#                       the robot with the recorder on one, the plant on one; fewer hosts
+#                       share, more split networks), or as the YAML FILE places the nodes
+#                       (hosts: {HOST: [NODE, ...]}); a host is a network namespace on an
+#                       emulated LAN (dsn_system.hosts; needs root); DIR/hosts.json says
+#                       which node runs where [off: every node on this host]
+#   --discovery MODE    with --hosts: multicast (the LAN forwards multicast; Fast DDS's
+#                       simple discovery) or peers (the LAN drops multicast; the nodes find
+#                       each other through ROS_STATIC_PEERS, every host's address) [multicast]
+#   --link-loss HOST:P  with --hosts: drop that share 0 <= P < 1 of the packets on HOST's
+#                       link, both ways (tc HTB + a BPF filter); repeatable [none]
+#   --key-file FILE     authenticate with the key in FILE (64 hex digits; what every host of
+#                       a run across machines must share) instead of a fresh one; copied to
+#                       DIR/.auth_key [a fresh per-run key]
 #   --help              print this help and exit (also -h)
 #
 # Starts the recorder, one sensor_node per sensor used by the scenario's tasks, the robot_node
 # and the plant_node (venv console scripts, each with its package's config/*.yaml plus -p
-# overrides), writes DIR/nodes.json (node name -> pid) once they are up, waits for the mission
+# overrides), writes DIR/nodes.json (node name -> {pid, host}) once they are up, waits for the mission
 # to end, prints a summary, and leaves DIR/summary.json, DIR/trajectory.npz (the simulator's
 # format), DIR/cpu.json (CPU seconds per node process, except the recorder, which has exited),
 # DIR/logs/<node>.log, DIR/counts/<node>.json (messages each node sent, per topic; merged into
@@ -89,11 +103,15 @@ REALTIME=0
 RATE=1
 LOSS=0
 SLOW=()
+HOSTS=''
+DISCOVERY='multicast'
+LINK_LOSS=()
+KEY_IN=''
 declare -A CRASH_AT=()
 
 log() { printf '[launch] %s\n' "$*"; }
 usage_error() {
-  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--slow SENSOR:SECONDS[:FROM_ROUND]]; --help explains them)\n' \
+  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--slow SENSOR:SECONDS[:FROM_ROUND]] [--hosts N|FILE] [--discovery multicast|peers] [--link-loss HOST:P] [--key-file FILE]; --help explains them)\n' \
     "${PROG}" "$1" "${PROG}" >&2
   exit 2
 }
@@ -117,6 +135,14 @@ while (($#)); do
       [[ "$2" =~ ^([0-9]+):([0-9]*\.?[0-9]+)(:[0-9]+)?$ ]] ||
         usage_error "--slow must be SENSOR:SECONDS[:FROM_ROUND] (integers, a non-negative number), got '$2'"
       SLOW+=("$2"); shift 2 ;;
+    --hosts) need_value "$@"; HOSTS="$2"; shift 2 ;;
+    --discovery) need_value "$@"; DISCOVERY="$2"; shift 2 ;;
+    --link-loss)
+      need_value "$@"
+      [[ "$2" =~ ^[A-Za-z0-9_]+:[0-9]*\.?[0-9]+$ ]] && awk -v p="${2##*:}" 'BEGIN { exit !(p < 1) }' ||
+        usage_error "--link-loss must be HOST:P with 0 <= P < 1, got '$2'"
+      LINK_LOSS+=("$2"); shift 2 ;;
+    --key-file) need_value "$@"; KEY_IN="$2"; shift 2 ;;
     --foxglove)
       FOXGLOVE_PORT=8765
       if [[ $# -ge 2 && "$2" != -* ]]; then FOXGLOVE_PORT="$2"; shift; fi
@@ -155,6 +181,24 @@ if ((REALTIME)) && ((${#CRASH_AT[@]})); then
 fi
 [[ "${LOSS}" =~ ^[0-9]*\.?[0-9]+$ ]] && awk -v p="${LOSS}" 'BEGIN { exit !(p >= 0 && p < 0.99) }' ||
   usage_error "--loss must be a probability in [0, 0.99), got '${LOSS}'"
+if [[ -n "${HOSTS}" ]]; then
+  [[ "${HOSTS}" =~ ^[0-9]+$ && "${HOSTS}" -ge 1 ]] || [[ -f "${HOSTS}" ]] ||
+    usage_error "--hosts must be a number of hosts >= 1 or a placement YAML file, got '${HOSTS}'"
+  [[ "$(id -u)" == 0 ]] || usage_error '--hosts needs root (it creates network namespaces)'
+  command -v ip >/dev/null || usage_error '--hosts needs the ip command (iproute2)'
+  [[ -f "${HOSTS}" ]] && HOSTS="$(realpath "${HOSTS}")"
+else
+  [[ "${DISCOVERY}" == multicast ]] || usage_error '--discovery needs --hosts'
+  ((${#LINK_LOSS[@]} == 0)) || usage_error '--link-loss needs --hosts'
+fi
+case "${DISCOVERY}" in multicast | peers) ;; *) usage_error "--discovery must be multicast or peers, got '${DISCOVERY}'" ;; esac
+if [[ -n "${KEY_IN}" ]]; then
+  ((AUTH)) || usage_error '--key-file cannot be combined with --no-auth'
+  [[ -r "${KEY_IN}" ]] || usage_error "--key-file: cannot read '${KEY_IN}'"
+  [[ "$(tr -d ' \n' <"${KEY_IN}")" =~ ^[0-9a-fA-F]{64}$ ]] ||
+    usage_error "--key-file: '${KEY_IN}' must hold a 32-byte key as 64 hex digits"
+  KEY_IN="$(realpath "${KEY_IN}")"
+fi
 
 if [[ ! -x "${PY}" || ! -f "${VENV}/.dsn_nav_stamp" || ! -x "${VENV}/bin/recorder_node" ]]; then
   log 'venv missing or incomplete: bootstrapping with scripts/setup.sh'
@@ -176,7 +220,11 @@ KEY_FILE=''
 if ((AUTH)); then
   KEY_FILE="${OUT}/.auth_key"
   rm -f "${KEY_FILE}"
-  (umask 077 && head -c 32 /dev/urandom | od -An -v -tx1 | tr -d ' \n' >"${KEY_FILE}")
+  if [[ -n "${KEY_IN}" ]]; then
+    (umask 077 && tr -d ' \n' <"${KEY_IN}" >"${KEY_FILE}")
+  else
+    (umask 077 && head -c 32 /dev/urandom | od -An -v -tx1 | tr -d ' \n' >"${KEY_FILE}")
+  fi
   export DSN_AUTH_KEY_FILE="${KEY_FILE}"
 else
   unset DSN_AUTH_KEY_FILE
@@ -197,10 +245,28 @@ if ((REALTIME)); then NODES_ARGS+=(--realtime --rate "${RATE}"); fi
 NODES_ARGS+=(--loss "${LOSS}")
 for s in "${SLOW[@]+"${SLOW[@]}"}"; do NODES_ARGS+=(--slow "${s}"); done
 [[ -z "${FOXGLOVE_PORT}" ]] || NODES_ARGS+=(--foxglove "${FOXGLOVE_PORT}" --foxglove-host "${FOXGLOVE_HOST}")
-if ! SENSORS="$("${PY}" -m dsn_system.launch prepare "${SCENARIO}" "${DSN_SCENARIO_CACHE}" \
-  "${NODES_ARGS[@]}" 2>&1)"; then
-  usage_error "${SENSORS}"  # one line: the invalid scenario, or the live view's busy port
+# Emulated hosts (--hosts): network namespaces named after a run id unique on this machine;
+# removed on every exit (teardown_hosts), after the nodes in them have stopped.
+RUN_ID=''
+HOST_NAMES=()
+rm -f "${OUT}/hosts.json"
+teardown_hosts() {
+  [[ -n "${RUN_ID}" ]] || return 0
+  "${PY}" -m dsn_system.hosts down "${RUN_ID}" || log "could not remove the namespaces dsn-${RUN_ID}*"
+  RUN_ID=''
+}
+if [[ -n "${HOSTS}" ]]; then
+  RUN_ID="$$_${RANDOM}"
+  NODES_ARGS+=(--hosts "${HOSTS}" --run-id "${RUN_ID}" --discovery "${DISCOVERY}")
+  for l in "${LINK_LOSS[@]+"${LINK_LOSS[@]}"}"; do NODES_ARGS+=(--link-loss "${l}"); done
+  trap 'teardown_hosts' EXIT
 fi
+if ! PREPARED="$("${PY}" -m dsn_system.launch prepare "${SCENARIO}" "${DSN_SCENARIO_CACHE}" \
+  "${NODES_ARGS[@]}" 2>&1)"; then
+  usage_error "${PREPARED}"  # one line: the invalid scenario or placement, the live view's busy port
+fi
+SENSORS="$(sed -n 1p <<<"${PREPARED}")"
+read -r -a HOST_NAMES <<<"$(sed -n 2p <<<"${PREPARED}")"
 for i in "${!CRASH_AT[@]}"; do
   [[ " ${SENSORS} " == *" ${i} "* ]] || usage_error "--crash-at: ${i} is not a sensor of the scenario (${SENSORS})"
 done
@@ -227,10 +293,23 @@ fi
 export ROS_DOMAIN_ID="${DOMAIN_ID}"
 # A history limit that a reader of a killed process cannot exhaust (see the comment in the
 # file); an explicit setting wins. Fast DDS 2.14 reads FASTRTPS_DEFAULT_PROFILES_FILE.
-export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-${REPO_ROOT}/config/fastdds_profile.xml}"
+# Real time and lossy links use the profile with 10 ms heartbeats: a reliable reader holds back
+# a writer's later samples until a lost one is repaired, which the default 3 s heartbeat makes
+# a stall of seconds (config/fastdds_lossy.xml).
+PROFILE="${REPO_ROOT}/config/fastdds_profile.xml"
+if ((REALTIME)) || ((${#LINK_LOSS[@]})); then PROFILE="${REPO_ROOT}/config/fastdds_lossy.xml"; fi
+export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-${PROFILE}}"
 # UDP loopback only: measured ~8 % more steps/s and less CPU than the default UDP + shared
 # memory between these 15 small processes (docs/PERFORMANCE.md); an explicit setting wins.
 export FASTDDS_BUILTIN_TRANSPORTS="${FASTDDS_BUILTIN_TRANSPORTS:-UDPv4}"
+if ((${#HOST_NAMES[@]})); then
+  "${PY}" -m dsn_system.hosts up --from "${OUT}/hosts.json" ||
+    { log "could not create the emulated hosts (${OUT}/hosts.json)"; exit 1; }
+  if [[ "${DISCOVERY}" == peers ]]; then
+    ROS_STATIC_PEERS="$("${PY}" -c 'import json, sys; print(";".join(h["address"] for h in json.load(open(sys.argv[1]))["hosts"].values()))' "${OUT}/hosts.json")"
+    export ROS_STATIC_PEERS
+  fi
+fi
 # The ROS wheels re-exec every interpreter once to set LD_LIBRARY_PATH; do it once here.
 if [[ -z "${_ROS_WHEELS_BOOTSTRAP_COMPLETE:-}" ]]; then
   LD_LIBRARY_PATH="$("${PY}" -c 'import os; print(os.environ.get("LD_LIBRARY_PATH", ""))')"
@@ -283,20 +362,31 @@ on_signal() {
 }
 trap 'on_signal INT 130' INT
 trap 'on_signal TERM 143' TERM
-trap 'stop_children' EXIT
+trap 'stop_children; teardown_hosts' EXIT
 
+declare -A HOST_OF=()
 start() {
-  # start NAME ARGV...
-  local name="$1"
-  shift
-  "$@" >"${OUT}/logs/${name}.log" 2>&1 &
+  # start NAME HOST ARGV... (HOST -: this one; else inside its emulated host's namespace,
+  # where `ip netns exec` execs the node: the pid is the node's)
+  local name="$1" host="$2"
+  shift 2
+  if [[ "${host}" == - ]]; then
+    "$@" >"${OUT}/logs/${name}.log" 2>&1 &
+  else
+    ip netns exec "dsn-${RUN_ID}-${host}" "$@" >"${OUT}/logs/${name}.log" 2>&1 &
+  fi
   PIDS[${name}]=$!
+  HOST_OF[${name}]="${host}"
   ORDER+=("${name}")
 }
 
 read -r -a SENSOR_IDS <<<"${SENSORS}"
 log "scenario ${SCENARIO} (sensors: ${SENSORS}), seed ${SEED}, bounds ${BOUNDS}"
 log "ROS_DOMAIN_ID=${ROS_DOMAIN_ID}; executor ${DSN_EXECUTOR:-events}; output ${OUT}"
+if ((${#HOST_NAMES[@]})); then
+  log "emulated hosts: ${HOST_NAMES[*]} (namespaces dsn-${RUN_ID}-HOST on 10.77.0.0/24; discovery ${DISCOVERY}${ROS_STATIC_PEERS:+, ROS_STATIC_PEERS=${ROS_STATIC_PEERS}}; ${OUT}/hosts.json)"
+  for l in "${LINK_LOSS[@]+"${LINK_LOSS[@]}"}"; do log "link loss: ${l%%:*} drops ${l##*:} of its packets"; done
+fi
 if ((AUTH)); then log "authentication: HMAC-SHA256, per-run key ${KEY_FILE} (mode 0600)"
 else log 'authentication: OFF (--no-auth): forged messages cannot be told apart'; fi
 mapfile -d '' -t FIELDS <"${OUT}/.nodes"
@@ -321,7 +411,12 @@ done
 {
   printf '{'
   sep=''
-  for name in "${ORDER[@]}"; do printf '%s"%s": %s' "${sep}" "${name}" "${PIDS[${name}]}"; sep=', '; done
+  for name in "${ORDER[@]}"; do
+    host="${HOST_OF[${name}]}"
+    [[ "${host}" != - ]] || host='local'
+    printf '%s"%s": {"pid": %s, "host": "%s"}' "${sep}" "${name}" "${PIDS[${name}]}" "${host}"
+    sep=', '
+  done
   printf '}\n'
 } >"${OUT}/nodes.json.tmp"
 mv "${OUT}/nodes.json.tmp" "${OUT}/nodes.json"
@@ -406,6 +501,11 @@ done
 
 log 'stopping the nodes'
 stop_children
+if [[ -n "${RUN_ID}" ]]; then
+  # What every host's link carried (bytes, packets, packets the loss filter dropped).
+  "${PY}" -m dsn_system.hosts stats "${RUN_ID}" >"${OUT}/links.json" 2>/dev/null || rm -f "${OUT}/links.json"
+fi
+teardown_hosts
 trap - EXIT
 WALL="$(awk -v t0="${T0}" -v t1="$(date +%s.%N)" 'BEGIN { printf "%.2f", t1 - t0 }')"
 

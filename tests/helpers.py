@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import json
 import os
 from pathlib import Path
 import signal
@@ -90,6 +91,12 @@ def wait_for_run_start(proc: subprocess.Popen[str], out: Path, *, timeout: float
         assert time.monotonic() < deadline, 'the run never started'
         assert proc.poll() is None, proc.communicate()[0]
         time.sleep(0.2)
+
+
+def node_pids(out: Path) -> dict[str, int]:
+    """Node name -> pid of the launch.sh run in ``out`` (its ``nodes.json``)."""
+    nodes = json.loads((out / 'nodes.json').read_text(encoding='utf-8'))
+    return {name: int(d['pid']) for name, d in nodes.items()}
 
 
 def assert_no_node_left(nodes: dict[str, int]) -> None:

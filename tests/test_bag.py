@@ -32,7 +32,16 @@ from dsn_core.simulate import load_trajectory
 from dsn_msgs_py import codec
 from dsn_msgs_py.messages import step_of, TYPES
 
-from helpers import assert_no_node_left, finish, launch, MIXED, PAPER, REPO, wait_for_run_start
+from helpers import (
+    assert_no_node_left,
+    finish,
+    launch,
+    MIXED,
+    node_pids,
+    PAPER,
+    REPO,
+    wait_for_run_start,
+)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -819,7 +828,7 @@ def test_repair_a_bag_whose_recorder_was_sigkilled_mid_run(tmp_path, ros_domain_
     proc = launch('--out', str(out), '--timeout', '150', '--domain-id', str(ros_domain_id))
     try:
         wait_for_run_start(proc, out)
-        nodes = json.loads((out / 'nodes.json').read_text())
+        nodes = node_pids(out)
         time.sleep(1.0)  # the seed run takes several seconds across processes
         os.kill(nodes['recorder'], signal.SIGKILL)
         rc, log = finish(proc, timeout=90)

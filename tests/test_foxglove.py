@@ -30,7 +30,7 @@ from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
 from dsn_msgs_py import topics
 
-from helpers import assert_no_node_left, finish, launch, long_mission
+from helpers import assert_no_node_left, finish, launch, long_mission, node_pids
 
 #: The protocol version the foxglove-sdk server speaks (it refuses the legacy
 #: ``foxglove.websocket.v1`` alone with HTTP 400).
@@ -166,7 +166,7 @@ def test_live_view_serves_every_topic_as_cdr(tmp_path, ros_domain_id):
     cost = re.search(r'forwarded (\d+) messages \(([\d.]+) us each\)', bridge_log)
     assert cost and int(cost.group(1)) > 0, bridge_log
     print(f'live view: forwarded {cost.group(1)} messages, {cost.group(2)} us each')
-    nodes = json.loads((out / 'nodes.json').read_text())
+    nodes = node_pids(out)
     assert 'foxglove' in nodes
     assert_no_node_left(nodes)
 

@@ -26,7 +26,7 @@ from dsn_core.faults import Fault
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
 
-from helpers import assert_no_node_left, finish, launch, PAPER, wait_for_run_start
+from helpers import assert_no_node_left, finish, launch, node_pids, PAPER, wait_for_run_start
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -44,7 +44,7 @@ def _run_and_kill(tmp_path: Path, domain: int, victims: list[str], *, after: flo
     try:
         wait_for_run_start(proc, out)
         time.sleep(after)
-        nodes = json.loads((out / 'nodes.json').read_text())
+        nodes = node_pids(out)
         killed_at = time.time()
         for name in victims:
             os.kill(nodes[name], sig)
@@ -147,7 +147,7 @@ def _run_with_crash(tmp_path: Path, domain: int, *crashes: str) -> tuple[int, st
     proc = launch('--scenario', str(PAPER), '--seed', '1', '--out', str(out), '--timeout', '150',
                   '--domain-id', str(domain), *args)
     rc, log = finish(proc, timeout=180)
-    assert_no_node_left(json.loads((out / 'nodes.json').read_text()))
+    assert_no_node_left(node_pids(out))
     with RunBag(out / 'bag') as rb:
         assert rb.finished, log
     summary = json.loads((out / 'summary.json').read_text())
@@ -239,7 +239,7 @@ def test_a_node_paused_past_its_lease_is_suspected_not_taken_for_dead(tmp_path, 
     try:
         wait_for_run_start(proc, out)
         time.sleep(1.0)
-        nodes = json.loads((out / 'nodes.json').read_text())
+        nodes = node_pids(out)
         os.kill(nodes[victim], signal.SIGSTOP)
         time.sleep(PAUSE_S)
         os.kill(nodes[victim], signal.SIGCONT)

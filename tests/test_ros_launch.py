@@ -21,6 +21,7 @@ from helpers import (
     LAUNCH,
     launch,
     MIXED,
+    node_pids,
     PAPER,
     wait_for_run_start,
 )
@@ -40,7 +41,7 @@ def test_launch_runs_every_node_as_a_process_and_equals_simulate(tmp_path, ros_d
     rc, log = finish(proc, timeout=220)
     assert rc == 0, log
     sc = load_scenario(path)
-    nodes = json.loads((out / 'nodes.json').read_text())
+    nodes = node_pids(out)
     assert set(nodes) == {'recorder', 'robot', 'plant'} | {f'sensor_{i}' for i in sc.sensor_ids}
     assert len(set(nodes.values())) == len(nodes)  # one OS process per node
     assert_no_node_left(nodes)
@@ -71,7 +72,7 @@ def test_launch_sigterm_stops_every_node_and_writes_what_it_has(tmp_path, ros_do
     try:
         wait_for_run_start(proc, out)
         time.sleep(1.0)  # let some steps run (the paper bounds never end the mission)
-        nodes = json.loads((out / 'nodes.json').read_text())
+        nodes = node_pids(out)
         proc.send_signal(signal.SIGTERM)
         rc, log = finish(proc, timeout=60)
     finally:
@@ -119,7 +120,7 @@ def test_launch_stops_the_mission_when_the_bound_mode_cannot_follow_a_dead_senso
         # Not within the first lease after the start: a writer killed before its liveliness
         # ever reached the robot is not reported lost (docs/RELIABILITY.md, "Detection").
         time.sleep(1.0)
-        nodes = json.loads((out / 'nodes.json').read_text())
+        nodes = node_pids(out)
         os.kill(nodes['sensor_3'], signal.SIGKILL)
         rc, log = finish(proc, timeout=60)
     finally:
@@ -149,7 +150,7 @@ def test_a_timeout_during_start_up_still_leaves_a_summary(tmp_path, ros_domain_i
     assert summary['stop_reason'] == 'timeout: the mission did not end within 0.5 s'
     assert (summary['steps'], summary['mission_complete'], summary['run_finished']) == \
         (0, False, False)
-    assert_no_node_left(json.loads((out / 'nodes.json').read_text()))
+    assert_no_node_left(node_pids(out))
     assert not [f.name for f in (out / 'logs').glob('*.log') if 'Traceback' in f.read_text()]
 
 
@@ -161,6 +162,6 @@ def test_launch_timeout_fails_with_a_reason_and_still_writes_a_summary(tmp_path,
                               '--timeout', '8', '--domain-id', str(ros_domain_id)), timeout=90)
     assert rc == 1, log
     assert 'FAILED: timeout: the mission did not end within 8 s' in log
-    assert_no_node_left(json.loads((out / 'nodes.json').read_text()))
+    assert_no_node_left(node_pids(out))
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['mission_complete'] is False and summary['run_finished'] is False

@@ -22,7 +22,7 @@ from dsn_core.loss import full_masks, LossModel, RecordedReceipts
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
 
-from helpers import assert_no_node_left, finish, launch, PAPER
+from helpers import assert_no_node_left, finish, launch, node_pids, PAPER
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -33,7 +33,7 @@ def _run(tmp_path: Path, domain: int, *flags: str) -> tuple[Path, dict]:
                   '200', '--domain-id', str(domain), *flags)
     rc, log = finish(proc, timeout=240)
     assert rc == 0, log
-    assert_no_node_left(json.loads((out / 'nodes.json').read_text()))
+    assert_no_node_left(node_pids(out))
     return out, json.loads((out / 'summary.json').read_text())
 
 

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from helpers import assert_no_node_left, REPO, wait_for_run_start
+from helpers import assert_no_node_left, node_pids, REPO, wait_for_run_start
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -52,7 +52,7 @@ def test_sigterm_stops_the_stress_run_and_leaves_nothing_behind(tmp_path):
             assert time.monotonic() < deadline and proc.poll() is None, 'run 1 never started'
             time.sleep(0.2)
         wait_for_run_start(proc, out / 'run_1')
-        nodes = json.loads((out / 'run_1' / 'nodes.json').read_text())
+        nodes = node_pids(out / 'run_1')
         os.kill(proc.pid, signal.SIGTERM)
         rc = proc.wait(timeout=120)
     finally:

@@ -304,7 +304,8 @@ class RecorderNode(LockStepNode):
         if self.end is not None or self.stop_reason is not None:
             return
         last = max(self.diags, default=0)
-        self._stop(None, f'the {role} process died (its liveliness was lost after step {last})')
+        self._stop(None, f'the {role} process died or its host became unreachable (its '
+                   f'liveliness was lost after step {last})')
 
     def _stop(self, last_row: int | None, reason: str) -> None:
         """End the run early: rows up to ``last_row`` (None: whatever is complete now)."""

@@ -33,8 +33,10 @@ from typing import Any, BinaryIO
 
 from dsn_core.bounds import BOUND_MODES
 from dsn_core.errors import DsnCoreError
+from dsn_core.scenario import Scenario
 from dsn_runtime.runtime import cached_scenario, write_scenario_cache
-from dsn_system.run import DEFAULT_HOST, run_nodes
+from dsn_system.hosts import EmulatedHosts, HostsError, Placement, placement
+from dsn_system.run import DEFAULT_HOST, NodeSpec, run_nodes
 
 
 def prepare(args: argparse.Namespace) -> int:
@@ -55,11 +57,41 @@ def prepare(args: argparse.Namespace) -> int:
     if busy:
         print(f'--foxglove: {busy}')
         return 2
+    specs = _specs(args)
+    placed = None
+    if args.hosts:
+        try:
+            placed = place(args, [s.name for s in specs], sc)
+        except HostsError as exc:
+            print(str(exc))
+            return 2
     if args.nodes_out:
         with open(args.nodes_out, 'wb') as f:
-            write_nodes(f, args)
+            write_nodes(f, args, specs, placed)
     print(' '.join(str(i) for i in sc.sensor_ids))
+    if placed is not None:
+        print(' '.join(placed.hosts))
     return 0
+
+
+def place(args: argparse.Namespace, names: list[str], sc: Scenario) -> Placement:
+    """The run's placement on hosts (``--hosts``), written with the emulated hosts' names,
+    addresses and link losses to ``OUT/hosts.json`` (``python -m dsn_system.hosts up --from``
+    builds them from it)."""
+    if args.foxglove is not None:
+        raise HostsError('--foxglove cannot be combined with --hosts (the live view would '
+                         'serve inside an emulated host, unreachable from this one)')
+    placed = placement(args.hosts, names, [n.members for n in sc.networks.values()])
+    for host, _ in args.link_loss:
+        if host not in placed.hosts:
+            raise HostsError(f"--link-loss: {host!r} is not a host of the run "
+                             f"({', '.join(placed.hosts)})")
+    hosts = EmulatedHosts(args.run_id, placed.hosts, multicast=args.discovery == 'multicast')
+    described = {**hosts.describe(placed), 'discovery': args.discovery,
+                 'link_loss': dict(args.link_loss)}
+    path = Path(args.out) / 'hosts.json'
+    path.write_text(json.dumps(described, indent=2) + '\n', encoding='utf-8')
+    return placed
 
 
 def port_in_use(host: str, port: int | None) -> str:
@@ -97,6 +129,18 @@ def _slow(text: str) -> tuple[int, tuple[float, int]]:
         raise argparse.ArgumentTypeError(msg) from None
 
 
+def _link_loss(text: str) -> tuple[str, float]:
+    host, sep, p = text.rpartition(':')
+    try:
+        value = float(p)
+        if not sep or not host or not 0.0 <= value < 1.0:
+            raise ValueError
+    except ValueError:
+        msg = f'expected HOST:P with 0 <= P < 1, got {text!r}'
+        raise argparse.ArgumentTypeError(msg) from None
+    return host, value
+
+
 def _crash(text: str) -> tuple[int, str]:
     sensor, _, rest = text.partition(':')
     if not sensor.isdigit() or not rest:
@@ -105,17 +149,24 @@ def _crash(text: str) -> tuple[int, str]:
     return int(sensor), rest
 
 
-def write_nodes(out: BinaryIO, args: argparse.Namespace) -> None:
-    """Write every node of the run: name, argv..., each field NUL-terminated, then an empty one."""
-    specs = run_nodes(args.scenario, cached_scenario(args.scenario), seed=args.seed,
+def _specs(args: argparse.Namespace) -> list[NodeSpec]:
+    """The run's nodes from the command line."""
+    return run_nodes(args.scenario, cached_scenario(args.scenario), seed=args.seed,
                       bounds=args.bounds, record=args.record, out_dir=args.out,
                       bag_dir=str(Path(args.out) / 'bag'),
                       wall_clock_origin=args.wall_clock_origin, crash_at=dict(args.crash_at),
                       foxglove_port=args.foxglove, foxglove_host=args.foxglove_host,
                       realtime=args.realtime, rate=args.rate, loss=args.loss,
                       slow=dict(args.slow))
-    for spec in specs:
-        for f in [spec.name, *spec.argv(Path(args.prefix))]:
+
+
+def write_nodes(out: BinaryIO, args: argparse.Namespace, specs: list[NodeSpec] | None = None,
+                placed: Placement | None = None) -> None:
+    """Write every node of the run: name, host (``-``: this one), argv..., each field
+    NUL-terminated, then an empty one."""
+    for spec in specs if specs is not None else _specs(args):
+        host = placed.of[spec.name] if placed is not None else '-'
+        for f in [spec.name, host, *spec.argv(Path(args.prefix))]:
             out.write(f.encode() + b'\0')
         out.write(b'\0')
     out.flush()
@@ -133,7 +184,8 @@ def stop_reason(out: Path) -> str:
 def summary(out: Path) -> int:
     """Merge the sent counts into ``out/summary.json``, print the run, draw its figures."""
     from dsn_bag.counts import merge
-    s = merge(out)
+    merge(out)
+    s = merge_hosts(out)
     for line in summary_lines(s):
         print(f'[launch] {line}')
     try:
@@ -147,6 +199,31 @@ def summary(out: Path) -> int:
     except Exception as exc:  # noqa: BLE001 - figures are a convenience; the run files are written
         print(f'[launch] could not draw the figures: {exc}')
     return 0
+
+
+def merge_hosts(out: Path) -> dict[str, Any]:
+    """Add which node ran where to ``out/summary.json`` (``hosts``: per host its address,
+    nodes and, from ``links.json``, what its link carried; ``discovery``, ``link_loss``) when
+    the run was spread over hosts (``out/hosts.json``); return the summary."""
+    path = out / 'summary.json'
+    summary: dict[str, Any] = json.loads(path.read_text(encoding='utf-8'))
+    try:
+        described = json.loads((out / 'hosts.json').read_text(encoding='utf-8'))
+    except OSError:
+        return summary
+    try:
+        links = json.loads((out / 'links.json').read_text(encoding='utf-8'))
+    except (OSError, ValueError):
+        links = {}
+    summary['hosts'] = {h: {'address': d['address'], 'nodes': d['nodes'],
+                            **({'link': links[h]} if h in links else {})}
+                        for h, d in described['hosts'].items()}
+    summary['discovery'] = described['discovery']
+    summary['link_loss'] = described['link_loss']
+    tmp = path.with_suffix('.json.tmp')
+    tmp.write_text(json.dumps(summary, indent=2) + '\n', encoding='utf-8')
+    tmp.replace(path)
+    return summary
 
 
 def stopped(args: argparse.Namespace) -> int:
@@ -164,6 +241,7 @@ def stopped(args: argparse.Namespace) -> int:
     tmp = path.with_suffix('.json.tmp')
     tmp.write_text(json.dumps(summary, indent=2) + '\n', encoding='utf-8')
     tmp.replace(path)
+    merge_hosts(Path(args.out))
     print(f'[launch] the recorder wrote no summary; wrote {path} for the stopped run')
     return 0
 
@@ -182,6 +260,11 @@ def summary_lines(s: dict[str, Any]) -> list[str]:
                      f"for x_hat({f['t']})")
     if s.get('stop_reason'):
         lines.append(f"stopped: {s['stop_reason']}")
+    for host, d in s.get('hosts', {}).items():
+        link = d.get('link')
+        carried = (f", link sent {link['packets_sent']} / received {link['packets_received']}"
+                   f" packets, {link['packets_dropped']} dropped" if link else '')
+        lines.append(f"host {host} ({d['address']}): {', '.join(d['nodes'])}{carried}")
     lines.append(f"wall {s['wall_seconds']:.2f} s (incl. start-up), mission "
                  f"{s['mission_wall_seconds']:.2f} s, "
                  f"{sps if sps is None else round(sps, 1)} steps/s, "
@@ -234,6 +317,14 @@ def _parser() -> argparse.ArgumentParser:
                        help='the address the live view binds to (default: 127.0.0.1)')
         q.add_argument('--prefix', default=sys.prefix,
                        help='install prefix (default: this venv)')
+    p.add_argument('--hosts', default='', metavar='N|FILE',
+                   help='spread the run over emulated hosts (writes OUT/hosts.json)')
+    p.add_argument('--run-id', default='run', help='the run id of the emulated hosts')
+    p.add_argument('--discovery', choices=('multicast', 'peers'), default='multicast',
+                   help='with --hosts: multicast on the LAN, or none (static peers)')
+    p.add_argument('--link-loss', type=_link_loss, action='append', default=[],
+                   metavar='HOST:P', help="with --hosts: drop that share of the packets on "
+                   "the host's link (repeatable)")
     st = sub.add_parser('stopped', help='DIR/summary.json of a run stopped before the '
                         'recorder wrote one')
     st.add_argument('out', type=Path, help="the run's output directory")
@@ -260,6 +351,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == 'merge-counts':
         from dsn_bag.counts import merge
         merge(args.out)
+        merge_hosts(args.out)
         return 0
     if args.command == 'stopped':
         return stopped(args)
