@@ -52,6 +52,15 @@
 #   --key-file FILE     authenticate with the key in FILE (64 hex digits; what every host of
 #                       a run across machines must share) instead of a fresh one; copied to
 #                       DIR/.auth_key [a fresh per-run key]
+#   --only NODES        start only these nodes of the run (comma-separated names as in
+#                       nodes.json, e.g. sensor_1,sensor_2): one machine's share of a run
+#                       over real machines, each started with the same scenario, seed,
+#                       --domain-id and --key-file (docs/DEPLOYMENT.md); where the recorder
+#                       is not among them, the script ends when the recorder has left the
+#                       ROS graph (dsn_system.follow; exit 0: the run is over, its outcome is
+#                       in the recorder machine's summary.json) [every node]
+#   --peers ADDRS       the other machines' addresses (comma- or ;-separated) for discovery
+#                       without multicast: sets ROS_STATIC_PEERS [unset: multicast]
 #   --help              print this help and exit (also -h)
 #
 # Starts the recorder, one sensor_node per sensor used by the scenario's tasks, the robot_node
@@ -107,11 +116,13 @@ HOSTS=''
 DISCOVERY='multicast'
 LINK_LOSS=()
 KEY_IN=''
+ONLY=''
+PEERS=''
 declare -A CRASH_AT=()
 
 log() { printf '[launch] %s\n' "$*"; }
 usage_error() {
-  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--slow SENSOR:SECONDS[:FROM_ROUND]] [--hosts N|FILE] [--discovery multicast|peers] [--link-loss HOST:P] [--key-file FILE]; --help explains them)\n' \
+  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--slow SENSOR:SECONDS[:FROM_ROUND]] [--hosts N|FILE] [--discovery multicast|peers] [--link-loss HOST:P] [--key-file FILE] [--only NODES] [--peers ADDRS]; --help explains them)\n' \
     "${PROG}" "$1" "${PROG}" >&2
   exit 2
 }
@@ -143,6 +154,8 @@ while (($#)); do
         usage_error "--link-loss must be HOST:P with 0 <= P < 1, got '$2'"
       LINK_LOSS+=("$2"); shift 2 ;;
     --key-file) need_value "$@"; KEY_IN="$2"; shift 2 ;;
+    --only) need_value "$@"; ONLY="$2"; shift 2 ;;
+    --peers) need_value "$@"; PEERS="$2"; shift 2 ;;
     --foxglove)
       FOXGLOVE_PORT=8765
       if [[ $# -ge 2 && "$2" != -* ]]; then FOXGLOVE_PORT="$2"; shift; fi
@@ -192,6 +205,16 @@ else
   ((${#LINK_LOSS[@]} == 0)) || usage_error '--link-loss needs --hosts'
 fi
 case "${DISCOVERY}" in multicast | peers) ;; *) usage_error "--discovery must be multicast or peers, got '${DISCOVERY}'" ;; esac
+if [[ -n "${ONLY}" ]]; then
+  [[ "${ONLY}" =~ ^[a-z_0-9]+(,[a-z_0-9]+)*$ ]] ||
+    usage_error "--only must be comma-separated node names (e.g. sensor_1,sensor_2), got '${ONLY}'"
+  [[ -z "${HOSTS}" ]] || usage_error '--only cannot be combined with --hosts (it is the per-machine share of a run over real machines)'
+fi
+if [[ -n "${PEERS}" ]]; then
+  [[ "${PEERS}" =~ ^[A-Za-z0-9.:-]+([,;][A-Za-z0-9.:-]+)*$ ]] ||
+    usage_error "--peers must be addresses separated by , or ;, got '${PEERS}'"
+  [[ -z "${HOSTS}" ]] || usage_error '--peers cannot be combined with --hosts (use --discovery peers)'
+fi
 if [[ -n "${KEY_IN}" ]]; then
   ((AUTH)) || usage_error '--key-file cannot be combined with --no-auth'
   [[ -r "${KEY_IN}" ]] || usage_error "--key-file: cannot read '${KEY_IN}'"
@@ -266,6 +289,24 @@ if ! PREPARED="$("${PY}" -m dsn_system.launch prepare "${SCENARIO}" "${DSN_SCENA
   usage_error "${PREPARED}"  # one line: the invalid scenario or placement, the live view's busy port
 fi
 SENSORS="$(sed -n 1p <<<"${PREPARED}")"
+mapfile -d '' -t FIELDS <"${OUT}/.nodes"
+rm -f "${OUT}/.nodes"
+# --only: the names must be nodes of this run.
+declare -A ONLY_SET=()
+if [[ -n "${ONLY}" ]]; then
+  declare -A ALL_NAMES=()
+  first=1
+  for f in "${FIELDS[@]}"; do
+    if ((first)); then ALL_NAMES[${f}]=1; first=0; fi
+    [[ -n "${f}" ]] || first=1
+  done
+  IFS=',' read -r -a only_list <<<"${ONLY}"
+  for name in "${only_list[@]}"; do
+    [[ -n "${ALL_NAMES[${name}]:-}" ]] ||
+      usage_error "--only: ${name} is not a node of this run ($(printf '%s\n' "${!ALL_NAMES[@]}" | sort -V | paste -sd' '))"
+    ONLY_SET[${name}]=1
+  done
+fi
 read -r -a HOST_NAMES <<<"$(sed -n 2p <<<"${PREPARED}")"
 for i in "${!CRASH_AT[@]}"; do
   [[ " ${SENSORS} " == *" ${i} "* ]] || usage_error "--crash-at: ${i} is not a sensor of the scenario (${SENSORS})"
@@ -310,6 +351,10 @@ if ((${#HOST_NAMES[@]})); then
     export ROS_STATIC_PEERS
   fi
 fi
+if [[ -n "${PEERS}" ]]; then
+  ROS_STATIC_PEERS="${PEERS//,/;}"
+  export ROS_STATIC_PEERS
+fi
 # The ROS wheels re-exec every interpreter once to set LD_LIBRARY_PATH; do it once here.
 if [[ -z "${_ROS_WHEELS_BOOTSTRAP_COMPLETE:-}" ]]; then
   LD_LIBRARY_PATH="$("${PY}" -c 'import os; print(os.environ.get("LD_LIBRARY_PATH", ""))')"
@@ -321,6 +366,8 @@ stop_children() {
   # SIGTERM, not SIGINT: a non-interactive shell starts background jobs with SIGINT ignored,
   # so a node still importing (before rclpy.init installs its handlers) would not stop.
   local name pid deadline
+  pid="${PIDS[follow]:-}"
+  if [[ -n "${pid}" ]]; then kill -TERM "${pid}" 2>/dev/null || true; wait "${pid}" 2>/dev/null || true; fi
   for name in recorder "${ORDER[@]}"; do
     pid="${PIDS[${name}]:-}"
     if [[ -n "${pid}" ]] && kill -0 "${pid}" 2>/dev/null; then
@@ -389,14 +436,12 @@ if ((${#HOST_NAMES[@]})); then
 fi
 if ((AUTH)); then log "authentication: HMAC-SHA256, per-run key ${KEY_FILE} (mode 0600)"
 else log 'authentication: OFF (--no-auth): forged messages cannot be told apart'; fi
-mapfile -d '' -t FIELDS <"${OUT}/.nodes"
-rm -f "${OUT}/.nodes"
 if [[ -n "${FOXGLOVE_PORT}" ]]; then
   log "live view: Foxglove WebSocket server on ws://${FOXGLOVE_HOST:-127.0.0.1}:${FOXGLOVE_PORT} (every topic from the start of the run; logs/foxglove.log)"
   [[ "${FOXGLOVE_HOST:-127.0.0.1}" == 127.0.0.1 ]] ||
     log "live view bound to ${FOXGLOVE_HOST}: other machines can watch the run (no authentication)"
 fi
-log "starting $((${#SENSOR_IDS[@]} + 3)) node processes$([[ -z "${FOXGLOVE_PORT}" ]] || echo ' and the live view') (logs in ${OUT}/logs/)"
+log "starting $([[ -n "${ONLY}" ]] && echo "${#ONLY_SET[@]} (--only) of the")$((${#SENSOR_IDS[@]} + 3)) node processes$([[ -z "${FOXGLOVE_PORT}" ]] || echo ' and the live view') (logs in ${OUT}/logs/)"
 argv=()
 for f in "${FIELDS[@]}"; do
   if [[ -n "${f}" ]]; then argv+=("${f}"); continue; fi
@@ -404,9 +449,21 @@ for f in "${FIELDS[@]}"; do
   if [[ "${name}" == sensor_* && -n "${CRASH_AT[${name#sensor_}]:-}" ]]; then
     log "fault injection: ${name} crash_at ${CRASH_AT[${name#sensor_}]} (step:round[:hang])"
   fi
+  if [[ -n "${ONLY}" && -z "${ONLY_SET[${name}]:-}" ]]; then argv=(); continue; fi
   start "${argv[@]}"
   argv=()
 done
+rm -f "${OUT}/only.json"
+if [[ -n "${ONLY}" ]]; then
+  # This machine's share of the run: its sent counts are not all of them (dsn_bag.counts).
+  printf '%s\n' "${ORDER[@]}" | "${PY}" -c 'import json, sys; print(json.dumps(sys.stdin.read().split()))' >"${OUT}/only.json"
+fi
+if [[ -n "${ONLY}" && -z "${ONLY_SET[recorder]:-}" ]]; then
+  # No recorder here: the run is over when the recorder (on another machine) leaves the graph.
+  "${PY}" -m dsn_system.follow --timeout "${TIMEOUT}" >"${OUT}/logs/follow.log" 2>&1 &
+  PIDS[follow]=$!
+  log "this machine runs ${ORDER[*]}; the recorder runs elsewhere (logs/follow.log waits for it to leave)"
+fi
 
 {
   printf '{'
@@ -432,10 +489,17 @@ rc=0
 STARTED=0
 deadline="$(awk -v t0="${T0}" -v to="${TIMEOUT}" 'BEGIN { printf "%.3f", t0 + to }')"
 while :; do
-  rec_pid="${PIDS[recorder]}"
+  rec_pid="${PIDS[recorder]:-${PIDS[follow]:-}}"
   if ! alive "${rec_pid}"; then
     rec_rc=0
     wait "${rec_pid}" || rec_rc=$?
+    if [[ -z "${PIDS[recorder]:-}" ]]; then
+      case "${rec_rc}" in
+        0) STATUS_MSG="the run is over (the recorder left the ROS graph; its machine's summary.json has the outcome)" ;;
+        *) STATUS_MSG="no recorder joined the run (see ${OUT}/logs/follow.log)"; rc=1 ;;
+      esac
+      break
+    fi
     case "${rec_rc}" in
       0) STATUS_MSG='mission complete' ;;
       3) STATUS_MSG='mission incomplete at the horizon'; rc=1 ;;
@@ -444,7 +508,7 @@ while :; do
     esac
     break
   fi
-  if ((!STARTED)) && grep -q 'start of the run' "${OUT}/logs/robot.log" 2>/dev/null; then STARTED=1; fi
+  if ((!STARTED)) && grep -qs 'start of the run' "${OUT}"/logs/*.log; then STARTED=1; fi
   for name in "${ORDER[@]}"; do
     if [[ "${name}" != recorder && -z "${DEAD[${name}]:-}" ]] && ! alive "${PIDS[${name}]}"; then
       node_rc=0
@@ -517,10 +581,14 @@ elif ((rc != 0)); then
   "${PY}" -m dsn_system.launch stopped "${OUT}" --reason "${STATUS_MSG}" \
     --scenario "${SCENARIO}" --seed "${SEED}" --bounds "${BOUNDS}" ||
     log "no summary.json was written (see ${OUT}/logs/)"
+elif [[ -n "${ONLY}" && -z "${ONLY_SET[recorder]:-}" ]]; then
+  log "this machine ran ${ORDER[*]}; the run's summary.json is on the recorder's machine"
 else
   log "no summary.json was written (see ${OUT}/logs/)"
 fi
-if ((rc == 0)); then
+if ((rc == 0)) && [[ -n "${ONLY}" && -z "${ONLY_SET[recorder]:-}" ]]; then
+  log "OK: ${STATUS_MSG} (${WALL} s); wrote ${OUT}/nodes.json, logs/"
+elif ((rc == 0)); then
   log "OK: ${STATUS_MSG} (${WALL} s); wrote ${OUT}/summary.json, trajectory.npz, nodes.json"
 else
   log "FAILED: ${STATUS_MSG} (${WALL} s)"

@@ -207,10 +207,13 @@ def test_a_forged_start_cannot_start_a_node(ros_context, tmp_path):
         node.destroy_node()
 
 
-def _intruder(*args: str) -> subprocess.Popen[str]:
+def _intruder(*args: str, namespace: str = '') -> subprocess.Popen[str]:
+    """The intruder process (holding no key of the run), in network ``namespace`` if given
+    (an emulated host of ``launch.sh --hosts``)."""
     env = dict(os.environ)
     env.pop('DSN_AUTH_KEY_FILE', None)
-    return subprocess.Popen([sys.executable, '-m', 'dsn_system.intruder', *args],
+    where = ['ip', 'netns', 'exec', namespace] if namespace else []
+    return subprocess.Popen([*where, sys.executable, '-m', 'dsn_system.intruder', *args],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=env, start_new_session=True)
 

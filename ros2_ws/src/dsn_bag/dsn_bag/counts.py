@@ -30,15 +30,25 @@ def sent_counts(counts_dir: Path) -> dict[str, int]:
     return dict(sorted(total.items()))
 
 
-def merge(out: Path) -> dict[str, Any]:
-    """Add the sent counts of ``out/counts/`` to ``out/summary.json``; return the summary."""
+def merge(out: Path, *, partial: bool = False) -> dict[str, Any]:
+    """Add the sent counts of ``out/counts/`` to ``out/summary.json``; return the summary.
+
+    ``partial``: the counts are those of this machine's nodes only (``launch.sh --only``), so
+    sent and recorded cannot be compared: ``bag_lost`` is None and ``bag_check`` says why.
+    """
     path = out / 'summary.json'
     summary = json.loads(path.read_text(encoding='utf-8'))
     sent = sent_counts(out / 'counts')
     summary['message_counts_sent'] = sent
     summary['messages_sent_total'] = int(sum(sent.values()))
     got = summary.get('bag_message_counts')
-    if got is not None:
+    summary.pop('bag_check', None)
+    if got is not None and partial:
+        summary['bag_lost'] = None
+        summary['bag_check'] = ("not made: the sent counts are this machine's nodes only "
+                                "(launch.sh --only); copy every machine's DIR/counts/*.json "
+                                'here and run python -m dsn_system.launch merge-counts DIR')
+    elif got is not None:
         topics = sorted(set(sent) | set(got))
         diff = {t: sent.get(t, 0) - got.get(t, 0) for t in topics
                 if sent.get(t, 0) != got.get(t, 0)}

@@ -184,7 +184,7 @@ def stop_reason(out: Path) -> str:
 def summary(out: Path) -> int:
     """Merge the sent counts into ``out/summary.json``, print the run, draw its figures."""
     from dsn_bag.counts import merge
-    merge(out)
+    merge(out, partial=partial_counts(out))
     s = merge_hosts(out)
     for line in summary_lines(s):
         print(f'[launch] {line}')
@@ -199,6 +199,19 @@ def summary(out: Path) -> int:
     except Exception as exc:  # noqa: BLE001 - figures are a convenience; the run files are written
         print(f'[launch] could not draw the figures: {exc}')
     return 0
+
+
+def partial_counts(out: Path) -> bool:
+    """Whether ``out`` holds the sent counts of only some of the run's nodes: ``launch.sh
+    --only`` writes ``out/only.json`` (its nodes) and no counts came from the other machines
+    (copied into ``out/counts/``: then there is one per node of the run)."""
+    if not (out / 'only.json').exists():
+        return False
+    summary = json.loads((out / 'summary.json').read_text(encoding='utf-8'))
+    path = summary['scenario_file']
+    every = {spec.name for spec in run_nodes(path, cached_scenario(path))}
+    have = {f.stem for f in (out / 'counts').glob('*.json')}
+    return not have >= every
 
 
 def merge_hosts(out: Path) -> dict[str, Any]:
@@ -269,7 +282,10 @@ def summary_lines(s: dict[str, Any]) -> list[str]:
                  f"{s['mission_wall_seconds']:.2f} s, "
                  f"{sps if sps is None else round(sps, 1)} steps/s, "
                  f"{s['messages_total']} messages recorded")
-    if 'bag' in s:
+    if 'bag' in s and s.get('bag_lost') is None:
+        lines.append(f"bag {s['bag']}: {s['bag_messages_total']} messages (sent vs recorded "
+                     f"{s.get('bag_check', 'not compared')})")
+    elif 'bag' in s:
         lost = s['bag_lost']
         lines.append(f"bag {s['bag']}: {s['bag_messages_total']} messages of "
                      f"{s['messages_sent_total']} sent"
@@ -350,7 +366,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if args.command == 'merge-counts':
         from dsn_bag.counts import merge
-        merge(args.out)
+        merge(args.out, partial=partial_counts(args.out))
         merge_hosts(args.out)
         return 0
     if args.command == 'stopped':
