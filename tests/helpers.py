@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import copy
 import json
 import os
@@ -79,6 +80,21 @@ def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[int, str]:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     return proc.returncode, out
+
+
+def launch_during(out: Path, act: Callable[[subprocess.Popen[str]], object], *args: str,
+                  after: float = 0.0, timeout: float = 240.0) -> tuple[int, str]:
+    """Run ``scripts/launch.sh ARGS --out OUT``; ``after`` seconds past the run's first step,
+    call ``act(proc)`` (kill a node, cut a link, signal the launch); wait for the end, killing
+    the whole session if it outlives ``timeout``. Returns the exit status and the output."""
+    proc = launch(*args, '--out', str(out))
+    try:
+        wait_for_run_start(proc, out)
+        time.sleep(after)
+        act(proc)
+    finally:
+        rc, log = finish(proc, timeout=timeout)
+    return rc, log
 
 
 def wait_for_run_start(proc: subprocess.Popen[str], out: Path, *, timeout: float = 90.0) -> None:

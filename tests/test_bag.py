@@ -36,6 +36,7 @@ from helpers import (
     assert_no_node_left,
     finish,
     launch,
+    launch_during,
     MIXED,
     node_pids,
     PAPER,
@@ -825,17 +826,11 @@ def test_repair_a_sigkilled_writer_loses_nothing_it_flushed(tmp_path, capsys):
 @pytest.mark.timeout(240)
 def test_repair_a_bag_whose_recorder_was_sigkilled_mid_run(tmp_path, ros_domain_id, capsys):
     out = tmp_path / 'run'
-    proc = launch('--out', str(out), '--timeout', '150', '--domain-id', str(ros_domain_id))
-    try:
-        wait_for_run_start(proc, out)
-        nodes = node_pids(out)
-        time.sleep(1.0)  # the seed run takes several seconds across processes
-        os.kill(nodes['recorder'], signal.SIGKILL)
-        rc, log = finish(proc, timeout=90)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    # 1 s into the run: the seed run takes several seconds across processes.
+    rc, log = launch_during(out, lambda _: os.kill(node_pids(out)['recorder'], signal.SIGKILL),
+                            '--timeout', '150', '--domain-id', str(ros_domain_id), after=1.0,
+                            timeout=90)
+    nodes = node_pids(out)
     assert rc == 1 and 'the recorder exited with status 137' in log, log
     assert_no_node_left(nodes)
     bag = out / 'bag'

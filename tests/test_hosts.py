@@ -15,7 +15,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 import uuid
 import warnings
 
@@ -44,10 +43,10 @@ from helpers import (
     assert_no_node_left,
     finish,
     launch,
+    launch_during,
     long_mission,
     node_pids,
     PAPER,
-    wait_for_run_start,
 )
 
 SEED_NODES = ['recorder', *(f'sensor_{i}' for i in range(1, 13)), 'robot', 'plant']
@@ -269,6 +268,17 @@ def test_without_multicast_only_static_peers_find_each_other(netns, ros_domain_i
 
 # -- launch.sh --hosts -------------------------------------------------------------------------
 
+def _run_id(out: Path) -> str:
+    """The run id of the launch.sh run in ``out`` (its emulated hosts' namespaces)."""
+    return str(json.loads((out / 'hosts.json').read_text())['run'])
+
+
+def _cut(out: Path, host: str) -> None:
+    """Take ``host``'s link of the run in ``out`` down, as an operator would."""
+    subprocess.run([sys.executable, '-m', 'dsn_system.hosts', 'link', _run_id(out), host,
+                    'down'], check=True, timeout=30)
+
+
 def _run(tmp_path: Path, domain: int, *flags: str, scenario: Path = PAPER,
          timeout: int = 200) -> tuple[int, str, Path]:
     out = tmp_path / 'run'
@@ -276,7 +286,7 @@ def _run(tmp_path: Path, domain: int, *flags: str, scenario: Path = PAPER,
                   str(timeout), '--domain-id', str(domain), *flags)
     rc, log = finish(proc, timeout=timeout + 40)
     assert_no_node_left(node_pids(out))
-    assert not _namespaces(f"dsn-{json.loads((out / 'hosts.json').read_text())['run']}")
+    assert not _namespaces(f'dsn-{_run_id(out)}')
     return rc, log, out
 
 
@@ -317,19 +327,12 @@ def test_a_sensor_host_whose_link_goes_down_is_left_out_and_the_mission_goes_on(
         'lonely': ['sensor_2'], 'plant_host': ['plant'],
         'rest': [n for n in SEED_NODES if n not in ('sensor_2', 'plant')]}}))
     out = tmp_path / 'run'
-    proc = launch('--scenario', str(PAPER), '--seed', '1', '--out', str(out), '--timeout', '200',
-                  '--domain-id', str(ros_domain_id), '--hosts', str(placement))
-    try:
-        wait_for_run_start(proc, out)
-        time.sleep(1.0)
-        run = json.loads((out / 'hosts.json').read_text())['run']
-        subprocess.run([sys.executable, '-m', 'dsn_system.hosts', 'link', run, 'lonely',
-                        'down'], check=True, timeout=30)
-    finally:
-        rc, log = finish(proc, timeout=240)
+    rc, log = launch_during(out, lambda _: _cut(out, 'lonely'), '--scenario', str(PAPER),
+                            '--seed', '1', '--timeout', '200', '--domain-id', str(ros_domain_id),
+                            '--hosts', str(placement), after=1.0)
     assert rc == 0, log
     assert_no_node_left(node_pids(out))
-    assert not _namespaces(f'dsn-{run}')
+    assert not _namespaces(f'dsn-{_run_id(out)}')
     summary = json.loads((out / 'summary.json').read_text())
     assert [f['sensor'] for f in summary['faults']] == [2]
     assert summary['mission_complete'] and summary['bound_violations'] == 0
@@ -344,16 +347,9 @@ def test_the_plants_host_link_down_stops_the_run_with_the_reason_and_a_complete_
         netns, tmp_path, ros_domain_id):
     scenario = long_mission(tmp_path)
     out = tmp_path / 'run'
-    proc = launch('--scenario', str(scenario), '--seed', '1', '--out', str(out), '--timeout',
-                  '200', '--domain-id', str(ros_domain_id), '--hosts', '5')
-    try:
-        wait_for_run_start(proc, out)
-        time.sleep(2.0)
-        run = json.loads((out / 'hosts.json').read_text())['run']
-        subprocess.run([sys.executable, '-m', 'dsn_system.hosts', 'link', run, 'host5', 'down'],
-                       check=True, timeout=30)
-    finally:
-        rc, log = finish(proc, timeout=240)
+    rc, log = launch_during(out, lambda _: _cut(out, 'host5'), '--scenario', str(scenario),
+                            '--seed', '1', '--timeout', '200', '--domain-id', str(ros_domain_id),
+                            '--hosts', '5', after=2.0)
     assert rc == 1, log
     assert_no_node_left(node_pids(out))
     summary = json.loads((out / 'summary.json').read_text())
@@ -388,18 +384,18 @@ def test_an_intruder_on_another_host_with_a_key_of_its_own_is_refused(netns, tmp
         'plant': ['plant']}}))
     scenario = long_mission(tmp_path)
     out = tmp_path / 'run'
-    proc = launch('--scenario', str(scenario), '--seed', '1', '--out', str(out), '--timeout',
-                  '200', '--domain-id', str(ros_domain_id), '--hosts', str(placement),
-                  '--key-file', str(key))
-    try:
-        wait_for_run_start(proc, out)
-        run = json.loads((out / 'hosts.json').read_text())['run']
+    attack: list[tuple[int, str]] = []
+
+    def intrude(_: object) -> None:
         intr = _intruder('--scenario', str(scenario), '--out', str(tmp_path / 'intruder.json'),
-                         '--wait', '120', '--duration', '30', namespace=f'dsn-{run}-plant')
-        rc_i, log_i = finish(intr, timeout=180)
-    finally:
-        rc, log = finish(proc, timeout=240)
+                         '--wait', '120', '--duration', '30',
+                         namespace=f'dsn-{_run_id(out)}-plant')
+        attack.append(finish(intr, timeout=180))
+    rc, log = launch_during(out, intrude, '--scenario', str(scenario), '--seed', '1',
+                            '--timeout', '200', '--domain-id', str(ros_domain_id), '--hosts',
+                            str(placement), '--key-file', str(key))
     assert rc == 0, log
+    rc_i, log_i = attack[0]
     assert rc_i == 0, log_i
     assert (out / '.auth_key').read_text() == key.read_text().strip()
     sent = json.loads((tmp_path / 'intruder.json').read_text())
@@ -436,18 +432,18 @@ def test_real_time_over_hosts_with_loss_on_one_link_keeps_the_certificate(netns,
 def test_sigterm_of_a_run_over_hosts_leaves_no_namespace_and_no_node(netns, tmp_path,
                                                                       ros_domain_id):
     out = tmp_path / 'run'
-    proc = launch('--scenario', str(long_mission(tmp_path)), '--out', str(out), '--timeout',
-                  '150', '--domain-id', str(ros_domain_id), '--hosts', '3')
-    try:
-        wait_for_run_start(proc, out)
-        run = json.loads((out / 'hosts.json').read_text())['run']
-        assert len(_namespaces(f'dsn-{run}')) == 4
+    up: list[int] = []
+
+    def terminate(proc: subprocess.Popen[str]) -> None:
+        up.append(len(_namespaces(f'dsn-{_run_id(out)}')))
         os.killpg(proc.pid, signal.SIGTERM)
-    finally:
-        rc, log = finish(proc, timeout=120)
+    rc, log = launch_during(out, terminate, '--scenario', str(long_mission(tmp_path)),
+                            '--timeout', '150', '--domain-id', str(ros_domain_id), '--hosts',
+                            '3', timeout=120)
+    assert up == [4], log   # the bridge's namespace and three hosts'
     assert rc == 143, log
     assert_no_node_left(node_pids(out))
-    assert not _namespaces(f'dsn-{run}')
+    assert not _namespaces(f'dsn-{_run_id(out)}')
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['run_finished'] is False and summary['steps'] > 0
     with RunBag(out / 'bag') as rb:    # finalized: it opens, with the run's rows

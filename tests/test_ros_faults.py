@@ -26,7 +26,7 @@ from dsn_core.faults import Fault
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
 
-from helpers import assert_no_node_left, finish, launch, node_pids, PAPER, wait_for_run_start
+from helpers import assert_no_node_left, finish, launch, launch_during, node_pids, PAPER
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -39,17 +39,17 @@ DETECTION_LIMIT_S = 2.0
 def _run_and_kill(tmp_path: Path, domain: int, victims: list[str], *, after: float = 1.0,
                   sig: int = signal.SIGKILL) -> tuple[int, str, Path, float]:
     out = tmp_path / 'run'
-    proc = launch('--scenario', str(PAPER), '--seed', '1', '--out', str(out), '--timeout', '150',
-                  '--domain-id', str(domain))
-    try:
-        wait_for_run_start(proc, out)
-        time.sleep(after)
+    killed: list[float] = []
+
+    def kill(_: object) -> None:
         nodes = node_pids(out)
-        killed_at = time.time()
+        killed.append(time.time())
         for name in victims:
             os.kill(nodes[name], sig)
-    finally:
-        rc, log = finish(proc, timeout=180)
+    rc, log = launch_during(out, kill, '--scenario', str(PAPER), '--seed', '1', '--timeout',
+                            '150', '--domain-id', str(domain), after=after, timeout=180)
+    killed_at = killed[0]
+    nodes = node_pids(out)
     assert_no_node_left(nodes)
     with RunBag(out / 'bag') as rb:               # the bag is finalized and readable
         assert rb.finished, log
@@ -234,17 +234,15 @@ def test_a_node_paused_past_its_lease_is_suspected_not_taken_for_dead(tmp_path, 
     long): its watcher sees the liveliness lost, then back, and the run is the clean one, bit
     for bit. A lost lease is a suspicion to confirm, not a verdict (issue 13)."""
     out = tmp_path / 'run'
-    proc = launch('--scenario', str(PAPER), '--seed', '1', '--out', str(out), '--timeout', '150',
-                  '--domain-id', str(ros_domain_id))
-    try:
-        wait_for_run_start(proc, out)
-        time.sleep(1.0)
-        nodes = node_pids(out)
-        os.kill(nodes[victim], signal.SIGSTOP)
+
+    def pause(_: object) -> None:
+        pid = node_pids(out)[victim]
+        os.kill(pid, signal.SIGSTOP)
         time.sleep(PAUSE_S)
-        os.kill(nodes[victim], signal.SIGCONT)
-    finally:
-        rc, log = finish(proc, timeout=180)
+        os.kill(pid, signal.SIGCONT)
+    rc, log = launch_during(out, pause, '--scenario', str(PAPER), '--seed', '1', '--timeout',
+                            '150', '--domain-id', str(ros_domain_id), after=1.0, timeout=180)
+    nodes = node_pids(out)
     assert_no_node_left(nodes)
     assert rc == 0, log
     summary = json.loads((out / 'summary.json').read_text())

@@ -6,7 +6,6 @@ import json
 import os
 import signal
 import subprocess
-import time
 
 import pytest
 from test_ros_system import assert_same_run
@@ -20,10 +19,10 @@ from helpers import (
     finish,
     LAUNCH,
     launch,
+    launch_during,
     MIXED,
     node_pids,
     PAPER,
-    wait_for_run_start,
 )
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -66,19 +65,12 @@ def test_launch_runs_every_node_as_a_process_and_equals_simulate(tmp_path, ros_d
 @pytest.mark.timeout(120)
 def test_launch_sigterm_stops_every_node_and_writes_what_it_has(tmp_path, ros_domain_id):
     out = tmp_path / 'run'
-    # paper bounds never fire: the run would go on to the horizon (3000 steps).
-    proc = launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
-                   '--domain-id', str(ros_domain_id))
-    try:
-        wait_for_run_start(proc, out)
-        time.sleep(1.0)  # let some steps run (the paper bounds never end the mission)
-        nodes = node_pids(out)
-        proc.send_signal(signal.SIGTERM)
-        rc, log = finish(proc, timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    # paper bounds never fire: the run would go on to the horizon (3000 steps); 1 s after the
+    # start lets some steps run.
+    rc, log = launch_during(out, lambda proc: proc.send_signal(signal.SIGTERM), '--bounds',
+                            'paper', '--scenario', str(MIXED), '--domain-id', str(ros_domain_id),
+                            after=1.0, timeout=60)
+    nodes = node_pids(out)
     assert rc == 143, log
     assert_no_node_left(nodes)
     summary = json.loads((out / 'summary.json').read_text())
@@ -113,20 +105,12 @@ def test_launch_stops_the_mission_when_the_bound_mode_cannot_follow_a_dead_senso
     """The paper bounds have no survivor version: a killed sensor stops the mission with that
     reason (tests/test_ros_faults.py has the cases where it goes on)."""
     out = tmp_path / 'run'
-    proc = launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
-                   '--domain-id', str(ros_domain_id))
-    try:
-        wait_for_run_start(proc, out)
-        # Not within the first lease after the start: a writer killed before its liveliness
-        # ever reached the robot is not reported lost (docs/RELIABILITY.md, "Detection").
-        time.sleep(1.0)
-        nodes = node_pids(out)
-        os.kill(nodes['sensor_3'], signal.SIGKILL)
-        rc, log = finish(proc, timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    # Not within the first lease after the start: a writer killed before its liveliness
+    # ever reached the robot is not reported lost (docs/RELIABILITY.md, "Detection").
+    rc, log = launch_during(out, lambda _: os.kill(node_pids(out)['sensor_3'], signal.SIGKILL),
+                            '--bounds', 'paper', '--scenario', str(MIXED), '--domain-id',
+                            str(ros_domain_id), after=1.0, timeout=60)
+    nodes = node_pids(out)
     assert rc == 1, log
     assert 'FAILED: mission stopped: step ' in log and NO_RECONFIGURATION in log
     assert_no_node_left(nodes)
