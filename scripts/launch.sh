@@ -45,8 +45,11 @@
 #                       emulated LAN (dsn_system.hosts; needs root); DIR/hosts.json says
 #                       which node runs where [off: every node on this host]
 #   --discovery MODE    with --hosts: multicast (the LAN forwards multicast; Fast DDS's
-#                       simple discovery) or peers (the LAN drops multicast; the nodes find
-#                       each other through ROS_STATIC_PEERS, every host's address) [multicast]
+#                       simple discovery), peers (the LAN drops multicast; the nodes find
+#                       each other through ROS_STATIC_PEERS, every host's address) or server
+#                       (the LAN drops multicast; a Fast DDS discovery server runs on the
+#                       recorder's host, logs/discovery_server.log, and every node finds the
+#                       others through it, ROS_DISCOVERY_SERVER) [multicast]
 #   --link-loss HOST:P  with --hosts: drop that share 0 <= P < 1 of the packets on HOST's
 #                       link, both ways (tc HTB + a BPF filter); repeatable [none]
 #   --key-file FILE     authenticate with the key in FILE (64 hex digits; what every host of
@@ -114,6 +117,7 @@ LOSS=0
 SLOW=()
 HOSTS=''
 DISCOVERY='multicast'
+DS_HOST=''  # --discovery server: the host the discovery server runs on
 LINK_LOSS=()
 KEY_IN=''
 ONLY=''
@@ -122,7 +126,7 @@ declare -A CRASH_AT=()
 
 log() { printf '[launch] %s\n' "$*"; }
 usage_error() {
-  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--slow SENSOR:SECONDS[:FROM_ROUND]] [--hosts N|FILE] [--discovery multicast|peers] [--link-loss HOST:P] [--key-file FILE] [--only NODES] [--peers ADDRS]; --help explains them)\n' \
+  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--slow SENSOR:SECONDS[:FROM_ROUND]] [--hosts N|FILE] [--discovery multicast|peers|server] [--link-loss HOST:P] [--key-file FILE] [--only NODES] [--peers ADDRS]; --help explains them)\n' \
     "${PROG}" "$1" "${PROG}" >&2
   exit 2
 }
@@ -204,7 +208,7 @@ else
   [[ "${DISCOVERY}" == multicast ]] || usage_error '--discovery needs --hosts'
   ((${#LINK_LOSS[@]} == 0)) || usage_error '--link-loss needs --hosts'
 fi
-case "${DISCOVERY}" in multicast | peers) ;; *) usage_error "--discovery must be multicast or peers, got '${DISCOVERY}'" ;; esac
+case "${DISCOVERY}" in multicast | peers | server) ;; *) usage_error "--discovery must be multicast, peers or server, got '${DISCOVERY}'" ;; esac
 if [[ -n "${ONLY}" ]]; then
   [[ "${ONLY}" =~ ^[a-z_0-9]+(,[a-z_0-9]+)*$ ]] ||
     usage_error "--only must be comma-separated node names (e.g. sensor_1,sensor_2), got '${ONLY}'"
@@ -350,6 +354,11 @@ if ((${#HOST_NAMES[@]})); then
     ROS_STATIC_PEERS="$("${PY}" -c 'import json, sys; print(";".join(h["address"] for h in json.load(open(sys.argv[1]))["hosts"].values()))' "${OUT}/hosts.json")"
     export ROS_STATIC_PEERS
   fi
+  if [[ "${DISCOVERY}" == server ]]; then
+    # The server's host and ADDRESS:PORT (dsn_system.launch placed it; DIR/hosts.json).
+    read -r DS_HOST ROS_DISCOVERY_SERVER < <("${PY}" -c 'import json, sys; d = json.load(open(sys.argv[1]))["discovery_server"]; print(d["host"], d["locator"])' "${OUT}/hosts.json")
+    export ROS_DISCOVERY_SERVER
+  fi
 fi
 if [[ -n "${PEERS}" ]]; then
   ROS_STATIC_PEERS="${PEERS//,/;}"
@@ -431,7 +440,7 @@ read -r -a SENSOR_IDS <<<"${SENSORS}"
 log "scenario ${SCENARIO} (sensors: ${SENSORS}), seed ${SEED}, bounds ${BOUNDS}"
 log "ROS_DOMAIN_ID=${ROS_DOMAIN_ID}; executor ${DSN_EXECUTOR:-events}; output ${OUT}"
 if ((${#HOST_NAMES[@]})); then
-  log "emulated hosts: ${HOST_NAMES[*]} (namespaces dsn-${RUN_ID}-HOST on 10.77.0.0/24; discovery ${DISCOVERY}${ROS_STATIC_PEERS:+, ROS_STATIC_PEERS=${ROS_STATIC_PEERS}}; ${OUT}/hosts.json)"
+  log "emulated hosts: ${HOST_NAMES[*]} (namespaces dsn-${RUN_ID}-HOST on 10.77.0.0/24; discovery ${DISCOVERY}${ROS_STATIC_PEERS:+, ROS_STATIC_PEERS=${ROS_STATIC_PEERS}}${DS_HOST:+, ROS_DISCOVERY_SERVER=${ROS_DISCOVERY_SERVER} served on ${DS_HOST}}; ${OUT}/hosts.json)"
   for l in "${LINK_LOSS[@]+"${LINK_LOSS[@]}"}"; do log "link loss: ${l%%:*} drops ${l##*:} of its packets"; done
 fi
 if ((AUTH)); then log "authentication: HMAC-SHA256, per-run key ${KEY_FILE} (mode 0600)"
@@ -442,6 +451,12 @@ if [[ -n "${FOXGLOVE_PORT}" ]]; then
     log "live view bound to ${FOXGLOVE_HOST}: other machines can watch the run (no authentication)"
 fi
 log "starting $([[ -n "${ONLY}" ]] && echo "${#ONLY_SET[@]} (--only) of the")$((${#SENSOR_IDS[@]} + 3)) node processes$([[ -z "${FOXGLOVE_PORT}" ]] || echo ' and the live view') (logs in ${OUT}/logs/)"
+if [[ -n "${DS_HOST}" ]]; then
+  # Server 0 of ROS_DISCOVERY_SERVER (its GUID prefix follows from the id), listening on its
+  # host's eth0 only; a process of the run like the nodes (nodes.json, stopped with them).
+  start discovery_server "${DS_HOST}" "${VENV}/bin/fast-discovery-server" -i 0 \
+    -l "${ROS_DISCOVERY_SERVER%:*}" -p "${ROS_DISCOVERY_SERVER##*:}"
+fi
 argv=()
 for f in "${FIELDS[@]}"; do
   if [[ -n "${f}" ]]; then argv+=("${f}"); continue; fi
@@ -514,6 +529,10 @@ while :; do
       node_rc=0
       wait "${PIDS[${name}]}" || node_rc=$?
       DEAD[${name}]="${SECONDS}"
+      if ((STARTED)) && [[ "${name}" == discovery_server ]]; then
+        log "the discovery server died (exit status ${node_rc}; see ${OUT}/logs/discovery_server.log): matched nodes go on, none can be discovered anew"
+        continue
+      fi
       if ((STARTED)) && [[ "${name}" == foxglove ]]; then
         log "the live view died (exit status ${node_rc}; see ${OUT}/logs/foxglove.log): the run goes on"
         continue

@@ -22,7 +22,9 @@ treats each namespace as a host of its own: data between hosts crosses the veths
 * ``multicast=False`` (``launch.sh --discovery peers``): the bridge forwards no multicast
   (``mcast_snooping 0``, ``mcast_flood off`` on every port, as a LAN whose switches drop
   multicast), so participants on different hosts find each other only through unicast peers
-  (``ROS_STATIC_PEERS``, :meth:`EmulatedHosts.peers`). Multicast inside one host still works.
+  (``ROS_STATIC_PEERS``, :meth:`EmulatedHosts.peers`), or through a Fast DDS discovery server
+  (``launch.sh --discovery server``: ``ROS_DISCOVERY_SERVER``,
+  :meth:`EmulatedHosts.discovery_server`). Multicast inside one host still works.
 * :meth:`EmulatedHosts.set_link` takes a host's link down (``ip link set pK down`` on the
   bridge side: the host's ``eth0`` loses its carrier) or up again.
 * :meth:`EmulatedHosts.set_loss` drops a share of the packets on a host's link, both ways:
@@ -63,6 +65,8 @@ MAX_HOSTS = 254
 _NAME = re.compile(r'^[A-Za-z0-9][A-Za-z0-9_]{0,31}$')
 #: A run id: part of every namespace name of the run.
 _RUN = re.compile(r'^[A-Za-z0-9_]{1,24}$')
+#: The UDP port a run's discovery server listens on (Fast DDS's default, 11811).
+DISCOVERY_SERVER_PORT = 11811
 #: The directory ``ip netns`` keeps its named namespaces in.
 NETNS_DIR = Path('/run/netns')
 
@@ -248,6 +252,11 @@ class EmulatedHosts:
     def peers(self) -> str:
         """``ROS_STATIC_PEERS`` for the run: every host's address, ``;``-separated."""
         return ';'.join(self.address(h) for h in self.hosts)
+
+    def discovery_server(self, host: str) -> str:
+        """``ROS_DISCOVERY_SERVER`` for a discovery server on ``host``: ``ADDRESS:PORT``, the
+        variable's first entry, i.e. server id 0 (``fast-discovery-server -i 0``)."""
+        return f'{self.address(host)}:{DISCOVERY_SERVER_PORT}'
 
     def up(self) -> None:
         """Create the bridge's namespace and every host's, joined by veth pairs."""

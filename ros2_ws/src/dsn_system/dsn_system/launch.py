@@ -89,6 +89,11 @@ def place(args: argparse.Namespace, names: list[str], sc: Scenario) -> Placement
     hosts = EmulatedHosts(args.run_id, placed.hosts, multicast=args.discovery == 'multicast')
     described = {**hosts.describe(placed), 'discovery': args.discovery,
                  'link_loss': dict(args.link_loss)}
+    if args.discovery == 'server':
+        # On the recorder's host: the run cannot go on without that host anyway.
+        host = placed.of['recorder']
+        described['discovery_server'] = {'host': host,
+                                         'locator': hosts.discovery_server(host)}
     path = Path(args.out) / 'hosts.json'
     path.write_text(json.dumps(described, indent=2) + '\n', encoding='utf-8')
     return placed
@@ -216,7 +221,8 @@ def partial_counts(out: Path) -> bool:
 
 def merge_hosts(out: Path) -> dict[str, Any]:
     """Add which node ran where to ``out/summary.json`` (``hosts``: per host its address,
-    nodes and, from ``links.json``, what its link carried; ``discovery``, ``link_loss``) when
+    nodes and, from ``links.json``, what its link carried; ``discovery``, with ``--discovery
+    server`` ``discovery_server``: its host and locator; ``link_loss``) when
     the run was spread over hosts (``out/hosts.json``); return the summary."""
     path = out / 'summary.json'
     summary: dict[str, Any] = json.loads(path.read_text(encoding='utf-8'))
@@ -232,6 +238,8 @@ def merge_hosts(out: Path) -> dict[str, Any]:
                             **({'link': links[h]} if h in links else {})}
                         for h, d in described['hosts'].items()}
     summary['discovery'] = described['discovery']
+    if 'discovery_server' in described:
+        summary['discovery_server'] = described['discovery_server']
     summary['link_loss'] = described['link_loss']
     tmp = path.with_suffix('.json.tmp')
     tmp.write_text(json.dumps(summary, indent=2) + '\n', encoding='utf-8')
@@ -336,8 +344,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--hosts', default='', metavar='N|FILE',
                    help='spread the run over emulated hosts (writes OUT/hosts.json)')
     p.add_argument('--run-id', default='run', help='the run id of the emulated hosts')
-    p.add_argument('--discovery', choices=('multicast', 'peers'), default='multicast',
-                   help='with --hosts: multicast on the LAN, or none (static peers)')
+    p.add_argument('--discovery', choices=('multicast', 'peers', 'server'),
+                   default='multicast', help='with --hosts: multicast on the LAN, or none '
+                   "(static peers, or a discovery server on the recorder's host)")
     p.add_argument('--link-loss', type=_link_loss, action='append', default=[],
                    metavar='HOST:P', help="with --hosts: drop that share of the packets on "
                    "the host's link (repeatable)")

@@ -1,0 +1,79 @@
+"""Discovery across emulated hosts: ``launch.sh --hosts N --discovery server`` (issue 14)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import subprocess
+
+import pytest
+from test_ros_system import assert_same_run
+
+from dsn_core.scenario import load_scenario
+from dsn_core.simulate import load_trajectory, simulate
+
+from helpers import assert_no_node_left, finish, LAUNCH, launch, node_pids, PAPER
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+needs_root = pytest.mark.skipif(os.geteuid() != 0, reason='emulated hosts need root')
+
+
+def _namespaces(run: str) -> list[str]:
+    """The network namespaces of emulated-hosts run ``run`` that still exist."""
+    netns = Path('/run/netns')
+    lan = f'dsn-{run}'
+    return [p.name for p in netns.iterdir()
+            if p.name == lan or p.name.startswith(lan + '-')] if netns.is_dir() else []
+
+
+@needs_root
+@pytest.mark.timeout(300)
+def test_discovery_server_over_five_hosts_equals_simulate(tmp_path, ros_domain_id):
+    out = tmp_path / 'run'
+    proc = launch('--hosts', '5', '--discovery', 'server', '--out', str(out), '--timeout', '240',
+                  '--domain-id', str(ros_domain_id))
+    rc, log = finish(proc, timeout=280)
+    assert rc == 0, log
+    sc = load_scenario(PAPER)
+    nodes = node_pids(out)
+    assert set(nodes) == ({'discovery_server', 'recorder', 'robot', 'plant'}
+                          | {f'sensor_{i}' for i in sc.sensor_ids})
+    assert_no_node_left(nodes)  # the server too
+    hosts = json.loads((out / 'hosts.json').read_text())
+    assert not _namespaces(hosts['run'])
+    # No multicast on the LAN: the hosts found each other only through the server, which ran
+    # in the recorder's host and listened on that host's address.
+    assert hosts['multicast'] is False
+    placed = json.loads((out / 'nodes.json').read_text())
+    server = hosts['discovery_server']
+    assert placed['discovery_server']['host'] == placed['recorder']['host'] == server['host']
+    assert server['locator'] == f"{hosts['hosts'][server['host']]['address']}:11811"
+    assert 'Server is running' in (out / 'logs' / 'discovery_server.log').read_text()
+
+    ref = simulate(sc, 1, bounds='tight')
+    summary = json.loads((out / 'summary.json').read_text())
+    want = json.loads(json.dumps(ref.summary()))
+    for k, v in want.items():
+        if k != 'scenario_file':
+            assert summary[k] == v, k
+    assert_same_run(load_trajectory(out / 'trajectory.npz'), ref.arrays)
+    assert summary['discovery'] == 'server' and summary['discovery_server'] == server
+    # The recorder, a client like every node (not a super client), still saw every topic.
+    assert summary['bag_messages_total'] > 0 and not summary['bag_lost'], summary['bag_lost']
+    assert 'mission complete' in log
+
+
+@pytest.mark.parametrize(('args', 'message'), [
+    (['--discovery', 'server'], '--discovery needs --hosts'),
+    (['--hosts', '5', '--discovery', 'servers'],
+     "--discovery must be multicast, peers or server, got 'servers'")])
+def test_discovery_bad_input_is_one_clear_error(tmp_path, args, message):
+    if '--hosts' in args and os.geteuid() != 0:
+        pytest.skip('--hosts checks for root first')
+    done = subprocess.run(['bash', str(LAUNCH), *args, '--out', str(tmp_path / 'run')],
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count('error:') == 1 and message in done.stderr, done.stderr
+    assert not (tmp_path / 'run').exists()
