@@ -4,7 +4,8 @@ For each discovery mode (``multicast``: Fast DDS's simple discovery over a LAN t
 multicast; ``server``: a Fast DDS discovery server, the LAN without multicast; as
 ``launch.sh --hosts N --discovery MODE`` runs them) and each number P of participants, starts P
 idle participant processes spread over emulated hosts (:class:`dsn_system.hosts.EmulatedHosts`,
-consecutive participants on one host, as a network's sensors are) and measures
+consecutive participants on one host, as a network's sensors are, or ``--spread
+round-robin``) and measures
 
 * **start-up**: until every process has imported rclpy and called ``rclpy.init`` (no DDS
   participant exists yet: it is created with the node);
@@ -21,13 +22,18 @@ consecutive participants on one host, as a network's sensors are) and measures
   match (:meth:`EmulatedHosts.stats`, differences; traffic inside a host stays on its
   loopback and is not counted), and the rate afterwards (``--steady`` seconds, nothing
   changing: the periodic announcements);
-* **memory**: each participant's RSS and private anonymous memory (``RssAnon``) once matched.
+  plus the datagrams the hosts' sockets dropped for want of receive buffer
+  (``udp_rcvbuf_errors``);
+* **CPU and memory**: the participants' CPU seconds from the go until the last match
+  (``cpu_s``, summed and the most of one) and each participant's RSS and private anonymous
+  memory (``RssAnon``) once matched.
 
 A configuration that does not finish within its timeouts is reported as such (``"ok": false``
 and what was reached) instead of hanging. Needs root (network namespaces).
 
     python scripts/bench_discovery.py [--participants 15,50,100] [--modes multicast,server]
-        [--hosts 5] [--startup-timeout 600] [--timeout 300] [--steady 5]
+        [--hosts 5] [--spread blocks|round-robin] [--startup-timeout 600] [--timeout 300]
+        [--steady 5]
 
 Prints one line per configuration, then one JSON line: ``{"runs": [...], "hosts": ..., ...}``.
 (``python scripts/bench_discovery.py participant ...`` is one participant, started by the
@@ -136,6 +142,21 @@ def _traffic(before: dict[str, dict[str, int]], after: dict[str, dict[str, int]]
     return {k: sum(after[h][k] - before[h][k] for h in after) for k in keys}
 
 
+def _udp_drops(hosts: Any) -> int:
+    """Datagrams the hosts' UDP sockets dropped so far for want of receive buffer
+    (``RcvbufErrors`` of ``/proc/net/snmp`` in each host's namespace, summed): what a
+    participant that cannot keep up loses, to be repaired by the reliable protocols."""
+    total = 0
+    for h in hosts.hosts:
+        text = subprocess.run(['ip', 'netns', 'exec', hosts.namespace(h), 'cat',
+                               '/proc/net/snmp'], capture_output=True, text=True,
+                              check=False).stdout
+        rows = [line.split()[1:] for line in text.splitlines() if line.startswith('Udp:')]
+        if len(rows) >= 2 and 'RcvbufErrors' in rows[0]:
+            total += int(rows[1][rows[0].index('RcvbufErrors')])
+    return total
+
+
 def _stop(procs: Sequence[subprocess.Popen[str]], grace: float) -> None:
     """Close every participant's stdin (they shut down), SIGKILL what is left after ``grace``."""
     for p in procs:
@@ -162,7 +183,7 @@ def run_config(mode: str, count: int, args: argparse.Namespace, domain: int, tag
     names = [f'h{k + 1}' for k in range(args.hosts)]
     hosts = EmulatedHosts(tag, names, multicast=mode == 'multicast')
     row: dict[str, Any] = {'mode': mode, 'participants': count, 'hosts': args.hosts,
-                           'ok': False}
+                           'spread': args.spread, 'ok': False}
     env = {k: v for k, v in os.environ.items()
            if k not in ('ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER', 'ROS_SUPER_CLIENT')}
     env.update(ROS_DOMAIN_ID=str(domain), FASTDDS_BUILTIN_TRANSPORTS='UDPv4',
@@ -184,7 +205,7 @@ def run_config(mode: str, count: int, args: argparse.Namespace, domain: int, tag
                 stderr=subprocess.DEVNULL)
         t_spawn = time.monotonic()
         for i in range(count):
-            host = names[i * args.hosts // count]  # consecutive participants on one host
+            host = names[i * args.hosts // count if args.spread == 'blocks' else i % args.hosts]
             p = subprocess.Popen(
                 ['ip', 'netns', 'exec', hosts.namespace(host), sys.executable,
                  __file__, 'participant', str(i), str(count), f'{args.timeout:g}'],
@@ -209,6 +230,7 @@ def run_config(mode: str, count: int, args: argparse.Namespace, domain: int, tag
                             f'{args.startup_timeout:g} s')
             return row
         before = hosts.stats()
+        drops, cpu = _udp_drops(hosts), [_cpu_s(p.pid) or 0.0 for p in procs]
         t_go = time.monotonic()
         for p in procs:
             assert p.stdin is not None
@@ -225,6 +247,8 @@ def run_config(mode: str, count: int, args: argparse.Namespace, domain: int, tag
                 done[i] = msg
         after = hosts.stats()
         t_after = time.monotonic()
+        cpu = [(_cpu_s(p.pid) or c) - c for p, c in zip(procs, cpu, strict=True)]
+        drops = _udp_drops(hosts) - drops
         matched = [m for m in done.values() if m['t_matched'] is not None]
         after_go = sorted(m['t_matched'] - t_go for m in matched)
         nodes = [m['t_node'] - t_go for m in done.values()]
@@ -237,7 +261,9 @@ def run_config(mode: str, count: int, args: argparse.Namespace, domain: int, tag
             discovery_median_s=round(after_go[len(after_go) // 2], 2) if after_go else None,
             after_last_node_s=(round(after_go[-1] - max(nodes), 2)
                                if len(matched) == count else None),
-            traffic={**_traffic(before, after), 'seconds': round(t_after - t_go, 2)})
+            traffic={**_traffic(before, after), 'seconds': round(t_after - t_go, 2),
+                     'udp_rcvbuf_errors': drops},
+            cpu_s={'total': round(sum(cpu), 1), 'max': round(max(cpu), 2)})
         memory = [_memory_kib(p.pid) for p in procs]
         rss = [m['VmRSS'] for m in memory if 'VmRSS' in m]
         anon = [m['RssAnon'] for m in memory if 'RssAnon' in m]
@@ -296,6 +322,9 @@ def _parser() -> argparse.ArgumentParser:
                     help='comma-separated discovery modes: multicast, server, peers (default: '
                     'multicast,server)')
     ap.add_argument('--hosts', type=int, default=5, help='emulated hosts (default: 5)')
+    ap.add_argument('--spread', choices=('blocks', 'round-robin'), default='blocks',
+                    help='consecutive participants (ring neighbours) on one host, or each on '
+                    'the next host (default: blocks)')
     ap.add_argument('--startup-timeout', type=float, default=600.0,
                     help='seconds for every process to be ready (default: 600)')
     ap.add_argument('--timeout', type=float, default=300.0,
