@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+import signal
 import subprocess
+import time
 
 import pytest
 from test_ros_system import assert_same_run
@@ -13,7 +15,16 @@ from test_ros_system import assert_same_run
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
 
-from helpers import assert_no_node_left, finish, LAUNCH, launch, node_pids, PAPER
+from helpers import (
+    assert_no_node_left,
+    finish,
+    LAUNCH,
+    launch,
+    long_mission,
+    node_pids,
+    PAPER,
+    wait_for_run_start,
+)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -63,6 +74,30 @@ def test_discovery_server_over_five_hosts_equals_simulate(tmp_path, ros_domain_i
     # The recorder, a client like every node (not a super client), still saw every topic.
     assert summary['bag_messages_total'] > 0 and not summary['bag_lost'], summary['bag_lost']
     assert 'mission complete' in log
+
+
+@needs_root
+@pytest.mark.timeout(240)
+def test_sigterm_stops_the_discovery_server_with_the_nodes(tmp_path, ros_domain_id):
+    out = tmp_path / 'run'
+    proc = launch('--scenario', str(long_mission(tmp_path)), '--hosts', '5', '--discovery',
+                  'server', '--out', str(out), '--timeout', '200', '--domain-id',
+                  str(ros_domain_id))
+    try:
+        wait_for_run_start(proc, out, timeout=150)
+        time.sleep(0.5)
+        nodes = node_pids(out)
+        assert 'discovery_server' in nodes
+        run = json.loads((out / 'hosts.json').read_text())['run']
+        proc.send_signal(signal.SIGTERM)
+        rc, log = finish(proc, timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert rc == 143, log
+    assert_no_node_left(nodes)
+    assert not _namespaces(run)
 
 
 @pytest.mark.parametrize(('args', 'message'), [
