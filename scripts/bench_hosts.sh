@@ -3,7 +3,7 @@
 # scripts/launch.sh (one host) and scripts/launch.sh --hosts N, one after the other, PAIRS
 # times (the order alternates, so a slow spell of the machine hits both).
 #
-#   sudo scripts/bench_hosts.sh [--hosts N] [--pairs K] [--discovery multicast|peers] [--out DIR]
+#   sudo scripts/bench_hosts.sh [--hosts N] [--pairs K] [--discovery multicast|peers|server] [--out DIR]
 #
 # Per run: steps/s during the mission, start-up (launch to the first step: process start-up,
 # discovery and the barrier) and the whole wall time, from each run's summary.json. Prints
@@ -22,7 +22,7 @@ PAIRS=3
 DISCOVERY=multicast
 OUT='out/bench_hosts'
 usage_error() {
-  printf 'bench_hosts.sh: error: %s (usage: bench_hosts.sh [--hosts N] [--pairs K] [--discovery multicast|peers] [--out DIR])\n' "$1" >&2
+  printf 'bench_hosts.sh: error: %s (usage: bench_hosts.sh [--hosts N] [--pairs K] [--discovery multicast|peers|server] [--out DIR])\n' "$1" >&2
   exit 2
 }
 while (($#)); do
@@ -37,7 +37,7 @@ while (($#)); do
 done
 [[ "${HOSTS}" =~ ^[0-9]+$ && "${HOSTS}" -ge 2 ]] || usage_error "--hosts must be an integer >= 2, got '${HOSTS}'"
 [[ "${PAIRS}" =~ ^[0-9]+$ && "${PAIRS}" -ge 1 ]] || usage_error "--pairs must be a positive integer, got '${PAIRS}'"
-case "${DISCOVERY}" in multicast | peers) ;; *) usage_error "--discovery must be multicast or peers, got '${DISCOVERY}'" ;; esac
+case "${DISCOVERY}" in multicast | peers | server) ;; *) usage_error "--discovery must be multicast, peers or server, got '${DISCOVERY}'" ;; esac
 [[ "$(id -u)" == 0 ]] || usage_error 'needs root (emulated hosts are network namespaces)'
 if [[ ! -x "${PY}" || ! -x "${VENV}/bin/recorder_node" ]]; then bash scripts/setup.sh; fi
 mkdir -p "${OUT}"

@@ -74,6 +74,13 @@ def prepare(args: argparse.Namespace) -> int:
     return 0
 
 
+#: How many participants of one address ``ROS_STATIC_PEERS`` reaches: Fast DDS sends a peer
+#: without a port to participant ids 0-3 only (its ``s_maximumInitialPeersRange``; rmw_fastrtps
+#: gives the peers no port). Discovery is mutual, so a pair of nodes on two hosts finds each
+#: other when one of them has an id below 4.
+STATIC_PEER_IDS = 4
+
+
 def place(args: argparse.Namespace, names: list[str], sc: Scenario) -> Placement:
     """The run's placement on hosts (``--hosts``), written with the emulated hosts' names,
     addresses and link losses to ``OUT/hosts.json`` (``python -m dsn_system.hosts up --from``
@@ -86,12 +93,20 @@ def place(args: argparse.Namespace, names: list[str], sc: Scenario) -> Placement
         if host not in placed.hosts:
             raise HostsError(f"--link-loss: {host!r} is not a host of the run "
                              f"({', '.join(placed.hosts)})")
+    crowded = [h for h in placed.hosts if len(placed.nodes_on(h)) > STATIC_PEER_IDS]
+    if args.discovery == 'peers' and len(crowded) > 1:
+        raise HostsError(
+            f"--discovery peers: hosts {', '.join(crowded)} each run more than "
+            f'{STATIC_PEER_IDS} nodes; ROS_STATIC_PEERS reaches participant ids 0-'
+            f"{STATIC_PEER_IDS - 1} of an address only (Fast DDS), so two such hosts' later "
+            'nodes would never find each other: at most one host may run more (or use '
+            '--discovery multicast or server)')
     hosts = EmulatedHosts(args.run_id, placed.hosts, multicast=args.discovery == 'multicast')
     described = {**hosts.describe(placed), 'discovery': args.discovery,
                  'link_loss': dict(args.link_loss)}
     if args.discovery == 'server':
         # On the recorder's host: the run cannot go on without that host anyway.
-        host = placed.of['recorder']
+        host = placed.of.get('recorder', placed.of['robot'])  # (--no-record: the robot's)
         described['discovery_server'] = {'host': host,
                                          'locator': hosts.discovery_server(host)}
     path = Path(args.out) / 'hosts.json'
