@@ -90,6 +90,9 @@ def test_compare_writes_the_curves(tmp_path: Path, capsys):
     (['simulate', str(PAPER), '--seed', 'x'], '--seed'),
     (['simulate', str(PAPER), '--bounds', 'loose'], '--bounds'),
     (['montecarlo', str(PAPER), '--runs', '0'], '--runs'),
+    (['montecarlo', str(PAPER), '--chunk', '0'], '--chunk'),
+    (['montecarlo', str(PAPER), '--chunk', 'x'], '--chunk'),
+    (['montecarlo', str(PAPER), '--noise', 'gauss'], '--noise'),
     (['frobnicate'], 'invalid choice'),
     ([], 'required'),
 ])

@@ -39,7 +39,7 @@ from dsn_core.bounds import BOUND_MODES, DEFAULT_WINDOW
 from dsn_core.errors import DsnCoreError, DsnCoreWarning
 from dsn_core.faults import Fault
 from dsn_core.loss import bounds_note, CERTIFIED_NOTE, LossModel, RecordedReceipts
-from dsn_core.scenario import load_scenario, Scenario
+from dsn_core.scenario import DISTRIBUTIONS, load_scenario, Scenario, with_noise
 from dsn_core.stability import DEFAULT_L_MAX
 from dsn_core.sweep import DEFAULT_PROBABILITIES
 
@@ -195,6 +195,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help='each consensus value (receiver, sender, round) is lost with '
                    'probability P in [0, 1) (run j: loss seed = seed + j); the tight bound '
                    'follows the realised pattern')
+    m.add_argument('--noise', choices=DISTRIBUTIONS, default=None,
+                   help="draw all three noise sources (process, measurement, initial error) "
+                   "from this distribution, half-widths as in the scenario: corner puts "
+                   "every element at its bound (default: the scenario's)")
+    m.add_argument('--chunk', type=_positive_int, default=None, metavar='RUNS',
+                   help='runs computed at once; memory grows with it, the results do not '
+                   'change (default: as many as fit in about 256 MiB, at most 1000)')
     _window_option(m)
 
     k = sub.add_parser('compare', help="the paper's Fig. 6: ours vs CKFFC vs CSGEFC vs "
@@ -280,22 +287,6 @@ def positive_float(text: str) -> float:
     if not value > 0 or value == float('inf'):
         raise argparse.ArgumentTypeError(f'expected a positive number, got {text!r}')
     return value
-
-
-def _progress(label: str) -> Any:
-    tty = sys.stderr.isatty()
-    state = {'last': -1}
-
-    def report(step: int, total: int) -> None:
-        pct = int(100 * step / max(total, 1))
-        if tty:
-            bar = '#' * (pct // 5)
-            sys.stderr.write(f'\r{label} [{bar:<20}] {pct:3d}% (step {step}/{total})')
-            sys.stderr.flush()
-        elif pct // 10 != state['last']:
-            state['last'] = pct // 10
-            sys.stderr.write(f'{label}: step {step}/{total}\n')
-    return report
 
 
 def _end_progress() -> None:
@@ -385,20 +376,26 @@ def _write_csv(path: Path, columns: dict[str, np.ndarray[Any, Any]]) -> None:
 
 
 def montecarlo_summary(sc: Scenario, mc: Any, wall: float) -> dict[str, Any]:
-    """``summary.json`` of a Monte Carlo experiment."""
+    """``summary.json`` of a Monte Carlo experiment (a :class:`~dsn_core.montecarlo.\
+MonteCarloStats`)."""
     v = mc.violations()
     return {
         'scenario': sc.name, 'scenario_file': sc.source, 'bounds': mc.bounds,
         'bounds_note': ('oracle uses the true state: simulation only') if mc.bounds == 'oracle'
         else None,
-        'runs': mc.runs, 'seeds': [mc.seeds[0], mc.seeds[-1]],
+        'noise': {'process': sc.process_noise.distribution,
+                  'measurement': sc.measurement_noise.distribution,
+                  'initial_error': sc.initial_error.distribution},
+        'runs': mc.runs, 'seeds': [mc.seed, mc.seed + mc.runs - 1],
         'success_rate': float(np.mean(mc.complete)),
-        'failed_seeds': [s for s, ok in zip(mc.seeds, mc.complete, strict=True) if not ok],
+        'failed_seeds': [mc.seed + int(j) for j in np.nonzero(~mc.complete)[0]],
         'switch_time_stats': {f'task_{k + 1}': _stats(mc.switch_times[:, k])
                               for k in range(len(sc.tasks))},
         'mission_steps': _stats(np.where(mc.complete, mc.steps, -1)),
         'bound_violations': v['estimation'] + v['tracking'],
         'bound_violations_by_kind': v,
+        'max_error_over_bound': mc.max_error_over_bound,
+        'chunk': mc.chunk,
         'wall_seconds': wall,
         'loss_probability': 0.0 if mc.loss is None else mc.loss.probability,
         'loss_seeds': (None if mc.loss is None
@@ -406,21 +403,45 @@ def montecarlo_summary(sc: Scenario, mc: Any, wall: float) -> dict[str, Any]:
         'consensus_weights': 'alpha' if mc.loss is None else 'alpha over the received values',
         **({} if mc.loss is None else {'bounds_note': bounds_note(mc.bounds, mc.loss),
                                        'window': mc.window,
-                                       'uncertified_steps': int(np.sum(np.isinf(mc.h_c)))}),
+                                       'uncertified_steps': mc.uncertified_steps}),
     }
+
+
+def _montecarlo_progress(runs: int) -> Callable[[int, int, int, int], None]:
+    """Progress of a chunked Monte Carlo on stderr: a bar on a terminal, else a line every
+    10 % (chunk, step, seconds so far)."""
+    tty = sys.stderr.isatty()
+    state = {'last': -1}
+    t0 = time.perf_counter()
+
+    def report(chunk: int, chunks: int, step: int, horizon: int) -> None:
+        pct = int(100 * (chunk + min(step / max(horizon, 1), 1.0)) / chunks)
+        where = f'chunk {chunk + 1}/{chunks}, step {step}/{horizon}'
+        if tty:
+            bar = '#' * (pct // 5)
+            sys.stderr.write(f'\rmontecarlo {runs} runs [{bar:<20}] {pct:3d}% ({where})')
+            sys.stderr.flush()
+        elif pct // 10 != state['last']:
+            state['last'] = pct // 10
+            sys.stderr.write(f'montecarlo {runs} runs: {pct}% ({where}, '
+                             f'{time.perf_counter() - t0:.0f} s)\n')
+    return report
 
 
 def cmd_montecarlo(args: argparse.Namespace) -> int:
     from dsn_core import figures
-    from dsn_core.montecarlo import run_montecarlo
+    from dsn_core.montecarlo import default_chunk, run_montecarlo_chunked
     sc = load_scenario(args.scenario)
+    if args.noise is not None:
+        sc = with_noise(sc, args.noise)
     out = out_dir(args.out)
     seed = sc.seed if args.seed is None else args.seed
+    chunk = default_chunk(sc, args.horizon) if args.chunk is None else args.chunk
     t0 = time.perf_counter()
     loss = None if args.loss is None else LossModel(args.loss, seed)
-    mc = run_montecarlo(sc, args.runs, seed=seed, bounds=args.bounds, horizon=args.horizon,
-                        progress=_progress(f'montecarlo {args.runs} runs'), loss=loss,
-                        window=args.window)
+    mc = run_montecarlo_chunked(sc, args.runs, chunk=chunk, seed=seed, bounds=args.bounds,
+                                horizon=args.horizon, progress=_montecarlo_progress(args.runs),
+                                loss=loss, window=args.window)
     _end_progress()
     wall = time.perf_counter() - t0
     summ = montecarlo_summary(sc, mc, wall)
@@ -431,11 +452,14 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     made = []
     if not args.no_figures:
         made = [figures.fig_errors(mc, out / 'fig3_errors.png'),
-                figures.fig_trajectory(mc, out / 'fig4_trajectory.png'),
-                figures.fig_trigger(mc, out / 'fig5_trigger.png')]
+                figures.fig_trajectory(mc.sample, out / 'fig4_trajectory.png'),
+                figures.fig_trigger(mc.sample, out / 'fig5_trigger.png')]
+    ratio = summ['max_error_over_bound']
     print(f"{sc.name}: {args.runs} runs, bounds {args.bounds}: success rate "
           f"{summ['success_rate']:.3f}, bound violations {summ['bound_violations']}, "
           f'{wall:.2f} s')
+    print(f"  largest error / bound: estimation {_fmt(ratio['estimation'], '.4f')}, tracking "
+          f"{_fmt(ratio['tracking'], '.4f')}")
     for k in range(len(sc.tasks)):
         st = summ['switch_time_stats'][f'task_{k + 1}']
         if st['count']:

@@ -20,7 +20,7 @@ from PIL import Image  # noqa: E402
 
 from dsn_core.errors import LossModelError, RunFilesError  # noqa: E402
 from dsn_core.loss import RecordedReceipts  # noqa: E402
-from dsn_core.montecarlo import MonteCarloResult  # noqa: E402
+from dsn_core.montecarlo import MonteCarloResult, MonteCarloStats  # noqa: E402
 from dsn_core.scenario import load_scenario, Network, Scenario  # noqa: E402
 from dsn_core.simulate import load_trajectory  # noqa: E402
 
@@ -44,7 +44,7 @@ def _save(fig: plt.Figure, path: Path, *, dpi: int = 120, palette: int | None = 
     return path
 
 
-def fig_errors(mc: MonteCarloResult, path: Path) -> Path:
+def fig_errors(mc: MonteCarloResult | MonteCarloStats, path: Path) -> Path:
     """Fig. 3: ``mu(t)`` (max estimation error) and ``tau(t)`` (max tracking deviation)."""
     met = mc.metrics()
     fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)

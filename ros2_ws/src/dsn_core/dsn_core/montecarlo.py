@@ -20,6 +20,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 import math
+from pathlib import Path
+import tempfile
+from typing import Any
 import warnings
 
 import numpy as np
@@ -42,6 +45,9 @@ from dsn_core.loss import emulated_masks, LossModel, lost_any, round_matrices, s
 from dsn_core.scenario import Scenario
 
 Array = NDArray[np.float64]
+
+#: The per-step, per-run series of :class:`MonteCarloResult`, in the engine's record order.
+_RECORDED = ('est_error', 'track_error', 'f', 'h_e', 'h_c', 'hbar_e', 'hbar_c')
 
 
 @dataclass
@@ -113,6 +119,90 @@ def _pad_last(arrs: list[Array], length: int) -> Array:
     return np.stack(out)
 
 
+@dataclass
+class _Noise:
+    """Every draw of ``R`` runs, laid out for the step loop.
+
+    ``w`` (R, H, n); ``v`` (H, N_all, R, M_max), sensor ``ids[q]``'s ``v`` in ``[:, q]``,
+    zero-padded to the largest ``M_i``; ``xhat1`` (N_all, R, n) the initial estimates.
+    """
+
+    w: Array
+    v: Array
+    xhat1: Array
+
+
+def _draw(sc: Scenario, seeds: list[int], H: int) -> _Noise:
+    """The named streams of every run (:func:`dsn_core.rng.draw_noise`), one run at a time
+    into preallocated arrays (no second copy of the whole experiment's noise)."""
+    ids = sorted(sc.sensors)
+    R, n = len(seeds), sc.n
+    Mmax = max(sc.sensors[i].C.shape[0] for i in ids)
+    w = np.empty((R, H, n))
+    v = np.zeros((H, len(ids), R, Mmax))
+    xh = np.empty((len(ids), R, n))
+    for j, s in enumerate(seeds):
+        tr = rng.draw_noise(sc, s, horizon=H)
+        w[j] = tr.w
+        for q, i in enumerate(ids):
+            v[:, q, j, :tr.v[i].shape[1]] = tr.v[i]
+            xh[q, j] = sc.x1 + tr.e0[i]
+    return _Noise(w=w, v=v, xhat1=xh)
+
+
+@dataclass
+class _TaskArrays:
+    """One task's network in the batched form of the sensor step.
+
+    ``idx`` its members' positions in the sorted sensor ids; ``CT`` (Nm, 1, n, M_max) and
+    ``GT`` (Nm, 1, M_max, n) the members' ``C_i^T`` and ``G_i^T``, zero-padded; ``WLT`` the
+    lossless consensus of a step, ``(W^L)^T`` with ``W = I - alpha L`` (``None``: one member).
+    """
+
+    idx: NDArray[np.int64]
+    CT: Array
+    GT: Array
+    WLT: Array | None
+
+
+def _task_arrays(sc: Scenario, pos: dict[int, int]) -> list[_TaskArrays]:
+    Mmax = max(s.C.shape[0] for s in sc.sensors.values())
+    out = []
+    for task in sc.tasks:
+        net = task.network
+        Nm = net.size
+        CT = np.zeros((Nm, 1, sc.n, Mmax))
+        GT = np.zeros((Nm, 1, Mmax, sc.n))
+        for a, i in enumerate(net.members):
+            M_i = sc.sensors[i].C.shape[0]
+            CT[a, 0, :, :M_i] = sc.sensors[i].C.T
+            GT[a, 0, :M_i, :] = net.gains[i].T
+        WLT = None
+        if Nm > 1:
+            WLT = np.linalg.matrix_power(np.eye(Nm) - net.alpha * net.laplacian, net.L).T
+        out.append(_TaskArrays(idx=np.array([pos[i] for i in net.members]), CT=CT, GT=GT,
+                               WLT=WLT))
+    return out
+
+
+def _dot(x: Array, m: Array) -> Array:
+    """``x @ m`` for ``x`` (..., k) and ``m`` (..., k, j), broadcast: (..., j).
+
+    :func:`numpy.einsum`'s own loops, which sum every element over ``k`` in the same order
+    whatever the other axes hold, so a run's numbers do not depend on the other runs in its
+    batch. A BLAS product (``@``) does: it picks its kernel by shape (``gemv`` for one row,
+    edge kernels for the last rows of a block), which would make a run depend on the chunk it
+    was computed in (``tests/test_montecarlo_chunks.py`` checks that none does).
+    """
+    return np.einsum('...k,...kj->...j', x, m)
+
+
+def _norm(x: Array) -> Array:
+    """``||x||`` over the last axis, as ``sqrt(x . x)`` by :func:`numpy.einsum` (the same in
+    every batch, as :func:`_dot`)."""
+    return np.sqrt(np.einsum('...k,...k->...', x, x))
+
+
 def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str = 'tight',
                    horizon: int | None = None, record_xhat: bool = False,
                    switching: bool = True,
@@ -120,6 +210,11 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                    loss: LossModel | None = None,
                    window: int = DEFAULT_WINDOW) -> MonteCarloResult:
     """Run ``runs`` realisations (seeds ``seed .. seed + runs - 1``) of the scenario.
+
+    Every array of run ``j`` is the same, bit for bit, as run 0 of ``run_montecarlo(scenario,
+    1, seed=seed + j, loss=loss.for_run(j))`` (lossless; see the module docstring for loss):
+    the arithmetic is element-wise per run, so :func:`run_montecarlo_chunked` can split an
+    experiment into chunks of runs without changing a bit.
 
     Parameters
     ----------
@@ -156,25 +251,24 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                   np.array([loss.for_run(j).seed for j in range(R)], dtype=np.uint64))
 
     # Noise, drawn per run from the named streams (identical to the reference loop).
-    traces = [rng.draw_noise(sc, s, horizon=H) for s in seeds]
-    Wn = np.stack([tr.w for tr in traces])                              # (R, H, n)
-    Vn = {i: np.stack([tr.v[i] for tr in traces]) for i in ids}          # (R, H, M_i)
-    XH = np.stack([np.stack([sc.x1 + tr.e0[i] for tr in traces]) for i in ids])  # (Nt, R, n)
+    noise = _draw(sc, seeds, H)
+    Wn, Vn, XH = noise.w, noise.v, noise.xhat1
     X = np.tile(sc.x1, (R, 1))
+    nets = _task_arrays(sc, pos)
 
     # Per-task constant tables.
     Tmax = max(t.reference.length for t in sc.tasks)
     r_pad = np.zeros((d, Tmax + 1, n))
     u_pad = np.zeros((d, Tmax + 1, p))
     dmax = max(t.D.shape[0] for t in sc.tasks)
-    D_pad = np.zeros((d, dmax, n))
+    DT_pad = np.zeros((d, n, dmax))
     c_pad = np.zeros((d, dmax))
     for k, task in enumerate(sc.tasks):
         T = task.reference.length
         r_pad[k, :T] = task.reference.r
         r_pad[k, T:] = task.reference.r[-1]
         u_pad[k, :T] = task.reference.u
-        D_pad[k, :task.D.shape[0]] = task.D
+        DT_pad[k, :, :task.D.shape[0]] = task.D.T
         c_pad[k, :task.D.shape[0]] = task.center
     radius = np.array([t.radius for t in sc.tasks])
     dwell = np.array([t.dwell for t in sc.tasks])
@@ -206,14 +300,18 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         Kmax = max(c.length for c in coefs)
         Nmax = max(t.network.size for t in sc.tasks)
 
-        def tab(kind: str, name: str) -> Array:
-            arrs = [getattr(c, kind)[name] for c in coefs]
-            if name == 'e':
-                arrs = [np.vstack([a, np.zeros((Nmax - a.shape[0], a.shape[1]))]) for a in arrs]
-            return _pad_last(arrs, Kmax)
+        def tab(kind: str) -> Array:
+            """(d, Kmax, Nmax + 4): ``e`` of every member (zero rows beyond a network's
+            size), then ``c``, ``De_s``, ``Dc``, ``e_s``."""
+            cols = []
+            for c in coefs:
+                e = getattr(c, kind)['e']
+                e = np.vstack([e, np.zeros((Nmax - e.shape[0], e.shape[1]))])
+                cols.append(np.vstack([e] + [getattr(c, kind)[name][None] for name in
+                                             ('c', 'De_s', 'Dc', 'e_s')]))
+            return _pad_last(cols, Kmax).transpose(0, 2, 1).copy()
 
-        T_ = {(kind, name): tab(kind, name) for kind in ('a', 'b', 'g')
-              for name in ('e', 'e_s', 'De_s', 'c', 'Dc')}
+        TA, TB, TG = tab('a'), tab('b'), tab('g')
         eps0 = np.full(R, math.sqrt(sc.task(1).network.size) * sc.q_x)
         c0 = np.full(R, sc.q_r)
     realised = _Realised(sc, R, window) if lossy and bounds != 'paper' else None
@@ -228,8 +326,7 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
     switch_times = np.full((R, d), -1, dtype=np.int64)
     steps = np.zeros(R, dtype=np.int64)
 
-    rec = {k: np.full((H, R), np.nan) for k in
-           ('est_error', 'track_error', 'f', 'h_e', 'h_c', 'hbar_e', 'hbar_c')}
+    rec = np.full((len(_RECORDED), H, R), np.nan)
     rec_eta = np.zeros((H, R), dtype=np.int64)
     rec_x = np.full((H, R, n), np.nan)
     rec_u = np.full((H, R, p), np.nan)
@@ -243,6 +340,7 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         t = k + 1
         if progress is not None and k % 50 == 0:
             progress(k, H)
+        every = bool(alive.all())
         e_idx = eta - 1
         m = t - tstart
         mi = np.minimum(m, Tmax)
@@ -264,43 +362,40 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             h_e, h_c, e_s = Dn[e_idx] * he, Dn[e_idx] * hc, he
         else:
             kk = np.minimum(m, Kmax - 1)
-
-            def val(name: str, e_idx: NDArray[np.int64] = e_idx,
-                    kk: NDArray[np.int64] = kk) -> Array:
-                return (T_['a', name][e_idx, kk] * eps0 + T_['b', name][e_idx, kk] * c0
-                        + T_['g', name][e_idx, kk])
-
-            ae, be, ge = (T_['a', 'e'][e_idx, :, kk], T_['b', 'e'][e_idx, :, kk],
-                          T_['g', 'e'][e_idx, :, kk])
-            hbar_e = np.max(ae * eps0[:, None] + be * c0[:, None] + ge, axis=1)
-            hbar_c, h_e, h_c, e_s = val('c'), val('De_s'), val('Dc'), val('e_s')
+            vals = (TA[e_idx, kk] * eps0[:, None] + TB[e_idx, kk] * c0[:, None]
+                    + TG[e_idx, kk])                               # (R, Nmax + 4)
+            hbar_e = np.max(vals[:, :Nmax], axis=1)
+            hbar_c, h_e, h_c, e_s = (vals[:, Nmax + q].copy() for q in range(4))
             if realised is not None and rec_gain is not None:
                 realised.override(hbar_e, hbar_c, h_e, h_c, e_s, rec_gain[k])
-        Dk = D_pad[e_idx]
+        DT = DT_pad[e_idx]                                         # (R, n, dmax)
         ck = c_pad[e_idx]
-        g_e = np.linalg.norm(np.einsum('rkn,rn->rk', Dk, xs) - ck, axis=1)
-        g_c = np.linalg.norm(np.einsum('rkn,rn->rk', Dk, rr) - ck, axis=1)
+        g_e = _norm(_dot(xs, DT) - ck)
+        g_c = _norm(_dot(rr, DT) - ck)
         if bounds == 'oracle':
-            f = np.linalg.norm(np.einsum('rkn,rn->rk', Dk, X) - ck, axis=1)
+            f = _norm(_dot(X, DT) - ck)
         else:
             f = np.minimum(h_e + g_e, h_c + g_c)
         hit = f <= radius[e_idx]
         count = np.where(hit, count + 1, 0 if consecutive else count)
         # Record (pre-switch view, as the reference loop does).
-        err = np.linalg.norm(XH - X[None], axis=2)                 # (Nt, R)
+        err = _norm(XH - X[None])                                  # (Nt, R)
         est = np.max(np.where(member[e_idx].T, err, -np.inf), axis=0)
-        live = alive
-        for name, vals in (('est_error', est), ('track_error', np.linalg.norm(X - rr, axis=1)),
-                           ('f', f), ('h_e', h_e), ('h_c', h_c), ('hbar_e', hbar_e),
-                           ('hbar_c', hbar_c)):
-            rec[name][k, live] = vals[live]
-        rec_eta[k, live] = eta[live]
-        rec_x[k, live] = X[live]
+        row = np.stack([est, _norm(X - rr), f, h_e, h_c, hbar_e, hbar_c])
+        if every:
+            rec[:, k] = row
+            rec_eta[k] = eta
+            rec_x[k] = X
+        else:
+            rec[:, k, alive] = row[:, alive]
+            rec_eta[k, alive] = eta[alive]
+            rec_x[k, alive] = X[alive]
         if rec_xhat is not None:
             for q in range(Nt):
-                sel = live & member[e_idx, q]
-                rec_xhat[k, q, sel] = XH[q, sel]
-        steps[live] = t
+                s_q = alive & member[e_idx, q]
+                rec_xhat[k, q, s_q] = XH[q, s_q]
+        steps[alive] = t
+        live = alive
         # Accomplishment and switching.
         acc_mask = live & (count >= dwell[e_idx]) & switching
         if acc_mask.any():
@@ -310,7 +405,7 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             if sw.any():
                 new_idx = eta[sw]                       # 0-based index of the next task
                 r_new = r_pad[new_idx, 0]
-                jump = np.linalg.norm(r_new - rr[sw], axis=1)
+                jump = _norm(r_new - rr[sw])
                 if bounds == 'paper':
                     he0[sw] = hbar_e[sw]
                     hc_sw[sw] = hbar_c[sw]
@@ -334,36 +429,37 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                 ur = ur.copy()
                 rr[sw] = r_new
                 ur[sw] = u_pad[new_idx, 0]
-            u_full = (xs - rr) @ K_T + ur
-            rec_u[k, live] = u_full[live]
             alive = alive & ~fin
             if realised is not None:
                 realised.leave(np.nonzero(fin)[0])
+        u_full = _dot(xs - rr, K_T) + ur
+        if every:
+            rec_u[k] = u_full
         else:
-            u_full = (xs - rr) @ K_T + ur
             rec_u[k, live] = u_full[live]
         # Sensor updates and consensus, per task.
         for q_task, task in enumerate(sc.tasks):
-            runs_q = np.nonzero(alive & (eta == q_task + 1))[0]
+            in_q = alive & (eta == q_task + 1)
+            everyone = bool(in_q.all())
+            runs_q = ar if everyone else np.nonzero(in_q)[0]
             if runs_q.size == 0:
                 continue
             net = task.network
-            idx = np.array([pos[i] for i in net.members])
-            Xm = XH[idx][:, runs_q]                                # (Nm, Rq, n)
-            Xr = X[runs_q]
-            rq, uq = rr[runs_q], ur[runs_q]
-            for a_i, i in enumerate(net.members):
-                C = sc.sensors[i].C
-                xh = Xm[a_i]
-                y = Xr @ C.T + Vn[i][runs_q, k]
-                u_hat = (xh - rq) @ K_T + uq
-                Xm[a_i] = xh @ A_T + u_hat @ B_T + (y - xh @ C.T) @ net.gains[i].T
-            if net.size > 1 and loss_seeds is None:
-                Wc = np.eye(net.size) - net.alpha * net.laplacian
-                flat = Xm.reshape(net.size, -1)
-                for _ in range(net.L):
-                    flat = Wc @ flat
-                Xm = flat.reshape(Xm.shape)
+            ta = nets[q_task]
+            if everyone:
+                Xm = XH[ta.idx]                                    # (Nm, R, n)
+                V = Vn[k, ta.idx]
+                Xr, rq, uq = X, rr, ur
+            else:
+                Xm = XH[ta.idx[:, None], runs_q[None, :]]          # (Nm, Rq, n)
+                V = Vn[k, ta.idx[:, None], runs_q[None, :]]
+                Xr, rq, uq = X[runs_q], rr[runs_q], ur[runs_q]
+            # Algorithm 2 for every member at once: A x_hat + B u_hat + G_i (y_i - C_i x_hat).
+            y = _dot(Xr, ta.CT) + V
+            u_hat = _dot(Xm - rq, K_T) + uq
+            Xm = _dot(Xm, A_T) + _dot(u_hat, B_T) + _dot(y - _dot(Xm, ta.CT), ta.GT)
+            if ta.WLT is not None and loss_seeds is None:
+                Xm = np.moveaxis(_dot(np.moveaxis(Xm, 0, -1), ta.WLT), -1, 0)
             elif net.size > 1 and loss is not None and loss_seeds is not None:
                 masks = emulated_masks(net, loss_seeds[runs_q], t, loss.probability)
                 Wr = round_matrices(net, masks)                     # (Rq, L, Nm, Nm)
@@ -376,21 +472,302 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             elif realised is not None:                             # one member: nothing lost
                 realised.push(q_task, runs_q, np.ones((runs_q.size, 1, 1)),
                               np.zeros(runs_q.size, dtype=bool))
-            XH[idx[:, None], runs_q[None, :]] = Xm
+            if everyone:
+                XH[ta.idx] = Xm
+            else:
+                XH[ta.idx[:, None], runs_q[None, :]] = Xm
         # Plant.
-        a_runs = np.nonzero(alive)[0]
-        X[a_runs] = X[a_runs] @ A_T + u_full[a_runs] @ B_T + Wn[a_runs, k]
+        if bool(alive.all()):
+            X = _dot(X, A_T) + _dot(u_full, B_T) + Wn[:, k]
+        else:
+            a_runs = np.nonzero(alive)[0]
+            X[a_runs] = _dot(X[a_runs], A_T) + _dot(u_full[a_runs], B_T) + Wn[a_runs, k]
     used = last_k + 1
     if progress is not None:
         progress(used, used)
     complete = np.all(switch_times >= 0, axis=1)
     return MonteCarloResult(
         scenario=sc, seeds=seeds, bounds=bounds,
-        **{name: arr[:used] for name, arr in rec.items()},
+        **{name: rec[q, :used] for q, name in enumerate(_RECORDED)},
         eta=rec_eta[:used], x=rec_x[:used], u=rec_u[:used], switch_times=switch_times,
         complete=complete, steps=steps,
         xhat=None if rec_xhat is None else rec_xhat[:used], loss=loss,
         window_gain=None if rec_gain is None else rec_gain[:used], window=window)
+
+
+def error_over_bound(err: Array, bound: Array) -> float | None:
+    """``max err / bound`` over the entries where both are numbers and ``bound > 0``
+    (``None`` if there is none): how close the errors came to their certified bounds."""
+    with np.errstate(invalid='ignore', divide='ignore'):
+        ok = ~np.isnan(err) & ~np.isnan(bound) & (bound > 0)
+        return float(np.max(err[ok] / bound[ok])) if ok.any() else None
+
+
+def _max_none(a: float | None, b: float | None) -> float | None:
+    return b if a is None else a if b is None else max(a, b)
+
+
+#: Memory one chunk of runs may take, estimated (bytes): :func:`default_chunk` keeps to it.
+CHUNK_BUDGET = 256 * 2 ** 20
+#: The largest default chunk: beyond a few hundred runs the engine gets no faster per run.
+MAX_DEFAULT_CHUNK = 1000
+
+
+def default_chunk(scenario: Scenario, horizon: int | None = None) -> int:
+    """Runs per chunk of :func:`run_montecarlo_chunked` that keep one chunk's arrays within
+    :data:`CHUNK_BUDGET`: per run and step the noise (``w``, every ``v_i``, padded) and the
+    recorded series (7 bounds and errors, ``eta``, ``x``, ``u``), 8 bytes each."""
+    H = scenario.horizon if horizon is None else horizon
+    Mmax = max(s.C.shape[0] for s in scenario.sensors.values())
+    per_step = (scenario.n + len(scenario.sensors) * Mmax
+                + len(_RECORDED) + 1 + scenario.n + scenario.p)
+    return max(1, min(MAX_DEFAULT_CHUNK, CHUNK_BUDGET // (8 * H * per_step)))
+
+
+@dataclass
+class MonteCarloStats:
+    """What a Monte Carlo experiment's outputs need, reduced chunk of runs by chunk of runs.
+
+    The per-run results (``switch_times`` (runs, tasks), ``complete``, ``steps``), the metric
+    series of :meth:`MonteCarloResult.metrics` (``series``, over ``t = 1 ..`` the longest run),
+    the bound-violation counts, and ``sample``: every per-step array of the first runs (as a
+    :class:`MonteCarloResult` of those runs, NaN-padded to the length of ``series``), which
+    the one-run figures draw. Every number is the one :func:`run_montecarlo` gives for the
+    whole experiment at once.
+    """
+
+    scenario: Scenario
+    seed: int
+    bounds: str
+    switch_times: NDArray[np.int64]
+    complete: NDArray[np.bool_]
+    steps: NDArray[np.int64]
+    series: dict[str, NDArray[Any]]
+    violation_counts: dict[str, int]
+    #: :func:`error_over_bound` of ``estimation`` (``est_error / hbar_e``) and ``tracking``.
+    max_error_over_bound: dict[str, float | None]
+    #: Steps (over all runs) whose tracking bound ``h_c`` was not finite (no certificate).
+    uncertified_steps: int
+    sample: MonteCarloResult
+    chunk: int
+    loss: LossModel | None = None
+    window: int = DEFAULT_WINDOW
+
+    @property
+    def runs(self) -> int:
+        """Number of runs."""
+        return int(self.complete.size)
+
+    @property
+    def seeds(self) -> list[int]:
+        """The runs' seeds, ``seed + j``."""
+        return list(range(self.seed, self.seed + self.runs))
+
+    def violations(self) -> dict[str, int]:
+        """Steps (over all runs) where an error exceeded its bound."""
+        return dict(self.violation_counts)
+
+    def metrics(self) -> dict[str, NDArray[Any]]:
+        """The metric series (:meth:`MonteCarloResult.metrics`)."""
+        return dict(self.series)
+
+
+def _take_runs(mc: MonteCarloResult, count: int) -> MonteCarloResult:
+    """The first ``count`` runs of ``mc`` (copies)."""
+    def cut(a: Any, axis: int = 1) -> Any:
+        return None if a is None else np.take(a, np.arange(count), axis=axis)
+
+    return MonteCarloResult(
+        scenario=mc.scenario, seeds=mc.seeds[:count], bounds=mc.bounds,
+        **{name: cut(getattr(mc, name)) for name in _RECORDED},
+        eta=cut(mc.eta), x=cut(mc.x), u=cut(mc.u), switch_times=mc.switch_times[:count].copy(),
+        complete=mc.complete[:count].copy(), steps=mc.steps[:count].copy(),
+        xhat=cut(mc.xhat, 2), loss=mc.loss, window_gain=cut(mc.window_gain),
+        window=mc.window)
+
+
+def _join_runs(parts: list[MonteCarloResult], length: int,
+               loss: LossModel | None) -> MonteCarloResult:
+    """``parts`` side by side (runs in order), every step axis NaN-padded (``eta`` 0) to
+    ``length``."""
+    def join(name: str, run_axis: int = 1) -> Any:
+        arrs = [getattr(p, name) for p in parts]
+        if arrs[0] is None:
+            return None
+        fill = 0 if name == 'eta' else np.nan
+        out = []
+        for a in arrs:
+            pad = np.full((length - a.shape[0],) + a.shape[1:], fill, dtype=a.dtype)
+            out.append(np.concatenate([a, pad]))
+        return np.concatenate(out, axis=run_axis)
+
+    first = parts[0]
+    return MonteCarloResult(
+        scenario=first.scenario, seeds=[s for p in parts for s in p.seeds], bounds=first.bounds,
+        **{name: join(name) for name in _RECORDED},
+        eta=join('eta'), x=join('x'), u=join('u'),
+        switch_times=np.concatenate([p.switch_times for p in parts]),
+        complete=np.concatenate([p.complete for p in parts]),
+        steps=np.concatenate([p.steps for p in parts]),
+        xhat=join('xhat', 2), loss=loss, window_gain=join('window_gain'),
+        window=first.window)
+
+
+class _Spool:
+    """Per-step, per-run series written to disk chunk by chunk, read back a block of steps at
+    a time across every chunk, for the statistics that need all runs of a step at once (the
+    means over runs: the sum's rounding depends on every term, so it cannot be streamed)."""
+
+    def __init__(self, directory: Path, name: str) -> None:
+        self.directory = directory
+        self.name = name
+        self.parts: list[tuple[Path, int, int]] = []        # (file, steps, runs)
+
+    def write(self, a: Array) -> None:
+        path = self.directory / f'{self.name}.{len(self.parts)}.f8'
+        np.ascontiguousarray(a, dtype=np.float64).tofile(path)
+        self.parts.append((path, a.shape[0], a.shape[1]))
+
+    def rows(self, k0: int, k1: int) -> Array:
+        """Steps ``k0 .. k1 - 1`` of every run, (k1 - k0, runs), NaN past a chunk's end."""
+        runs = sum(r for _, _, r in self.parts)
+        out = np.full((k1 - k0, runs), np.nan)
+        col = 0
+        for path, steps, r in self.parts:
+            hi = min(k1, steps)
+            if hi > k0:
+                out[:hi - k0, col:col + r] = np.fromfile(
+                    path, dtype=np.float64, count=(hi - k0) * r,
+                    offset=k0 * r * 8).reshape(hi - k0, r)
+            col += r
+        return out
+
+
+def run_montecarlo_chunked(scenario: Scenario, runs: int, *, chunk: int, seed: int = 1,
+                           bounds: str = 'tight', horizon: int | None = None,
+                           switching: bool = True,
+                           progress: Callable[[int, int, int, int], None] | None = None,
+                           loss: LossModel | None = None, window: int = DEFAULT_WINDOW,
+                           samples: int = 1, spool: Path | None = None) -> MonteCarloStats:
+    """:func:`run_montecarlo` in chunks of ``chunk`` runs, keeping only what the outputs need.
+
+    Chunk ``c`` runs ``j = c chunk .. min((c + 1) chunk, runs) - 1`` with seeds ``seed + j``
+    and loss models ``loss.for_run(j)``, as the whole experiment would; the engine's numbers
+    of a run do not depend on the other runs of its batch, so every output is the same, bit
+    for bit, as from one :func:`run_montecarlo` call (with ``loss``, the realised-pattern
+    bounds of SPEC 5.6 are batched through BLAS products and agree to rounding). Memory: one
+    chunk's arrays (:func:`default_chunk`) and the per-run results; the two series the means
+    over runs need (``track_error``, ``f``) go to files in ``spool`` (default: a temporary
+    directory, removed at the end), 8 bytes per run and step each.
+
+    Parameters
+    ----------
+    chunk
+        Runs per chunk, >= 1.
+    progress
+        Called as ``progress(chunk_index, chunks, step, horizon)`` (0-based chunk) every 50
+        steps of a chunk and at its end.
+    samples
+        Runs whose per-step arrays are kept whole (:attr:`MonteCarloStats.sample`), >= 1.
+    """
+    if chunk < 1:
+        raise DsnCoreError(f'chunk must be >= 1, got {chunk}')
+    if samples < 1:
+        raise DsnCoreError(f'samples must be >= 1, got {samples}')
+    if runs < 1:
+        raise DsnCoreError(f'runs must be >= 1, got {runs}')
+    starts = list(range(0, runs, chunk))
+    with tempfile.TemporaryDirectory(prefix='dsn_mc_', dir=spool) as tmp:
+        spools = {name: _Spool(Path(tmp), name) for name in ('track_error', 'f')}
+        mu: Array = np.zeros(0)
+        tau: Array = np.zeros(0)
+        f_max: Array = np.zeros(0)
+        active: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+        viol = {'estimation': 0, 'tracking': 0}
+        ratio: dict[str, float | None] = {'estimation': None, 'tracking': None}
+        uncertified = 0
+        parts: list[MonteCarloResult] = []
+        st, done, steps = [], [], []
+        for c, j0 in enumerate(starts):
+            size = min(chunk, runs - j0)
+            report = None if progress is None else _chunk_progress(progress, c, len(starts))
+            mc = run_montecarlo(scenario, size, seed=seed + j0, bounds=bounds, horizon=horizon,
+                                switching=switching, progress=report,
+                                loss=None if loss is None else loss.for_run(j0),
+                                window=window)
+            met = mc.metrics()
+            mu, tau, f_max = (_fmax_grow(a, met[k]) for a, k in
+                              ((mu, 'mu'), (tau, 'tau'), (f_max, 'f_max')))
+            active = _add_grow(active, met['runs_active'])
+            for kind, count in mc.violations().items():
+                viol[kind] += count
+            ratio = {'estimation': _max_none(ratio['estimation'],
+                                             error_over_bound(mc.est_error, mc.hbar_e)),
+                     'tracking': _max_none(ratio['tracking'],
+                                           error_over_bound(mc.track_error, mc.hbar_c))}
+            uncertified += int(np.sum(np.isinf(mc.h_c)))
+            for name, sp in spools.items():
+                sp.write(getattr(mc, name))
+            have = sum(p.runs for p in parts)
+            if have < samples:
+                parts.append(_take_runs(mc, min(samples - have, size)))
+            st.append(mc.switch_times)
+            done.append(mc.complete)
+            steps.append(mc.steps)
+            del mc, met
+        used = mu.size
+        means = {name: _row_means(sp, used) for name, sp in spools.items()}
+    series = {'t': np.arange(1, used + 1), 'mu': mu, 'tau': tau,
+              'epsilon': means['track_error'], 'f_mean': means['f'], 'f_max': f_max,
+              'runs_active': active}
+    return MonteCarloStats(
+        scenario=scenario, seed=seed, bounds=bounds, switch_times=np.concatenate(st),
+        complete=np.concatenate(done), steps=np.concatenate(steps), series=series,
+        violation_counts=viol, max_error_over_bound=ratio, uncertified_steps=uncertified,
+        sample=_join_runs(parts, used, loss), chunk=chunk, loss=loss,
+        window=check_window(window))
+
+
+def _chunk_progress(progress: Callable[[int, int, int, int], None], c: int,
+                    chunks: int) -> Callable[[int, int], None]:
+    def report(step: int, total: int) -> None:
+        progress(c, chunks, step, total)
+    return report
+
+
+def _fmax_grow(acc: Array, new: Array) -> Array:
+    """Element-wise ``fmax`` (NaN-ignoring max) of two series, the shorter one NaN-padded."""
+    out = np.full(max(acc.size, new.size), np.nan)
+    out[:acc.size] = acc
+    out[:new.size] = np.fmax(out[:new.size], new)
+    return out
+
+
+def _add_grow(acc: NDArray[np.int64], new: NDArray[Any]) -> NDArray[np.int64]:
+    """``acc + new``, the shorter one zero-padded."""
+    out = np.zeros(max(acc.size, new.size), dtype=np.int64)
+    out[:acc.size] = acc
+    out[:new.size] += new
+    return out
+
+
+#: Values per block of steps read back from a :class:`_Spool` (32 MiB of float64).
+_BLOCK_VALUES = 2 ** 22
+
+
+def _row_means(sp: _Spool, used: int) -> Array:
+    """``nanmean`` over all runs of every step of a spooled series (as
+    :meth:`MonteCarloResult.metrics`: each step's row is summed by the same
+    ``numpy.nanmean`` over the same ``runs`` values, a block of steps at a time)."""
+    runs = sum(r for _, _, r in sp.parts)
+    block = max(1, _BLOCK_VALUES // runs)
+    out = np.empty(used)
+    with np.errstate(invalid='ignore'), warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)     # all-NaN steps after the end
+        for k0 in range(0, used, block):
+            k1 = min(used, k0 + block)
+            out[k0:k1] = np.nanmean(sp.rows(k0, k1), axis=1)
+    return out
 
 
 class _Realised:

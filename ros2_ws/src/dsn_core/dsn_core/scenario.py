@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 import copy
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import functools
 import math
 from pathlib import Path
@@ -250,6 +250,24 @@ def _noise(rd: _Reader, value: Any, where: str) -> NoiseSpec:
     m = rd.mapping(value, where, required=('distribution', 'half_width'))
     dist = rd.string(m['distribution'], f'{where}.distribution', choices=DISTRIBUTIONS)
     return NoiseSpec(dist, rd.number(m['half_width'], f'{where}.half_width', nonneg=True))
+
+
+def with_noise(scenario: Scenario, distribution: str) -> Scenario:
+    """``scenario`` with all three noise sources (``process``, ``measurement``,
+    ``initial_error``) drawn from ``distribution`` (one of :data:`DISTRIBUTIONS`), their
+    half-widths unchanged; ``corner`` puts every element at its bound. ``raw`` says so too.
+    """
+    if distribution not in DISTRIBUTIONS:
+        raise ScenarioError('noise', f'distribution must be one of {list(DISTRIBUTIONS)}, '
+                            f'got {distribution!r}')
+    raw = copy.deepcopy(dict(scenario.raw))
+    for key in ('process', 'measurement', 'initial_error'):
+        raw['noise'][key]['distribution'] = distribution
+    return replace(scenario, raw=raw,
+                   process_noise=replace(scenario.process_noise, distribution=distribution),
+                   measurement_noise=replace(scenario.measurement_noise,
+                                             distribution=distribution),
+                   initial_error=replace(scenario.initial_error, distribution=distribution))
 
 
 def load_scenario(path: str | Path) -> Scenario:
