@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate the numbers and figures of docs/RESULTS.md from the seed scenario:
-# certify (text + JSON), 100 Monte Carlo runs per bound mode, and the Fig. 6 comparison;
+# certify (text + JSON), 100 Monte Carlo runs per bound mode, 10^4 runs with the noise at its
+# bounds, and the Fig. 6 comparison;
 # and for docs/RELIABILITY.md the figures of one run with message loss and the loss sweeps
 # (LOSS_RUNS runs per p, default 1000: about 1.5 h per scenario on 2 cores; the committed
 # sweeps say how many runs they used); the real-time run and benchmark of issue 15.
@@ -23,6 +24,11 @@ done
 echo "+ dsn-nav montecarlo ${scenario} --runs 100 --bounds paper --horizon 1500 (never fires)"
 dsn-nav montecarlo "${scenario}" --runs 100 --bounds paper --horizon 1500 \
   --out "${out}/mc_paper"
+# docs/RESULTS.md "Noise at its bounds": 10^4 runs with every noise element at its bound
+# (--noise corner), computed in chunks of runs (constant memory, about 0.4 GB); its summary
+# gives the bound violations (goal 0) and the largest error / bound ratios.
+echo "+ dsn-nav montecarlo ${scenario} --runs 10000 --noise corner"
+dsn-nav montecarlo "${scenario}" --runs 10000 --noise corner --out "${out}/mc_corner"
 echo "+ dsn-nav compare ${scenario} --runs 100"
 dsn-nav compare "${scenario}" --runs 100 --out "${out}/compare"
 # README "Mission view": the seed mission over ROS, drawn from its bag as the shipped Foxglove

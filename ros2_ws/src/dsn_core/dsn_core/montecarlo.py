@@ -155,14 +155,16 @@ class _TaskArrays:
     """One task's network in the batched form of the sensor step.
 
     ``idx`` its members' positions in the sorted sensor ids; ``CT`` (Nm, 1, n, M_max) and
-    ``GT`` (Nm, 1, M_max, n) the members' ``C_i^T`` and ``G_i^T``, zero-padded; ``WLT`` the
-    lossless consensus of a step, ``(W^L)^T`` with ``W = I - alpha L`` (``None``: one member).
+    ``GT`` (Nm, 1, M_max, n) the members' ``C_i^T`` and ``G_i^T``, zero-padded, and ``ACT``
+    (Nm, 1, n, n + M_max) ``[A^T, C_i^T]``; ``WL`` the lossless consensus of a step, ``W^L``
+    with ``W = I - alpha L`` (``None``: one member).
     """
 
     idx: NDArray[np.int64]
     CT: Array
     GT: Array
-    WLT: Array | None
+    ACT: Array
+    WL: Array | None
 
 
 def _task_arrays(sc: Scenario, pos: dict[int, int]) -> list[_TaskArrays]:
@@ -177,11 +179,12 @@ def _task_arrays(sc: Scenario, pos: dict[int, int]) -> list[_TaskArrays]:
             M_i = sc.sensors[i].C.shape[0]
             CT[a, 0, :, :M_i] = sc.sensors[i].C.T
             GT[a, 0, :M_i, :] = net.gains[i].T
-        WLT = None
+        WL = None
         if Nm > 1:
-            WLT = np.linalg.matrix_power(np.eye(Nm) - net.alpha * net.laplacian, net.L).T
+            WL = np.linalg.matrix_power(np.eye(Nm) - net.alpha * net.laplacian, net.L)
+        ACT = np.concatenate([np.broadcast_to(sc.A.T, (Nm, 1, sc.n, sc.n)), CT], axis=3)
         out.append(_TaskArrays(idx=np.array([pos[i] for i in net.members]), CT=CT, GT=GT,
-                               WLT=WLT))
+                               ACT=ACT, WL=WL))
     return out
 
 
@@ -301,8 +304,8 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         Nmax = max(t.network.size for t in sc.tasks)
 
         def tab(kind: str) -> Array:
-            """(d, Kmax, Nmax + 4): ``e`` of every member (zero rows beyond a network's
-            size), then ``c``, ``De_s``, ``Dc``, ``e_s``."""
+            """(d, Kmax, Nmax + 4) of coefficient ``kind``: ``e`` of every member (zero rows
+            beyond a network's size), then ``c``, ``De_s``, ``Dc``, ``e_s``."""
             cols = []
             for c in coefs:
                 e = getattr(c, kind)['e']
@@ -311,7 +314,8 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                                              ('c', 'De_s', 'Dc', 'e_s')]))
             return _pad_last(cols, Kmax).transpose(0, 2, 1).copy()
 
-        TA, TB, TG = tab('a'), tab('b'), tab('g')
+        # (d, Kmax, 3, Nmax + 4): the a, b, g coefficients of a task and local step.
+        T_abg = np.stack([tab('a'), tab('b'), tab('g')], axis=2)
         eps0 = np.full(R, math.sqrt(sc.task(1).network.size) * sc.q_x)
         c0 = np.full(R, sc.q_r)
     realised = _Realised(sc, R, window) if lossy and bounds != 'paper' else None
@@ -362,20 +366,21 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             h_e, h_c, e_s = Dn[e_idx] * he, Dn[e_idx] * hc, he
         else:
             kk = np.minimum(m, Kmax - 1)
-            vals = (TA[e_idx, kk] * eps0[:, None] + TB[e_idx, kk] * c0[:, None]
-                    + TG[e_idx, kk])                               # (R, Nmax + 4)
+            abg = T_abg[e_idx, kk]                                 # (R, 3, Nmax + 4)
+            vals = abg[:, 0] * eps0[:, None] + abg[:, 1] * c0[:, None] + abg[:, 2]
             hbar_e = np.max(vals[:, :Nmax], axis=1)
-            hbar_c, h_e, h_c, e_s = (vals[:, Nmax + q].copy() for q in range(4))
+            hbar_c, h_e, h_c, e_s = (vals[:, Nmax + q] for q in range(4))
+            if realised is not None:                               # overridden in place
+                hbar_c, h_e, h_c, e_s = (a.copy() for a in (hbar_c, h_e, h_c, e_s))
             if realised is not None and rec_gain is not None:
                 realised.override(hbar_e, hbar_c, h_e, h_c, e_s, rec_gain[k])
         DT = DT_pad[e_idx]                                         # (R, n, dmax)
         ck = c_pad[e_idx]
-        g_e = _norm(_dot(xs, DT) - ck)
-        g_c = _norm(_dot(rr, DT) - ck)
         if bounds == 'oracle':
             f = _norm(_dot(X, DT) - ck)
-        else:
-            f = np.minimum(h_e + g_e, h_c + g_c)
+        else:                                                      # g_e, g_c
+            g = _norm(_dot(np.stack([xs, rr]), DT) - ck)
+            f = np.minimum(h_e + g[0], h_c + g[1])
         hit = f <= radius[e_idx]
         count = np.where(hit, count + 1, 0 if consecutive else count)
         # Record (pre-switch view, as the reference loop does).
@@ -438,12 +443,12 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         else:
             rec_u[k, live] = u_full[live]
         # Sensor updates and consensus, per task.
+        in_task = np.bincount(eta[alive], minlength=d + 1)
         for q_task, task in enumerate(sc.tasks):
-            in_q = alive & (eta == q_task + 1)
-            everyone = bool(in_q.all())
-            runs_q = ar if everyone else np.nonzero(in_q)[0]
-            if runs_q.size == 0:
+            if in_task[q_task + 1] == 0:
                 continue
+            everyone = in_task[q_task + 1] == R
+            runs_q = ar if everyone else np.nonzero(alive & (eta == q_task + 1))[0]
             net = task.network
             ta = nets[q_task]
             if everyone:
@@ -457,9 +462,10 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             # Algorithm 2 for every member at once: A x_hat + B u_hat + G_i (y_i - C_i x_hat).
             y = _dot(Xr, ta.CT) + V
             u_hat = _dot(Xm - rq, K_T) + uq
-            Xm = _dot(Xm, A_T) + _dot(u_hat, B_T) + _dot(y - _dot(Xm, ta.CT), ta.GT)
-            if ta.WLT is not None and loss_seeds is None:
-                Xm = np.moveaxis(_dot(np.moveaxis(Xm, 0, -1), ta.WLT), -1, 0)
+            XAC = _dot(Xm, ta.ACT)                                 # [x_hat A^T, x_hat C_i^T]
+            Xm = XAC[..., :n] + _dot(u_hat, B_T) + _dot(y - XAC[..., n:], ta.GT)
+            if ta.WL is not None and loss_seeds is None:
+                Xm = np.einsum('ab,b...->a...', ta.WL, Xm)      # sum_b W^L_ab x_b, b in order
             elif net.size > 1 and loss is not None and loss_seeds is not None:
                 masks = emulated_masks(net, loss_seeds[runs_q], t, loss.probability)
                 Wr = round_matrices(net, masks)                     # (Rq, L, Nm, Nm)
