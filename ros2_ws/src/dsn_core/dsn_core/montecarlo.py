@@ -123,8 +123,9 @@ def _pad_last(arrs: list[Array], length: int) -> Array:
 class _Noise:
     """Every draw of ``R`` runs, laid out for the step loop.
 
-    ``w`` (R, H, n); ``v`` (H, N_all, R, M_max), sensor ``ids[q]``'s ``v`` in ``[:, q]``,
-    zero-padded to the largest ``M_i``; ``xhat1`` (N_all, R, n) the initial estimates.
+    ``w`` (R, H, n); ``v`` (R, N_all, H, M_max), sensor ``ids[q]``'s ``v`` in ``[:, q]``,
+    zero-padded to the largest ``M_i``; ``xhat1`` (N_all, R, n) the initial estimates. Run
+    by run, so that each run's draws are written to contiguous memory.
     """
 
     w: Array
@@ -139,13 +140,13 @@ def _draw(sc: Scenario, seeds: list[int], H: int) -> _Noise:
     R, n = len(seeds), sc.n
     Mmax = max(sc.sensors[i].C.shape[0] for i in ids)
     w = np.empty((R, H, n))
-    v = np.zeros((H, len(ids), R, Mmax))
+    v = np.zeros((R, len(ids), H, Mmax))
     xh = np.empty((len(ids), R, n))
     for j, s in enumerate(seeds):
         tr = rng.draw_noise(sc, s, horizon=H)
         w[j] = tr.w
         for q, i in enumerate(ids):
-            v[:, q, j, :tr.v[i].shape[1]] = tr.v[i]
+            v[j, q, :, :tr.v[i].shape[1]] = tr.v[i]
             xh[q, j] = sc.x1 + tr.e0[i]
     return _Noise(w=w, v=v, xhat1=xh)
 
@@ -453,11 +454,11 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             ta = nets[q_task]
             if everyone:
                 Xm = XH[ta.idx]                                    # (Nm, R, n)
-                V = Vn[k, ta.idx]
+                V = Vn[:, ta.idx, k].transpose(1, 0, 2)           # (Nm, R, M_max)
                 Xr, rq, uq = X, rr, ur
             else:
                 Xm = XH[ta.idx[:, None], runs_q[None, :]]          # (Nm, Rq, n)
-                V = Vn[k, ta.idx[:, None], runs_q[None, :]]
+                V = Vn[runs_q[None, :], ta.idx[:, None], k]
                 Xr, rq, uq = X[runs_q], rr[runs_q], ur[runs_q]
             # Algorithm 2 for every member at once: A x_hat + B u_hat + G_i (y_i - C_i x_hat).
             y = _dot(Xr, ta.CT) + V
