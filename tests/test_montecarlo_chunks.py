@@ -61,6 +61,11 @@ def test_chunked_outputs_equal_one_batch_bit_for_bit(paper, whole, chunk, tmp_pa
     assert st.max_error_over_bound == {
         'estimation': error_over_bound(whole.est_error, whole.hbar_e),
         'tracking': error_over_bound(whole.track_error, whole.hbar_c)}
+    assert st.max_error_over_bound_after_t1 == {
+        'estimation': error_over_bound(whole.est_error[1:], whole.hbar_e[1:]),
+        'tracking': error_over_bound(whole.track_error[1:], whole.hbar_c[1:])}
+    assert st.max_error_over_bound['tracking'] == 1.0      # t = 1: h_c = ||x(1) - r(1)||
+    assert st.max_error_over_bound_after_t1['tracking'] < 1.0
     assert st.uncertified_steps == int(np.sum(np.isinf(whole.h_c)))
     assert _same(st.switch_times, whole.switch_times)
     assert _same(st.complete, whole.complete) and _same(st.steps, whole.steps)

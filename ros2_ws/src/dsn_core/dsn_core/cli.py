@@ -395,6 +395,7 @@ MonteCarloStats`)."""
         'bound_violations': v['estimation'] + v['tracking'],
         'bound_violations_by_kind': v,
         'max_error_over_bound': mc.max_error_over_bound,
+        'max_error_over_bound_after_t1': mc.max_error_over_bound_after_t1,
         'chunk': mc.chunk,
         'wall_seconds': wall,
         'loss_probability': 0.0 if mc.loss is None else mc.loss.probability,
@@ -455,11 +456,13 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
                 figures.fig_trajectory(mc.sample, out / 'fig4_trajectory.png'),
                 figures.fig_trigger(mc.sample, out / 'fig5_trigger.png')]
     ratio = summ['max_error_over_bound']
+    ratio_t2 = summ['max_error_over_bound_after_t1']
     print(f"{sc.name}: {args.runs} runs, bounds {args.bounds}: success rate "
           f"{summ['success_rate']:.3f}, bound violations {summ['bound_violations']}, "
           f'{wall:.2f} s')
     print(f"  largest error / bound: estimation {_fmt(ratio['estimation'], '.4f')}, tracking "
-          f"{_fmt(ratio['tracking'], '.4f')}")
+          f"{_fmt(ratio['tracking'], '.4f')} (t >= 2: {_fmt(ratio_t2['tracking'], '.4f')}; "
+          'at t = 1 the tracking bound is the initial error itself)')
     for k in range(len(sc.tasks)):
         st = summ['switch_time_stats'][f'task_{k + 1}']
         if st['count']:

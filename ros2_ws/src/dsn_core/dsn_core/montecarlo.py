@@ -551,8 +551,11 @@ class MonteCarloStats:
     steps: NDArray[np.int64]
     series: dict[str, NDArray[Any]]
     violation_counts: dict[str, int]
-    #: :func:`error_over_bound` of ``estimation`` (``est_error / hbar_e``) and ``tracking``.
+    #: :func:`error_over_bound` of ``estimation`` (``est_error / hbar_e``) and ``tracking``
+    #: (``track_error / hbar_c``) over every step, and over the steps ``t >= 2``: at ``t = 1``
+    #: the tracking bound is ``q_r = ||x(1) - r(1)||`` itself, a ratio of 1 by construction.
     max_error_over_bound: dict[str, float | None]
+    max_error_over_bound_after_t1: dict[str, float | None]
     #: Steps (over all runs) whose tracking bound ``h_c`` was not finite (no certificate).
     uncertified_steps: int
     sample: MonteCarloResult
@@ -692,6 +695,7 @@ def run_montecarlo_chunked(scenario: Scenario, runs: int, *, chunk: int, seed: i
         active: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
         viol = {'estimation': 0, 'tracking': 0}
         ratio: dict[str, float | None] = {'estimation': None, 'tracking': None}
+        ratio_t2: dict[str, float | None] = {'estimation': None, 'tracking': None}
         uncertified = 0
         parts: list[MonteCarloResult] = []
         st, done, steps = [], [], []
@@ -708,10 +712,8 @@ def run_montecarlo_chunked(scenario: Scenario, runs: int, *, chunk: int, seed: i
             active = _add_grow(active, met['runs_active'])
             for kind, count in mc.violations().items():
                 viol[kind] += count
-            ratio = {'estimation': _max_none(ratio['estimation'],
-                                             error_over_bound(mc.est_error, mc.hbar_e)),
-                     'tracking': _max_none(ratio['tracking'],
-                                           error_over_bound(mc.track_error, mc.hbar_c))}
+            ratio = _ratios(mc, ratio, 0)
+            ratio_t2 = _ratios(mc, ratio_t2, 1)
             uncertified += int(np.sum(np.isinf(mc.h_c)))
             for name, sp in spools.items():
                 sp.write(getattr(mc, name))
@@ -730,9 +732,19 @@ def run_montecarlo_chunked(scenario: Scenario, runs: int, *, chunk: int, seed: i
     return MonteCarloStats(
         scenario=scenario, seed=seed, bounds=bounds, switch_times=np.concatenate(st),
         complete=np.concatenate(done), steps=np.concatenate(steps), series=series,
-        violation_counts=viol, max_error_over_bound=ratio, uncertified_steps=uncertified,
+        violation_counts=viol, max_error_over_bound=ratio,
+        max_error_over_bound_after_t1=ratio_t2, uncertified_steps=uncertified,
         sample=_join_runs(parts, used, loss), chunk=chunk, loss=loss,
         window=check_window(window))
+
+
+def _ratios(mc: MonteCarloResult, acc: dict[str, float | None],
+            k0: int) -> dict[str, float | None]:
+    """``acc`` updated with :func:`error_over_bound` of ``mc`` from step index ``k0`` on."""
+    return {'estimation': _max_none(acc['estimation'],
+                                    error_over_bound(mc.est_error[k0:], mc.hbar_e[k0:])),
+            'tracking': _max_none(acc['tracking'],
+                                  error_over_bound(mc.track_error[k0:], mc.hbar_c[k0:]))}
 
 
 def _chunk_progress(progress: Callable[[int, int, int, int], None], c: int,
