@@ -2,9 +2,12 @@
 
 It computes what :func:`dsn_core.simulate.simulate` computes, run by run (same seeds, same noise
 streams, same trigger and bounds), with whole-array operations: per step one gather of the
-reporting estimates, one masked update per task, and one ``W @ X`` product per consensus round.
-It agrees with the reference loop to rounding (tested to 1e-9), not bit for bit: the matrix
-products sum in another order. Run ``j`` uses seed ``seed + j``.
+reporting estimates, one update of all members per task, and one ``W^L`` product per step for
+the lossless consensus. It agrees with the reference loop to rounding (tested to 1e-9), not bit
+for bit: the products sum in another order. Run ``j`` uses seed ``seed + j``, and its numbers
+do not depend on the other runs computed with it (without loss every product is a
+:func:`numpy.einsum`, never BLAS, see :func:`_dot`), so :func:`run_montecarlo_chunked`
+computes an experiment in chunks of runs, in bounded memory, with the same outputs bit for bit.
 
 With a :class:`~dsn_core.loss.LossModel` ``loss``, run ``j`` uses the loss model
 ``loss.for_run(j)`` (loss seed ``loss.seed + j``), so ``simulate(sc, seed + j,
@@ -13,6 +16,10 @@ with the runs' partial-round matrices ``W(t, l)``, (R, N, N) @ (R, N, n), and th
 follow each run's realised pattern (SPEC 5.6): :class:`~dsn_core.bounds.RealisedRecursion`
 batched over the runs in a task (each at its own local step), used from each run's
 first loss in the task on (before it, the precomputed coefficients, as in ``simulate``).
+The round products are one fixed-shape product per run, independent of the batch; the
+recursion's products span the runs of a task (BLAS), so under loss the bounds of a run agree
+across batch compositions to rounding only (1e-12 in the tests; a switch decided exactly at
+``f = R`` could move).
 """
 
 from __future__ import annotations

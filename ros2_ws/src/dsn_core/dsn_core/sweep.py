@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from dsn_core.bounds import DEFAULT_WINDOW
 from dsn_core.errors import LossModelError
 from dsn_core.loss import CERTIFIED_NOTE, LossModel
-from dsn_core.montecarlo import MonteCarloResult, run_montecarlo
+from dsn_core.montecarlo import error_over_bound, MonteCarloResult, run_montecarlo
 from dsn_core.scenario import Scenario
 
 #: The probabilities of issue 6.
@@ -35,11 +35,6 @@ def _violating(mc: MonteCarloResult) -> tuple[NDArray[np.bool_], NDArray[np.bool
     """Per (step, run): estimation and tracking bound exceeded (NaN after the end: False)."""
     with np.errstate(invalid='ignore'):
         return mc.est_error > mc.hbar_e, mc.track_error > mc.hbar_c
-
-
-def _ratio(err: NDArray[np.float64], bound: NDArray[np.float64]) -> float | None:
-    ok = ~np.isnan(err) & ~np.isnan(bound) & (bound > 0)
-    return float(np.max(err[ok] / bound[ok])) if ok.any() else None
 
 
 def _false_claims(mc: MonteCarloResult) -> NDArray[np.bool_]:
@@ -119,8 +114,8 @@ def sweep_row(mc: MonteCarloResult, mc0: MonteCarloResult, p: float, wall: float
         'violating_runs': int(np.sum(per_run)),
         'violating_steps': int(np.sum(any_step)),
         'violating_steps_by_kind': {'estimation': int(np.sum(ve)), 'tracking': int(np.sum(vc))},
-        'max_error_over_bound': {'estimation': _ratio(mc.est_error, mc.hbar_e),
-                                 'tracking': _ratio(mc.track_error, mc.hbar_c)},
+        'max_error_over_bound': {'estimation': error_over_bound(mc.est_error, mc.hbar_e),
+                                 'tracking': error_over_bound(mc.track_error, mc.hbar_c)},
         'max_estimation_error': float(np.nanmax(mc.est_error)),
         'false_target_claims': {'steps': int(np.sum(false)),
                                 'runs': int(np.sum(np.any(false, axis=0)))},
