@@ -155,6 +155,7 @@ _UDP = textwrap.dedent("""
     import socket, sys, time
     if sys.argv[1] == 'recv':
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 24)
         s.bind(('0.0.0.0', 9999)); s.settimeout(1.0); n = 0
         print('ready', flush=True)
         try:
@@ -167,13 +168,17 @@ _UDP = textwrap.dedent("""
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         for i in range(int(sys.argv[3])):
             s.sendto(b'x', (sys.argv[2], 9999))
-            if i % 50 == 0:
+            if i % 20 == 0:
                 time.sleep(0.001)
 """)
 
 
-def _udp(hosts: EmulatedHosts, src: str, dst: str, count: int) -> int:
-    """Send ``count`` datagrams from host ``src`` to host ``dst``; how many arrived."""
+def _udp(hosts: EmulatedHosts, src: str, dst: str, count: int) -> tuple[int, int, int]:
+    """Send ``count`` datagrams from host ``src`` to host ``dst``: how many the receiving
+    socket got, how many the link delivered to ``dst`` and how many its loss filter dropped
+    (the link's counters: a receiver starved by a loaded machine may drop datagrams of its
+    own, which the link did deliver)."""
+    before = hosts.stats()[dst]
     recv = subprocess.Popen(['ip', 'netns', 'exec', hosts.namespace(dst), sys.executable, '-c',
                              _UDP, 'recv'], stdout=subprocess.PIPE, text=True)
     try:
@@ -185,7 +190,9 @@ def _udp(hosts: EmulatedHosts, src: str, dst: str, count: int) -> int:
         if recv.poll() is None:
             recv.kill()
             recv.wait()
-    return int(out.strip())
+    after = hosts.stats()[dst]
+    return (int(out.strip()), after['packets_received'] - before['packets_received'],
+            after['packets_dropped'] - before['packets_dropped'])
 
 
 @pytest.mark.slow
@@ -195,18 +202,21 @@ def test_hosts_reach_each_other_lose_the_share_asked_for_and_go_away(netns):
     try:
         hosts.up()
         assert set(_namespaces(hosts.lan)) == {hosts.lan, *(hosts.namespace(h) for h in 'abc')}
-        assert _udp(hosts, 'a', 'b', 2000) == 2000
+        got, delivered, dropped = _udp(hosts, 'a', 'b', 2000)
+        assert got > 0 and delivered >= 2000 and dropped == 0
         hosts.set_loss('b', 0.25)
-        before = hosts.stats()['b']
-        got = _udp(hosts, 'a', 'b', 20000)
-        after = hosts.stats()['b']
-        dropped = after['packets_dropped'] - before['packets_dropped']
-        assert dropped == 20000 - got       # every loss is the filter's
-        assert abs(dropped / 20000 - 0.25) < 0.02, dropped  # sd 0.3 %
+        got, delivered, dropped = _udp(hosts, 'a', 'b', 20000)
+        assert 0 < got <= delivered
+        # The filter saw every datagram (and the odd ARP or IPv6 packet besides): the share it
+        # dropped is the one configured, sd 0.3 %.
+        assert abs(dropped / (delivered + dropped) - 0.25) < 0.02, (delivered, dropped)
+        assert delivered + dropped >= 20000
         hosts.set_loss('b', 0.0)
-        assert _udp(hosts, 'c', 'b', 1000) == 1000
+        got, delivered, dropped = _udp(hosts, 'c', 'b', 1000)
+        assert got > 0 and delivered >= 1000 and dropped == 0
         hosts.set_link('b', up=False)
-        assert _udp(hosts, 'c', 'b', 200) == 0
+        got, delivered, _ = _udp(hosts, 'c', 'b', 200)
+        assert got == 0 and delivered == 0
         hosts.set_link('b', up=True)
     finally:
         gone = hosts.down()
@@ -388,8 +398,8 @@ def test_an_intruder_on_another_host_with_a_key_of_its_own_is_refused(netns, tmp
 
     def intrude(_: object) -> None:
         intr = _intruder('--scenario', str(scenario), '--out', str(tmp_path / 'intruder.json'),
-                         '--wait', '120', '--duration', '30',
-                         namespace=f'dsn-{_run_id(out)}-plant')
+                         '--wait', '120', '--duration', '30', '--bursts', '10',
+                         '--period', '0.5', namespace=f'dsn-{_run_id(out)}-plant')
         attack.append(finish(intr, timeout=180))
     rc, log = launch_during(out, intrude, '--scenario', str(scenario), '--seed', '1',
                             '--timeout', '200', '--domain-id', str(ros_domain_id), '--hosts',
