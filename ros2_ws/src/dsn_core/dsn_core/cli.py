@@ -1,6 +1,7 @@
 """``dsn-nav``: the command line of the ROS-free core.
 
-Commands: ``certify``, ``simulate``, ``montecarlo``, ``compare``, ``losssweep``, and those of
+Commands: ``certify``, ``simulate``, ``montecarlo``, ``compare``, ``losssweep``, ``generate``
+(a scenario at scale, :mod:`dsn_core.generate`), and those of
 the installed plugins: every entry point of group :data:`PLUGIN_GROUP` (``dsn_nav.commands``) is
 a callable ``register(sub)`` that adds its subparser to ``sub`` (the subparsers action; its
 ``parser_class`` makes errors one line) and sets ``handler=`` (``args -> exit status``) with
@@ -28,6 +29,7 @@ from importlib.metadata import entry_points
 import json
 import os
 from pathlib import Path
+import shlex
 import sys
 import time
 from typing import Any, NoReturn, TextIO
@@ -227,8 +229,36 @@ def build_parser() -> argparse.ArgumentParser:
                    help='output directory, created if missing (default: %(default)s)')
     _window_option(w)
 
+    _generate_parser(sub)
     _add_plugins(sub)
     return p
+
+
+def _generate_parser(sub: Any) -> None:
+    from dsn_core.generate import GRAPHS
+    g = sub.add_parser('generate', help='write a scenario YAML at scale: K networks of N '
+                       'sensors (ring, grid or random geometric), one reachable task each')
+    g.add_argument('--out', type=Path, required=True, metavar='FILE',
+                   help='the scenario YAML to write (its directory must exist)')
+    g.add_argument('--sensors', type=int, required=True, metavar='N',
+                   help='sensors per network (N >= 2)')
+    g.add_argument('--networks', type=int, default=1, metavar='K',
+                   help='networks, one task each (K >= 1; default: %(default)s)')
+    g.add_argument('--graph', choices=GRAPHS, default='ring',
+                   help='graph of every network (default: %(default)s)')
+    g.add_argument('--seed', type=_seed, default=1,
+                   help='seed of the random geometric graphs and the scenario seed '
+                   '(default: %(default)s)')
+    g.add_argument('--L', type=_positive_int, default=None, metavar='L',
+                   help='consensus rounds per step of every network (default: per network, '
+                   'the smallest L at which the error system is stable and the trigger can '
+                   'fire, searched in 1..L_MAX)')
+    g.add_argument('--L-max', type=_positive_int, default=DEFAULT_L_MAX, dest='L_max',
+                   metavar='L_MAX', help='end of the search over L (default: %(default)s)')
+    g.add_argument('--no-verify', action='store_true',
+                   help='do not simulate the generated mission once to check that it '
+                   'completes (default: check, and say so in the file)')
+    g.set_defaults(handler=cmd_generate)
 
 
 def _window_option(parser: argparse.ArgumentParser) -> None:
@@ -514,6 +544,36 @@ def cmd_losssweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _writable_file(path: Path) -> None:
+    """One :class:`UsageError` line unless ``path`` can be written as a file."""
+    parent = path.parent if str(path.parent) else Path('.')
+    if path.is_dir():
+        raise UsageError(f'--out {path}: is a directory')
+    if not parent.is_dir():
+        raise UsageError(f'--out {path}: directory {parent} does not exist')
+    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise UsageError(f'--out {path}: not writable')
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from dsn_core.generate import generate, GenerateOptions
+    opts = GenerateOptions(sensors=args.sensors, networks=args.networks, graph=args.graph,
+                           seed=args.seed, L=args.L, L_max=args.L_max)
+    opts.check()
+    _writable_file(args.out)
+    command = 'dsn-nav ' + shlex.join(getattr(args, 'argv', None) or sys.argv[1:])
+    gen = generate(opts, command=command, verify=not args.no_verify)
+    try:
+        args.out.write_text(gen.text, encoding='utf-8')
+    except OSError as exc:
+        raise UsageError(f'--out {args.out}: cannot write: {exc.strerror}') from None
+    Ls = [net['L'] for net in gen.data['networks']]
+    print(f"wrote {args.out}: {gen.data['name']}, {opts.networks} network(s) of "
+          f'{opts.sensors} sensors ({opts.graph}), L per network {Ls}')
+    print(gen.verified or 'mission not simulated (--no-verify)')
+    return 0
+
+
 COMMANDS = {'certify': cmd_certify, 'simulate': cmd_simulate, 'montecarlo': cmd_montecarlo,
             'compare': cmd_compare, 'losssweep': cmd_losssweep}
 
@@ -542,6 +602,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _main(argv: Sequence[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)     # generate's header
         handler: Callable[[argparse.Namespace], int] = \
             getattr(args, 'handler', None) or COMMANDS[args.command]
         return handler(args)

@@ -102,3 +102,21 @@ class UnstableErrorSystemWarning(DsnCoreWarning):
         self.spectral_radius = spectral_radius
         self.smallest_stable_L = smallest_stable_L
         self.L_max = L_max
+
+
+class GenerateError(DsnCoreError, ValueError):
+    """A scenario cannot be generated as asked (:mod:`dsn_core.generate`).
+
+    Parameters
+    ----------
+    field
+        The offending option, e.g. ``sensors``.
+    problem
+        What is wrong with it, in words.
+    """
+
+    def __init__(self, field: str, problem: str) -> None:
+        self.field = field
+        self.problem = problem
+        msg = f'{field}: {problem}'
+        super().__init__(msg)
