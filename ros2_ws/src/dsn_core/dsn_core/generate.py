@@ -426,3 +426,9 @@ def verify_mission(sc: Scenario) -> str:
     return (f"Verified: dsn-nav simulate (seed {sc.seed}, tight bounds) completes the mission "
             f"in {s['steps']} of {sc.horizon} steps, switches at {s['switch_times']}, "
             f"bound violations {s['bound_violations']}.")
+
+
+def degree(scenario: Scenario, name: str) -> float:
+    """Mean degree ``2 |E| / N`` of network ``name`` of ``scenario``."""
+    net = scenario.networks[name]
+    return 2.0 * len(net.edges) / net.size

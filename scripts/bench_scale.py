@@ -1,0 +1,270 @@
+"""Benchmark at scale (issue 13; driven by scripts/bench_scale.sh): the ROS-free core's
+``simulate`` steps/s against the network size ``N`` and the rounds per step ``L``, on scenarios
+made by :mod:`dsn_core.generate` (one ring network, one task: the seed's task 1).
+
+Per ``N`` (``--sizes``): generate the ring with ``L`` as generated (the smallest at which the
+error system is stable and the trigger can fire, searched in ``1..--L-max``), then time
+``simulate`` twice, over ``--short`` steps and over the mission (or ``--steps``): the loop rate
+is the difference of steps over the difference of wall time, so the offline setup (the tight
+coefficients, computed once per task) cancels; ``setup_s`` is what is left of the short run.
+``s_per_delivery`` = loop seconds per step / (N x degree x L), the cost of one neighbour value
+applied in one round (a message-equivalent).
+
+Above ``--search-max`` the firing test (tight coefficients per candidate ``L``, quadratic in
+``N``) costs minutes per ``L``: such a size gets the smallest *stable* ``L`` (eigenvalues only)
+and is timed over ``--steps-large`` steps with ``paper`` bounds (cheap to set up; the sensors'
+work per step, which dominates, does not depend on the bound mode; the mission does not
+complete), and its tight coefficients are timed once (``tight_setup_s``, up to
+``--tight-setup-max``). A size whose ``rho(Psi(L_max))`` is still >= 1 is not searched; its
+cost is measured at ``L = L_max`` the same way and labelled ``stable: false`` (the estimates
+diverge; only the per-step cost is meaningful), with ``rho`` at a few larger ``L``.
+
+By ``L`` (``--by-L-size``): the same ``N`` at ``L`` = the generated one times 1, 1.5, 2, 4.
+
+In-process ROS (``--ros-sizes``): the mission of the generated scenario with every node in one
+process (:func:`dsn_system.inprocess.system`, as ``scripts/bench_ros.py inprocess``); a size
+is skipped once one run took longer than ``--ros-budget`` seconds.
+
+Prints progress and numbers; the last line is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+import sys
+import tempfile
+import time
+from typing import Any
+import warnings
+
+from dsn_core import stability
+from dsn_core.bounds import tight_coefficients
+from dsn_core.errors import DsnCoreError, UnstableErrorSystemWarning
+from dsn_core.generate import degree, generate, Generated, GenerateOptions, scenario_dict
+from dsn_core.scenario import Scenario, scenario_from_dict
+from dsn_core.simulate import simulate
+
+
+def _ints(text: str) -> list[int]:
+    return [int(t) for t in text.split(',') if t.strip()]
+
+
+def timed_simulate(sc: Scenario, horizon: int | None, bounds: str = 'tight',
+                   ) -> tuple[int, float, bool]:
+    """Steps, wall seconds and mission completion of one ``simulate`` (scenario seed)."""
+    t0 = time.perf_counter()
+    res = simulate(sc, sc.seed, horizon=horizon, bounds=bounds)
+    return res.steps, time.perf_counter() - t0, res.mission_complete
+
+
+def core_rate(sc: Scenario, *, short: int, steps: int | None,
+              bounds: str = 'tight') -> dict[str, Any]:
+    """Loop steps/s of ``simulate`` on ``sc`` by two horizons (see the module notes)."""
+    s1, w1, _ = timed_simulate(sc, short, bounds)
+    s2, w2, done = timed_simulate(sc, steps, bounds)
+    net = sc.task(1).network
+    loop = (w2 - w1) / (s2 - s1) if s2 > s1 and w2 > w1 else w2 / s2
+    deg = degree(sc, net.name)
+    return {'N': net.size, 'L': net.L, 'degree': deg, 'steps': s2, 'wall_s': round(w2, 3),
+            'mission_complete': done, 'steps_per_s': round(1.0 / loop, 2),
+            'end_to_end_steps_per_s': round(s2 / w2, 2),
+            'setup_s': round(max(w1 - s1 * loop, 0.0), 3), 'bounds': bounds,
+            's_per_delivery': loop / (net.size * deg * net.L)}
+
+
+def unstable_scenario(N: int, L: int) -> Scenario:
+    """The generated ring of ``N`` with ``L`` rounds, not searched (its ``Psi`` is unstable)."""
+    data, _ = scenario_dict(GenerateOptions(sensors=N), [L])
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', UnstableErrorSystemWarning)
+        return scenario_from_dict(data, source=f'<ring {N}, L {L}>')
+
+
+def _with_L(sc: Scenario, L: int) -> Scenario:
+    """``sc`` (one network) with ``L`` rounds everywhere, as a designed scenario."""
+    import dataclasses
+    net = stability.with_rounds(sc.task(1).network, L)
+    return dataclasses.replace(sc, networks={net.name: net},
+                               tasks=tuple(dataclasses.replace(t, network=net)
+                                           for t in sc.tasks))
+
+
+def one_size(N: int, args: argparse.Namespace) -> tuple[dict[str, Any], Generated | None]:
+    """The core's numbers for the ring of ``N`` (and the generated scenario, if any)."""
+    probe = unstable_scenario(N, args.L_max)
+    t0 = time.perf_counter()
+    rho_end = stability.psi_spectral_radius(probe, 1)
+    if not stability.is_stable(rho_end):
+        rhos = {L: round(stability.psi_spectral_radius(probe, 1, L), 4)
+                for L in args.probe_L if L > args.L_max}
+        print(f'  N = {N}: rho(Psi(L_max = {args.L_max})) = {rho_end:.4g} >= 1: not searched; '
+              f'rho at larger L: {rhos}; timing at L = {args.L_max}', flush=True)
+        row = core_rate(probe, short=args.short, steps=args.steps_large, bounds='paper')
+        row.update(stable=False, rho_at_L_max=round(rho_end, 4), rho_at=rhos,
+                   note=f'no stable L up to {args.L_max}: the cost at L = {args.L_max}, '
+                        'estimates diverge')
+        _print_row(row, f'L = {args.L_max} (not stable)')
+        return row, None
+    if N > args.search_max:
+        found = stability.smallest_stable_L(probe, 1, L_max=args.L_max)
+        assert found is not None
+        sc = _with_L(probe, found[0])
+        search_s = time.perf_counter() - t0
+        row = core_rate(sc, short=args.short, steps=args.steps_large, bounds='paper')
+        row.update(stable=True, L_kind='smallest stable (firing search skipped: its tight '
+                   'coefficients per L cost minutes at this N)', rho=round(found[1], 4),
+                   search_s=round(search_s, 2))
+        if N <= args.tight_setup_max:
+            t1 = time.perf_counter()
+            tight_coefficients(sc, 1)
+            row['tight_setup_s'] = round(time.perf_counter() - t1, 2)
+        _print_row(row, f"L = {row['L']} (smallest stable, found in {row['search_s']} s)")
+        return row, None
+    g = generate(GenerateOptions(sensors=N, L_max=args.L_max), verify=False)
+    gen_s = time.perf_counter() - t0
+    row = core_rate(g.scenario, short=args.short, steps=args.steps)
+    row.update(stable=True, L_kind='as generated (smallest stable and firing)',
+               generate_s=round(gen_s, 2))
+    _print_row(row, f"L = {row['L']} (generated in {gen_s:.1f} s)")
+    return row, g
+
+
+def _print_row(row: dict[str, Any], what: str) -> None:
+    print(f"  N = {row['N']}: {what}, {row['steps']} steps, {row['steps_per_s']:.1f} steps/s "
+          f"(end to end {row['end_to_end_steps_per_s']:.1f}, setup {row['setup_s']} s), "
+          f"{row['s_per_delivery'] * 1e6:.2f} us per delivery, mission "
+          f"{'complete' if row['mission_complete'] else 'NOT complete'}", flush=True)
+
+
+def by_L(sc: Scenario, args: argparse.Namespace) -> list[dict[str, Any]]:
+    """The loop rate of ``sc``'s network at multiples of its ``L``."""
+    rows = []
+    for f in (1.0, 1.5, 2.0, 4.0):
+        row = core_rate(_with_L(sc, int(round(sc.task(1).network.L * f))), short=args.short,
+                        steps=args.steps)
+        rows.append(row)
+        print(f"  N = {row['N']}, L = {row['L']}: {row['steps_per_s']:.1f} steps/s, "
+              f"{row['s_per_delivery'] * 1e6:.2f} us per delivery, mission "
+              f"{'complete' if row['mission_complete'] else 'NOT complete'}", flush=True)
+    return rows
+
+
+def ros_rate(g: Generated, workdir: Path, budget: float) -> dict[str, Any]:
+    """The in-process ROS mission of the generated scenario ``g`` (one network)."""
+    import rclpy
+    from rclpy.context import Context
+
+    from dsn_system.inprocess import system
+    N = g.scenario.task(1).network.size
+    path = workdir / f'ring{N}.yaml'
+    path.write_text(g.text, encoding='utf-8')
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        t0 = time.monotonic()
+        with system(ctx, path, executor='events') as sysm:
+            sysm.run(timeout=max(budget * 4, 120.0))
+            res = sysm.recorder.result()
+        wall = time.monotonic() - t0
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    mission = res.extra['mission_wall_seconds']
+    L = g.scenario.task(1).network.L
+    return {'N': N, 'L': L, 'steps': res.steps, 'mission_complete': res.mission_complete,
+            'mission_s': round(mission, 2), 'wall_s': round(wall, 2),
+            'steps_per_s': round(res.steps / mission, 2),
+            's_per_delivery': mission / res.steps / (N * 2 * L)}
+
+
+def fit(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Least squares ``seconds per step = a + b N degree L`` over the core rows."""
+    import numpy as np
+    x = np.array([r['N'] * r['degree'] * r['L'] for r in rows], dtype=float)
+    y = np.array([1.0 / r['steps_per_s'] for r in rows])
+    M = np.stack([np.ones_like(x), x], axis=1)
+    (a, b), *_ = np.linalg.lstsq(M, y, rcond=None)
+    rel = np.abs(M @ np.array([a, b]) - y) / y
+    return {'rows': len(rows), 'fixed_s_per_step': float(a), 's_per_delivery': float(b),
+            'max_rel_residual': float(rel.max())}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('--sizes', type=_ints, default=[4, 12, 25, 50, 100])
+    p.add_argument('--by-L-size', type=int, default=12, dest='by_L_size')
+    p.add_argument('--ros-sizes', type=_ints, default=[4, 12, 25], dest='ros_sizes')
+    p.add_argument('--ros-budget', type=float, default=120.0, dest='ros_budget',
+                   help='skip the larger ROS sizes once a run took longer (s)')
+    p.add_argument('--L-max', type=int, default=400, dest='L_max')
+    p.add_argument('--probe-L', type=_ints, default=[1000, 2000, 3000], dest='probe_L',
+                   help='L at which rho is reported for a size not stable at L_max')
+    p.add_argument('--short', type=int, default=20, help='steps of the short timing run')
+    p.add_argument('--steps', type=int, default=None,
+                   help='steps of the long run (default: the mission)')
+    p.add_argument('--search-max', type=int, default=25, dest='search_max',
+                   help='largest N whose L is generated (smallest stable and firing); above '
+                   'it, the smallest stable L (the firing test costs minutes per L there)')
+    p.add_argument('--tight-setup-max', type=int, default=50, dest='tight_setup_max',
+                   help='above --search-max, time the tight coefficients once up to this N')
+    p.add_argument('--steps-large', type=int, default=80, dest='steps_large',
+                   help='steps of the long run above --search-max or without a stable L')
+    p.add_argument('--no-ros', action='store_true', dest='no_ros')
+    args = p.parse_args()
+    if any(n < 2 for n in args.sizes) or args.L_max < 1 or args.short < 1:
+        print('bench_scale: error: sizes must be >= 2, --L-max and --short >= 1',
+              file=sys.stderr)
+        return 2
+    out: dict[str, Any] = {'core_by_N': [], 'core_by_L': [], 'ros_by_N': [], 'ros_skipped': []}
+    try:
+        print(f'core: simulate, one ring network, L as generated (L_max {args.L_max})',
+              flush=True)
+        made: dict[int, Generated] = {}
+        for N in args.sizes:
+            row, g = one_size(N, args)
+            out['core_by_N'].append(row)
+            if g is not None:
+                made[N] = g
+        gL = made.get(args.by_L_size) or generate(
+            GenerateOptions(sensors=args.by_L_size, L_max=args.L_max), verify=False)
+        print(f'core: by L, N = {args.by_L_size}', flush=True)
+        out['core_by_L'] = by_L(gL.scenario, args)
+        if not args.no_ros:
+            print('ROS in process: the generated mission, every node in one process',
+                  flush=True)
+            with tempfile.TemporaryDirectory(prefix='bench_scale_') as tmp:
+                for N in args.ros_sizes:
+                    last = out['ros_by_N'][-1] if out['ros_by_N'] else None
+                    why = None
+                    if last is not None and last['mission_s'] > args.ros_budget:
+                        why = (f"N = {last['N']} took {last['mission_s']} s > "
+                               f'{args.ros_budget:g} s')
+                    elif N not in made:
+                        why = f'no generated scenario for N = {N} (see core_by_N)'
+                    if why is not None:
+                        out['ros_skipped'].append({'N': N, 'reason': why})
+                        print(f'  N = {N}: skipped ({why})', flush=True)
+                        continue
+                    row = ros_rate(made[N], Path(tmp), args.ros_budget)
+                    out['ros_by_N'].append(row)
+                    print(f"  N = {N}: L = {row['L']}, {row['steps']} steps in "
+                          f"{row['mission_s']} s, {row['steps_per_s']:.1f} steps/s, "
+                          f"{row['s_per_delivery'] * 1e6:.1f} us per delivery, mission "
+                          f"{'complete' if row['mission_complete'] else 'NOT complete'}",
+                          flush=True)
+    except DsnCoreError as exc:
+        print(f'bench_scale: error: {exc}', file=sys.stderr)
+        return 2
+    out['core_fit'] = fit(out['core_by_N'] + out['core_by_L'])
+    f = out['core_fit']
+    print(f"core fit over {f['rows']} rows: seconds per step = {f['fixed_s_per_step']:.3g} + "
+          f"{f['s_per_delivery']:.3g} x N x degree x L (largest relative residual "
+          f"{f['max_rel_residual']:.2f})", flush=True)
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
