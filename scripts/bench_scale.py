@@ -4,9 +4,9 @@ made by :mod:`dsn_core.generate` (one ring network, one task: the seed's task 1)
 
 Per ``N`` (``--sizes``): generate the ring with ``L`` as generated (the smallest at which the
 error system is stable and the trigger can fire, searched in ``1..--L-max``), then time
-``simulate`` twice, over ``--short`` steps and over the mission (or ``--steps``): the loop rate
-is the difference of steps over the difference of wall time, so the offline setup (the tight
-coefficients, computed once per task) cancels; ``setup_s`` is what is left of the short run.
+``simulate`` over the mission (or ``--steps``): the loop rate is the run's steps over its
+wall time less the offline setup (``setup_s``: the tight coefficients of every task, timed on
+their own by constructing the robot's controller).
 ``s_per_delivery`` = loop seconds per step / (N x degree x L), the cost of one neighbour value
 applied in one round (a message-equivalent).
 
@@ -15,7 +15,8 @@ Above ``--search-max`` the firing test (tight coefficients per candidate ``L``, 
 and is timed over ``--steps-large`` steps with ``paper`` bounds (cheap to set up; the sensors'
 work per step, which dominates, does not depend on the bound mode; the mission does not
 complete), and its tight coefficients are timed once (``tight_setup_s``, up to
-``--tight-setup-max``). A size whose ``rho(Psi(L_max))`` is still >= 1 is not searched; its
+``--tight-setup-max``). ``*_peak_MB``: the peak of Python's (and numpy's) allocations during the
+setup, by :mod:`tracemalloc`. A size whose ``rho(Psi(L_max))`` is still >= 1 is not searched; its
 cost is measured at ``L = L_max`` the same way and labelled ``stable: false`` (the estimates
 diverge; only the per-step cost is meaningful), with ``rho`` at a few larger ``L``.
 
@@ -36,11 +37,13 @@ from pathlib import Path
 import sys
 import tempfile
 import time
+import tracemalloc
 from typing import Any
 import warnings
 
 from dsn_core import stability
 from dsn_core.bounds import tight_coefficients
+from dsn_core.controller import TaskSwitchController
 from dsn_core.errors import DsnCoreError, UnstableErrorSystemWarning
 from dsn_core.generate import degree, generate, Generated, GenerateOptions, scenario_dict
 from dsn_core.scenario import Scenario, scenario_from_dict
@@ -59,19 +62,25 @@ def timed_simulate(sc: Scenario, horizon: int | None, bounds: str = 'tight',
     return res.steps, time.perf_counter() - t0, res.mission_complete
 
 
-def core_rate(sc: Scenario, *, short: int, steps: int | None,
-              bounds: str = 'tight') -> dict[str, Any]:
-    """Loop steps/s of ``simulate`` on ``sc`` by two horizons (see the module notes)."""
-    s1, w1, _ = timed_simulate(sc, short, bounds)
-    s2, w2, done = timed_simulate(sc, steps, bounds)
+def core_rate(sc: Scenario, *, steps: int | None, bounds: str = 'tight') -> dict[str, Any]:
+    """Loop steps/s of ``simulate`` on ``sc`` (see the module notes): the offline setup is
+    timed on its own (the robot's controller, which computes every task's coefficients on
+    construction) and taken off the run's wall time."""
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    TaskSwitchController(sc, bounds=bounds)
+    setup = time.perf_counter() - t0
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    s, w, done = timed_simulate(sc, steps, bounds)
     net = sc.task(1).network
-    loop = (w2 - w1) / (s2 - s1) if s2 > s1 and w2 > w1 else w2 / s2
+    loop = max(w - setup, 1e-9) / s
     deg = degree(sc, net.name)
-    return {'N': net.size, 'L': net.L, 'degree': deg, 'steps': s2, 'wall_s': round(w2, 3),
+    return {'N': net.size, 'L': net.L, 'degree': deg, 'steps': s, 'wall_s': round(w, 3),
             'mission_complete': done, 'steps_per_s': round(1.0 / loop, 2),
-            'end_to_end_steps_per_s': round(s2 / w2, 2),
-            'setup_s': round(max(w1 - s1 * loop, 0.0), 3), 'bounds': bounds,
-            's_per_delivery': loop / (net.size * deg * net.L)}
+            'end_to_end_steps_per_s': round(s / w, 2), 'setup_s': round(setup, 3),
+            'setup_peak_MB': round(peak / 2 ** 20, 1),
+            'bounds': bounds, 's_per_delivery': loop / (net.size * deg * net.L)}
 
 
 def unstable_scenario(N: int, L: int) -> Scenario:
@@ -101,7 +110,7 @@ def one_size(N: int, args: argparse.Namespace) -> tuple[dict[str, Any], Generate
                 for L in args.probe_L if L > args.L_max}
         print(f'  N = {N}: rho(Psi(L_max = {args.L_max})) = {rho_end:.4g} >= 1: not searched; '
               f'rho at larger L: {rhos}; timing at L = {args.L_max}', flush=True)
-        row = core_rate(probe, short=args.short, steps=args.steps_large, bounds='paper')
+        row = core_rate(probe, steps=args.steps_large, bounds='paper')
         row.update(stable=False, rho_at_L_max=round(rho_end, 4), rho_at=rhos,
                    note=f'no stable L up to {args.L_max}: the cost at L = {args.L_max}, '
                         'estimates diverge')
@@ -112,19 +121,23 @@ def one_size(N: int, args: argparse.Namespace) -> tuple[dict[str, Any], Generate
         assert found is not None
         sc = _with_L(probe, found[0])
         search_s = time.perf_counter() - t0
-        row = core_rate(sc, short=args.short, steps=args.steps_large, bounds='paper')
+        row = core_rate(sc, steps=args.steps_large, bounds='paper')
         row.update(stable=True, L_kind='smallest stable (firing search skipped: its tight '
                    'coefficients per L cost minutes at this N)', rho=round(found[1], 4),
                    search_s=round(search_s, 2))
         if N <= args.tight_setup_max:
+            tracemalloc.start()
             t1 = time.perf_counter()
-            tight_coefficients(sc, 1)
+            tc = tight_coefficients(sc, 1)
             row['tight_setup_s'] = round(time.perf_counter() - t1, 2)
+            row['tight_setup_peak_MB'] = round(tracemalloc.get_traced_memory()[1] / 2 ** 20, 1)
+            tracemalloc.stop()
+            row['tight_converged'] = tc.converged
         _print_row(row, f"L = {row['L']} (smallest stable, found in {row['search_s']} s)")
         return row, None
     g = generate(GenerateOptions(sensors=N, L_max=args.L_max), verify=False)
     gen_s = time.perf_counter() - t0
-    row = core_rate(g.scenario, short=args.short, steps=args.steps)
+    row = core_rate(g.scenario, steps=args.steps)
     row.update(stable=True, L_kind='as generated (smallest stable and firing)',
                generate_s=round(gen_s, 2))
     _print_row(row, f"L = {row['L']} (generated in {gen_s:.1f} s)")
@@ -142,8 +155,7 @@ def by_L(sc: Scenario, args: argparse.Namespace) -> list[dict[str, Any]]:
     """The loop rate of ``sc``'s network at multiples of its ``L``."""
     rows = []
     for f in (1.0, 1.5, 2.0, 4.0):
-        row = core_rate(_with_L(sc, int(round(sc.task(1).network.L * f))), short=args.short,
-                        steps=args.steps)
+        row = core_rate(_with_L(sc, int(round(sc.task(1).network.L * f))), steps=args.steps)
         rows.append(row)
         print(f"  N = {row['N']}, L = {row['L']}: {row['steps_per_s']:.1f} steps/s, "
               f"{row['s_per_delivery'] * 1e6:.2f} us per delivery, mission "
@@ -201,7 +213,6 @@ def main() -> int:
     p.add_argument('--L-max', type=int, default=400, dest='L_max')
     p.add_argument('--probe-L', type=_ints, default=[1000, 2000, 3000], dest='probe_L',
                    help='L at which rho is reported for a size not stable at L_max')
-    p.add_argument('--short', type=int, default=20, help='steps of the short timing run')
     p.add_argument('--steps', type=int, default=None,
                    help='steps of the long run (default: the mission)')
     p.add_argument('--search-max', type=int, default=25, dest='search_max',
@@ -213,8 +224,8 @@ def main() -> int:
                    help='steps of the long run above --search-max or without a stable L')
     p.add_argument('--no-ros', action='store_true', dest='no_ros')
     args = p.parse_args()
-    if any(n < 2 for n in args.sizes) or args.L_max < 1 or args.short < 1:
-        print('bench_scale: error: sizes must be >= 2, --L-max and --short >= 1',
+    if any(n < 2 for n in args.sizes) or args.L_max < 1 or args.steps_large < 1:
+        print('bench_scale: error: sizes must be >= 2, --L-max and --steps-large >= 1',
               file=sys.stderr)
         return 2
     out: dict[str, Any] = {'core_by_N': [], 'core_by_L': [], 'ros_by_N': [], 'ros_skipped': []}
