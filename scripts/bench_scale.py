@@ -15,10 +15,11 @@ Above ``--search-max`` the firing test (tight coefficients per candidate ``L``, 
 and is timed over ``--steps-large`` steps with ``paper`` bounds (cheap to set up; the sensors'
 work per step, which dominates, does not depend on the bound mode; the mission does not
 complete), and its tight coefficients are timed once (``tight_setup_s``, up to
-``--tight-setup-max``). ``*_peak_MB``: the peak of Python's (and numpy's) allocations during the
-setup, by :mod:`tracemalloc`. A size whose ``rho(Psi(L_max))`` is still >= 1 is not searched; its
-cost is measured at ``L = L_max`` the same way and labelled ``stable: false`` (the estimates
-diverge; only the per-step cost is meaningful), with ``rho`` at a few larger ``L``.
+``--tight-setup-max``). ``peak_rss_MB``: the process's peak resident memory so far (a
+high-water mark over the rows measured up to then, ``getrusage``). A size whose
+``rho(Psi(L_max))`` is still >= 1 is not searched; its cost is measured at ``L = L_max`` the
+same way and labelled ``stable: false`` (the estimates diverge; only the per-step cost is
+meaningful), with ``rho`` at a few larger ``L``.
 
 By ``L`` (``--by-L-size``): the same ``N`` at ``L`` = the generated one times 1, 1.5, 2, 4.
 
@@ -34,10 +35,10 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+import resource
 import sys
 import tempfile
 import time
-import tracemalloc
 from typing import Any
 import warnings
 
@@ -54,6 +55,11 @@ def _ints(text: str) -> list[int]:
     return [int(t) for t in text.split(',') if t.strip()]
 
 
+def peak_rss_mb() -> float:
+    """The process's peak resident set so far (MB; Linux reports ``ru_maxrss`` in KiB)."""
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+
+
 def timed_simulate(sc: Scenario, horizon: int | None, bounds: str = 'tight',
                    ) -> tuple[int, float, bool]:
     """Steps, wall seconds and mission completion of one ``simulate`` (scenario seed)."""
@@ -66,12 +72,9 @@ def core_rate(sc: Scenario, *, steps: int | None, bounds: str = 'tight') -> dict
     """Loop steps/s of ``simulate`` on ``sc`` (see the module notes): the offline setup is
     timed on its own (the robot's controller, which computes every task's coefficients on
     construction) and taken off the run's wall time."""
-    tracemalloc.start()
     t0 = time.perf_counter()
     TaskSwitchController(sc, bounds=bounds)
     setup = time.perf_counter() - t0
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
     s, w, done = timed_simulate(sc, steps, bounds)
     net = sc.task(1).network
     loop = max(w - setup, 1e-9) / s
@@ -79,7 +82,7 @@ def core_rate(sc: Scenario, *, steps: int | None, bounds: str = 'tight') -> dict
     return {'N': net.size, 'L': net.L, 'degree': deg, 'steps': s, 'wall_s': round(w, 3),
             'mission_complete': done, 'steps_per_s': round(1.0 / loop, 2),
             'end_to_end_steps_per_s': round(s / w, 2), 'setup_s': round(setup, 3),
-            'setup_peak_MB': round(peak / 2 ** 20, 1),
+            'peak_rss_MB': peak_rss_mb(),
             'bounds': bounds, 's_per_delivery': loop / (net.size * deg * net.L)}
 
 
@@ -126,13 +129,11 @@ def one_size(N: int, args: argparse.Namespace) -> tuple[dict[str, Any], Generate
                    'coefficients per L cost minutes at this N)', rho=round(found[1], 4),
                    search_s=round(search_s, 2))
         if N <= args.tight_setup_max:
-            tracemalloc.start()
             t1 = time.perf_counter()
             tc = tight_coefficients(sc, 1)
             row['tight_setup_s'] = round(time.perf_counter() - t1, 2)
-            row['tight_setup_peak_MB'] = round(tracemalloc.get_traced_memory()[1] / 2 ** 20, 1)
-            tracemalloc.stop()
             row['tight_converged'] = tc.converged
+            row['peak_rss_MB'] = peak_rss_mb()
         _print_row(row, f"L = {row['L']} (smallest stable, found in {row['search_s']} s)")
         return row, None
     g = generate(GenerateOptions(sensors=N, L_max=args.L_max), verify=False)
@@ -191,12 +192,14 @@ def ros_rate(g: Generated, workdir: Path, budget: float) -> dict[str, Any]:
 
 
 def fit(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Least squares ``seconds per step = a + b N degree L`` over the core rows."""
+    """``seconds per step = a + b N degree L`` over the core rows, by least squares on the
+    relative residuals (each row weighted by ``1 / its seconds per step``: unweighted, the
+    slowest row alone decides the line and ``a`` comes out negative)."""
     import numpy as np
     x = np.array([r['N'] * r['degree'] * r['L'] for r in rows], dtype=float)
     y = np.array([1.0 / r['steps_per_s'] for r in rows])
     M = np.stack([np.ones_like(x), x], axis=1)
-    (a, b), *_ = np.linalg.lstsq(M, y, rcond=None)
+    (a, b), *_ = np.linalg.lstsq(M / y[:, None], np.ones_like(y), rcond=None)
     rel = np.abs(M @ np.array([a, b]) - y) / y
     return {'rows': len(rows), 'fixed_s_per_step': float(a), 's_per_delivery': float(b),
             'max_rel_residual': float(rel.max())}
