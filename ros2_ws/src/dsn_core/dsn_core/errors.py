@@ -41,8 +41,8 @@ class SimulationError(DsnCoreError, RuntimeError):
     """A simulation was asked for something it cannot do (e.g. a bag that does not match)."""
 
 
-class LossModelError(DsnCoreError, ValueError):
-    """A message-loss model was given a bad value (a probability outside [0, 1), ...).
+class FieldError(DsnCoreError, ValueError):
+    """A bad value of one named option or parameter; the message is ``field: problem``.
 
     Parameters
     ----------
@@ -57,6 +57,10 @@ class LossModelError(DsnCoreError, ValueError):
         self.problem = problem
         msg = f'{field}: {problem}'
         super().__init__(msg)
+
+
+class LossModelError(FieldError):
+    """A message-loss model was given a bad value (a probability outside [0, 1), ...)."""
 
 
 class ReconfigurationError(DsnCoreError):
@@ -104,19 +108,6 @@ class UnstableErrorSystemWarning(DsnCoreWarning):
         self.L_max = L_max
 
 
-class GenerateError(DsnCoreError, ValueError):
-    """A scenario cannot be generated as asked (:mod:`dsn_core.generate`).
-
-    Parameters
-    ----------
-    field
-        The offending option, e.g. ``sensors``.
-    problem
-        What is wrong with it, in words.
-    """
-
-    def __init__(self, field: str, problem: str) -> None:
-        self.field = field
-        self.problem = problem
-        msg = f'{field}: {problem}'
-        super().__init__(msg)
+class GenerateError(FieldError):
+    """A scenario cannot be generated as asked (:mod:`dsn_core.generate`); ``field`` is the
+    offending option, e.g. ``sensors``."""
