@@ -338,11 +338,15 @@ fi
 export ROS_DOMAIN_ID="${DOMAIN_ID}"
 # A history limit that a reader of a killed process cannot exhaust (see the comment in the
 # file); an explicit setting wins. Fast DDS 2.14 reads FASTRTPS_DEFAULT_PROFILES_FILE.
-# Real time and lossy links use the profile with 10 ms heartbeats: a reliable reader holds back
-# a writer's later samples until a lost one is repaired, which the default 3 s heartbeat makes
-# a stall of seconds (config/fastdds_lossy.xml).
+# Links that can lose packets (--link-loss, or real time across hosts or machines) use the
+# profile with 10 ms heartbeats: a reliable reader holds back a writer's later samples until a
+# lost one is repaired, which the default 3 s heartbeat makes a stall of seconds
+# (config/fastdds_lossy.xml). Real time on one host keeps the default: nothing is lost there,
+# and in interleaved pairs the short heartbeats cost on-time steps (docs/PERFORMANCE.md).
 PROFILE="${REPO_ROOT}/config/fastdds_profile.xml"
-if ((REALTIME)) || ((${#LINK_LOSS[@]})); then PROFILE="${REPO_ROOT}/config/fastdds_lossy.xml"; fi
+if ((${#LINK_LOSS[@]})) || { ((REALTIME)) && [[ -n "${HOSTS}${ONLY}" ]]; }; then
+  PROFILE="${REPO_ROOT}/config/fastdds_lossy.xml"
+fi
 export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-${PROFILE}}"
 # UDP loopback only: measured ~8 % more steps/s and less CPU than the default UDP + shared
 # memory between these 15 small processes (docs/PERFORMANCE.md); an explicit setting wins.
