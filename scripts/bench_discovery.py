@@ -117,6 +117,21 @@ def _reader(stream: IO[str], index: int, out: queue.Queue[tuple[int, dict[str, A
             continue
 
 
+def _collect(reports: queue.Queue[tuple[int, dict[str, Any]]], key: str, count: int,
+             deadline: float) -> dict[int, dict[str, Any]]:
+    """The report holding ``key`` of each participant (its latest), until ``count`` of them
+    have one or the monotonic ``deadline`` passed."""
+    got: dict[int, dict[str, Any]] = {}
+    while len(got) < count and time.monotonic() < deadline:
+        try:
+            i, msg = reports.get(timeout=1.0)
+        except queue.Empty:
+            continue
+        if key in msg:
+            got[i] = msg
+    return got
+
+
 def _memory_kib(pid: int) -> dict[str, int]:
     """VmRSS and RssAnon of ``pid`` in KiB (empty if gone)."""
     try:
@@ -214,15 +229,7 @@ def run_config(mode: str, count: int, args: argparse.Namespace, domain: int, tag
             procs.append(p)
             assert p.stdout is not None
             threading.Thread(target=_reader, args=(p.stdout, i, reports), daemon=True).start()
-        ready: dict[int, dict[str, Any]] = {}
-        deadline = t_spawn + args.startup_timeout
-        while len(ready) < count and time.monotonic() < deadline:
-            try:
-                i, msg = reports.get(timeout=1.0)
-            except queue.Empty:
-                continue
-            if 'ready' in msg:
-                ready[i] = msg
+        ready = _collect(reports, 'ready', count, t_spawn + args.startup_timeout)
         row['startup_s'] = round(max((m['t_ready'] for m in ready.values()), default=t_spawn)
                                  - t_spawn, 2)
         if len(ready) < count:
@@ -236,15 +243,7 @@ def run_config(mode: str, count: int, args: argparse.Namespace, domain: int, tag
             assert p.stdin is not None
             p.stdin.write('go\n')
             p.stdin.flush()
-        done: dict[int, dict[str, Any]] = {}
-        deadline = t_go + args.timeout + 10.0
-        while len(done) < count and time.monotonic() < deadline:
-            try:
-                i, msg = reports.get(timeout=1.0)
-            except queue.Empty:
-                continue
-            if 'index' in msg:
-                done[i] = msg
+        done = _collect(reports, 'index', count, t_go + args.timeout + 10.0)
         after = hosts.stats()
         t_after = time.monotonic()
         cpu = [(_cpu_s(p.pid) or c) - c for p, c in zip(procs, cpu, strict=True)]

@@ -83,13 +83,14 @@ def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[int, str]:
 
 
 def launch_during(out: Path, act: Callable[[subprocess.Popen[str]], object], *args: str,
-                  after: float = 0.0, timeout: float = 240.0) -> tuple[int, str]:
+                  after: float = 0.0, timeout: float = 240.0,
+                  start_timeout: float = 90.0) -> tuple[int, str]:
     """Run ``scripts/launch.sh ARGS --out OUT``; ``after`` seconds past the run's first step,
     call ``act(proc)`` (kill a node, cut a link, signal the launch); wait for the end, killing
     the whole session if it outlives ``timeout``. Returns the exit status and the output."""
     proc = launch(*args, '--out', str(out))
     try:
-        wait_for_run_start(proc, out)
+        wait_for_run_start(proc, out, timeout=start_timeout)
         time.sleep(after)
         act(proc)
     finally:

@@ -41,7 +41,6 @@ from helpers import (
     node_pids,
     PAPER,
     REPO,
-    wait_for_run_start,
 )
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -381,17 +380,9 @@ def test_play_delivers_every_message_in_order(run, ros_context):
 def test_sigterm_mid_mission_leaves_a_finalized_bag(tmp_path, ros_domain_id, capsys):
     out = tmp_path / 'run'
     # paper bounds never fire: the run would go on to the horizon.
-    proc = launch('--bounds', 'paper', '--scenario', str(MIXED), '--out', str(out),
-                   '--domain-id', str(ros_domain_id))
-    try:
-        wait_for_run_start(proc, out)
-        time.sleep(1.5)
-        proc.send_signal(signal.SIGTERM)
-        rc, log = finish(proc, timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    rc, log = launch_during(out, lambda proc: proc.send_signal(signal.SIGTERM), '--bounds',
+                            'paper', '--scenario', str(MIXED), '--domain-id', str(ros_domain_id),
+                            after=1.5, timeout=60)
     assert rc == 143, log
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['run_finished'] is False and summary['steps'] > 0

@@ -4,43 +4,32 @@ from __future__ import annotations
 
 import json
 import os
-from pathlib import Path
 import signal
 import subprocess
-import time
 
 import pytest
+from test_hosts import netns  # noqa: F401 - the fixture: skip loudly without namespaces
 from test_ros_system import assert_same_run
 
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
+from dsn_system.hosts import run_namespaces
 
 from helpers import (
     assert_no_node_left,
     finish,
     LAUNCH,
     launch,
+    launch_during,
     long_mission,
     node_pids,
     PAPER,
-    wait_for_run_start,
 )
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-needs_root = pytest.mark.skipif(os.geteuid() != 0, reason='emulated hosts need root')
-
-
-def _namespaces(run: str) -> list[str]:
-    """The network namespaces of emulated-hosts run ``run`` that still exist."""
-    netns = Path('/run/netns')
-    lan = f'dsn-{run}'
-    return [p.name for p in netns.iterdir()
-            if p.name == lan or p.name.startswith(lan + '-')] if netns.is_dir() else []
-
-
-@needs_root
 @pytest.mark.timeout(300)
+@pytest.mark.usefixtures('netns')
 def test_discovery_server_over_five_hosts_equals_simulate(tmp_path, ros_domain_id):
     out = tmp_path / 'run'
     proc = launch('--hosts', '5', '--discovery', 'server', '--out', str(out), '--timeout', '240',
@@ -53,7 +42,7 @@ def test_discovery_server_over_five_hosts_equals_simulate(tmp_path, ros_domain_i
                           | {f'sensor_{i}' for i in sc.sensor_ids})
     assert_no_node_left(nodes)  # the server too
     hosts = json.loads((out / 'hosts.json').read_text())
-    assert not _namespaces(hosts['run'])
+    assert not run_namespaces(hosts['run'])
     # No multicast on the LAN: the hosts found each other only through the server, which ran
     # in the recorder's host and listened on that host's address.
     assert hosts['multicast'] is False
@@ -76,28 +65,19 @@ def test_discovery_server_over_five_hosts_equals_simulate(tmp_path, ros_domain_i
     assert 'mission complete' in log
 
 
-@needs_root
 @pytest.mark.timeout(240)
+@pytest.mark.usefixtures('netns')
 def test_sigterm_stops_the_discovery_server_with_the_nodes(tmp_path, ros_domain_id):
     out = tmp_path / 'run'
-    proc = launch('--scenario', str(long_mission(tmp_path)), '--hosts', '5', '--discovery',
-                  'server', '--out', str(out), '--timeout', '200', '--domain-id',
-                  str(ros_domain_id))
-    try:
-        wait_for_run_start(proc, out, timeout=150)
-        time.sleep(0.5)
-        nodes = node_pids(out)
-        assert 'discovery_server' in nodes
-        run = json.loads((out / 'hosts.json').read_text())['run']
-        proc.send_signal(signal.SIGTERM)
-        rc, log = finish(proc, timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    rc, log = launch_during(out, lambda proc: proc.send_signal(signal.SIGTERM), '--scenario',
+                            str(long_mission(tmp_path)), '--hosts', '5', '--discovery',
+                            'server', '--timeout', '200', '--domain-id', str(ros_domain_id),
+                            after=0.5, timeout=60, start_timeout=150)
+    nodes = node_pids(out)
+    assert 'discovery_server' in nodes
     assert rc == 143, log
     assert_no_node_left(nodes)
-    assert not _namespaces(run)
+    assert not run_namespaces(json.loads((out / 'hosts.json').read_text())['run'])
 
 
 @pytest.mark.parametrize(('args', 'message'), [

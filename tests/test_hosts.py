@@ -36,6 +36,7 @@ from dsn_system.hosts import (
     load_placement,
     loss_filter,
     NETNS_DIR,
+    run_namespaces,
     spread,
 )
 
@@ -76,7 +77,8 @@ def netns() -> None:
         pytest.skip(msg)
 
 
-def _namespaces(prefix: str = 'dsn-') -> list[str]:
+def _namespaces(prefix: str) -> list[str]:
+    """The namespaces whose names start with ``prefix`` (a run whose id is not known yet)."""
     return sorted(p.name for p in NETNS_DIR.iterdir() if p.name.startswith(prefix)) if \
         NETNS_DIR.is_dir() else []
 
@@ -201,7 +203,7 @@ def test_hosts_reach_each_other_lose_the_share_asked_for_and_go_away(netns):
     hosts = EmulatedHosts(f't{os.getpid()}', ['a', 'b', 'c'])
     try:
         hosts.up()
-        assert set(_namespaces(hosts.lan)) == {hosts.lan, *(hosts.namespace(h) for h in 'abc')}
+        assert set(run_namespaces(hosts.run)) == {hosts.lan, *(hosts.namespace(h) for h in 'abc')}
         got, delivered, dropped = _udp(hosts, 'a', 'b', 2000)
         assert got > 0 and delivered >= 2000 and dropped == 0
         hosts.set_loss('b', 0.25)
@@ -220,7 +222,7 @@ def test_hosts_reach_each_other_lose_the_share_asked_for_and_go_away(netns):
         hosts.set_link('b', up=True)
     finally:
         gone = hosts.down()
-    assert len(gone) == 4 and not _namespaces(hosts.lan)
+    assert len(gone) == 4 and not run_namespaces(hosts.run)
 
 
 _TALK = textwrap.dedent("""
@@ -296,7 +298,7 @@ def _run(tmp_path: Path, domain: int, *flags: str, scenario: Path = PAPER,
                   str(timeout), '--domain-id', str(domain), *flags)
     rc, log = finish(proc, timeout=timeout + 40)
     assert_no_node_left(node_pids(out))
-    assert not _namespaces(f'dsn-{_run_id(out)}')
+    assert not run_namespaces(_run_id(out))
     return rc, log, out
 
 
@@ -342,7 +344,7 @@ def test_a_sensor_host_whose_link_goes_down_is_left_out_and_the_mission_goes_on(
                             '--hosts', str(placement), after=1.0)
     assert rc == 0, log
     assert_no_node_left(node_pids(out))
-    assert not _namespaces(f'dsn-{_run_id(out)}')
+    assert not run_namespaces(_run_id(out))
     summary = json.loads((out / 'summary.json').read_text())
     assert [f['sensor'] for f in summary['faults']] == [2]
     assert summary['mission_complete'] and summary['bound_violations'] == 0
@@ -445,7 +447,7 @@ def test_sigterm_of_a_run_over_hosts_leaves_no_namespace_and_no_node(netns, tmp_
     up: list[int] = []
 
     def terminate(proc: subprocess.Popen[str]) -> None:
-        up.append(len(_namespaces(f'dsn-{_run_id(out)}')))
+        up.append(len(run_namespaces(_run_id(out))))
         os.killpg(proc.pid, signal.SIGTERM)
     rc, log = launch_during(out, terminate, '--scenario', str(long_mission(tmp_path)),
                             '--timeout', '150', '--domain-id', str(ros_domain_id), '--hosts',
@@ -453,7 +455,7 @@ def test_sigterm_of_a_run_over_hosts_leaves_no_namespace_and_no_node(netns, tmp_
     assert up == [4], log   # the bridge's namespace and three hosts'
     assert rc == 143, log
     assert_no_node_left(node_pids(out))
-    assert not _namespaces(f'dsn-{_run_id(out)}')
+    assert not run_namespaces(_run_id(out))
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['run_finished'] is False and summary['steps'] > 0
     with RunBag(out / 'bag') as rb:    # finalized: it opens, with the run's rows

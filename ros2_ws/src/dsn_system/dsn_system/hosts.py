@@ -291,13 +291,8 @@ class EmulatedHosts:
     def down(self) -> list[str]:
         """Remove every namespace of the run (its veths go with them); returns their names.
         Processes still inside a namespace keep it alive until they exit."""
-        gone = []
-        names = [p.name for p in NETNS_DIR.iterdir()] if NETNS_DIR.is_dir() else []
-        for name in names:
-            if name == self.lan or name.startswith(self.lan + '-'):
-                if _ip('netns', 'del', name, check=False).returncode == 0:
-                    gone.append(name)
-        return gone
+        return [name for name in run_namespaces(self.run)
+                if _ip('netns', 'del', name, check=False).returncode == 0]
 
     def set_link(self, host: str, up: bool) -> None:
         """Take ``host``'s link down (its bridge port; ``eth0`` loses the carrier) or up."""
@@ -391,6 +386,14 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def run_namespaces(run: str) -> list[str]:
+    """The namespaces of run ``run`` that exist: its bridge's ``dsn-RUN`` and its hosts'
+    ``dsn-RUN-HOST`` (sorted)."""
+    lan = f'dsn-{run}'
+    names = sorted(p.name for p in NETNS_DIR.iterdir()) if NETNS_DIR.is_dir() else []
+    return [n for n in names if n == lan or n.startswith(lan + '-')]
+
+
 def _existing(run: str) -> EmulatedHosts:
     """The hosts of a run that is up, from its namespaces' names (their order: by port)."""
     lan = f'dsn-{run}'
@@ -398,7 +401,7 @@ def _existing(run: str) -> EmulatedHosts:
         raise HostsError(f'no emulated hosts for run {run!r} (no namespace {lan})')
     text = _ip('-n', lan, '-j', 'link', 'show', 'master', 'br0').stdout
     ports = sorted(int(d['ifname'][1:]) for d in json.loads(text or '[]'))
-    names = {p.name[len(lan) + 1:] for p in NETNS_DIR.iterdir() if p.name.startswith(lan + '-')}
+    names = {n[len(lan) + 1:] for n in run_namespaces(run) if n != lan}
     # Port K is host K; the host names come from the namespaces (in address order).
     by_address = {}
     for h in names:
