@@ -64,3 +64,35 @@ def test_sigterm_stops_the_stress_run_and_leaves_nothing_behind(tmp_path):
     assert _burners() == []
     assert not (out / 'run_2').exists()
     assert Path(out / 'run_1' / 'bag' / 'metadata.yaml').is_file()  # finalized on the way out
+
+
+def test_a_kill_round_reports_each_case_and_the_printed_detections(tmp_path):
+    """``--kill-tests``: the outcome of every case comes from pytest's own report, the
+    detection times from what the tests print (a stand-in test file, not the 14 missions)."""
+    from dsn_system.stress import kill_round
+
+    tests = tmp_path / 'test_stand_in.py'
+    tests.write_text(
+        'import pytest\n'
+        'def test_found():\n'
+        "    print('\\n[fault] SIGKILL sensor_2: found while waiting, detected after 0.912 s')\n"
+        'def test_also_found():\n'
+        "    print('\\n[fault] kill robot: stopped; detected after 1.250 s')\n"
+        'def test_a_false_death():\n'
+        '    assert False, "taken for dead"\n'
+        "@pytest.mark.skip(reason='a skip is not a pass')\n"
+        'def test_skipped():\n'
+        '    pass\n', encoding='utf-8')
+    r = kill_round(tests, tmp_path / 'r.xml', tmp_path / 'r.log', timeout=120)
+    assert r.rc == 1 and r.cases == 4, (tmp_path / 'r.log').read_text()
+    assert sorted(r.failed) == ['test_a_false_death', 'test_skipped']
+    assert r.detections == [0.912, 1.25]
+
+
+def test_kill_tests_needs_a_count_of_rounds():
+    res = subprocess.run(['bash', str(STRESS), '--kill-tests', '-1'], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [
+        'stress.sh: error: --runs must be >= 1, --kill-tests >= 0, --burners >= 0 and '
+        '--timeout > 0']
