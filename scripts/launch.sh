@@ -352,17 +352,21 @@ export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-${PROFI
 # memory between these 15 small processes (docs/PERFORMANCE.md); an explicit setting wins.
 export FASTDDS_BUILTIN_TRANSPORTS="${FASTDDS_BUILTIN_TRANSPORTS:-UDPv4}"
 if ((${#HOST_NAMES[@]})); then
-  "${PY}" -m dsn_system.hosts up --from "${OUT}/hosts.json" ||
+  # The emulated hosts' addresses are the run's own: the caller's peers or server mean nothing
+  # there (a ROS_DISCOVERY_SERVER left in the environment would keep every node from finding
+  # the others), so discovery is what --discovery says and nothing else.
+  unset ROS_STATIC_PEERS ROS_DISCOVERY_SERVER
+  # `hosts up --from` prints the discovery environment: ROS_STATIC_PEERS (peers), or
+  # ROS_DISCOVERY_SERVER and the server's host DS_HOST (server; dsn_system.launch placed it).
+  hosts_env="$("${PY}" -m dsn_system.hosts up --from "${OUT}/hosts.json")" ||
     { log "could not create the emulated hosts (${OUT}/hosts.json)"; exit 1; }
-  if [[ "${DISCOVERY}" == peers ]]; then
-    ROS_STATIC_PEERS="$("${PY}" -c 'import json, sys; print(";".join(h["address"] for h in json.load(open(sys.argv[1]))["hosts"].values()))' "${OUT}/hosts.json")"
-    export ROS_STATIC_PEERS
-  fi
-  if [[ "${DISCOVERY}" == server ]]; then
-    # The server's host and ADDRESS:PORT (dsn_system.launch placed it; DIR/hosts.json).
-    read -r DS_HOST ROS_DISCOVERY_SERVER < <("${PY}" -c 'import json, sys; d = json.load(open(sys.argv[1]))["discovery_server"]; print(d["host"], d["locator"])' "${OUT}/hosts.json")
-    export ROS_DISCOVERY_SERVER
-  fi
+  while IFS='=' read -r name value; do
+    case "${name}" in
+      ROS_STATIC_PEERS) export ROS_STATIC_PEERS="${value}" ;;
+      ROS_DISCOVERY_SERVER) export ROS_DISCOVERY_SERVER="${value}" ;;
+      DS_HOST) DS_HOST="${value}" ;;
+    esac
+  done <<<"${hosts_env}"
 fi
 if [[ -n "${PEERS}" ]]; then
   ROS_STATIC_PEERS="${PEERS//,/;}"

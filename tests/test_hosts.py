@@ -306,7 +306,12 @@ def _run(tmp_path: Path, domain: int, *flags: str, scenario: Path = PAPER,
 @pytest.mark.slow
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize('discovery', ['multicast', 'peers'])
-def test_five_hosts_run_the_seed_mission_bit_for_bit(netns, tmp_path, ros_domain_id, discovery):
+def test_five_hosts_run_the_seed_mission_bit_for_bit(netns, tmp_path, ros_domain_id, discovery,
+                                                    monkeypatch):
+    # The caller's discovery settings stay outside: the emulated hosts could not reach them (a
+    # discovery server nobody can reach would keep every node from finding the others).
+    monkeypatch.setenv('ROS_DISCOVERY_SERVER', '10.99.0.1:11811')
+    monkeypatch.setenv('ROS_STATIC_PEERS', '10.99.0.2')
     rc, log, out = _run(tmp_path, ros_domain_id, '--hosts', '5', '--discovery', discovery)
     assert rc == 0, log
     ref = simulate(load_scenario(PAPER), 1)

@@ -386,6 +386,20 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def discovery_environment(hosts: EmulatedHosts, described: dict[str, Any]) -> dict[str, str]:
+    """What the nodes of a run described by ``hosts.json`` need in their environment to find
+    each other: ``ROS_STATIC_PEERS`` (``peers``), or ``ROS_DISCOVERY_SERVER`` and the server's
+    host ``DS_HOST`` (``server``); nothing for multicast. ``hosts up --from`` prints it as
+    ``NAME=VALUE`` lines for ``launch.sh``."""
+    mode = described.get('discovery', 'multicast')
+    if mode == 'peers':
+        return {'ROS_STATIC_PEERS': hosts.peers()}
+    if mode == 'server':
+        ds = described['discovery_server']
+        return {'DS_HOST': ds['host'], 'ROS_DISCOVERY_SERVER': ds['locator']}
+    return {}
+
+
 def run_namespaces(run: str) -> list[str]:
     """The namespaces of run ``run`` that exist: its bridge's ``dsn-RUN`` and its hosts'
     ``dsn-RUN-HOST`` (sorted)."""
@@ -430,6 +444,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             except BaseException:
                 hosts.down()
                 raise
+            if args.source is not None:
+                for name, value in discovery_environment(hosts, d).items():
+                    print(f'{name}={value}')
         elif args.command == 'down':
             EmulatedHosts(args.run, ['x']).down()
         else:
