@@ -34,6 +34,9 @@
 #   --loss P            emulated message loss (lock-step or real time): each consensus value
 #                       is dropped with probability P, 0 <= P < 1, by the hash of
 #                       dsn_core.loss [0]
+#   --window K          with --realtime or --loss: the window K (steps) of the robot's bound
+#                       for the realised receipt pattern (SPEC 5.6), recorded in the bag so
+#                       that replay verify recomputes it [100]
 #   --slow SENSOR:SECONDS[:FROM_ROUND]
 #                       fault injection: that sensor's consensus values (of the rounds from
 #                       FROM_ROUND on; default all) go out SECONDS late (with --realtime its
@@ -114,6 +117,7 @@ FOXGLOVE_HOST=''
 REALTIME=0
 RATE=1
 LOSS=0
+WINDOW=100  # dsn_core.bounds.DEFAULT_WINDOW
 SLOW=()
 HOSTS=''
 DISCOVERY='multicast'
@@ -126,7 +130,7 @@ declare -A CRASH_AT=()
 
 log() { printf '[launch] %s\n' "$*"; }
 usage_error() {
-  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--slow SENSOR:SECONDS[:FROM_ROUND]] [--hosts N|FILE] [--discovery multicast|peers|server] [--link-loss HOST:P] [--key-file FILE] [--only NODES] [--peers ADDRS]; --help explains them)\n' \
+  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--window K] [--slow SENSOR:SECONDS[:FROM_ROUND]] [--hosts N|FILE] [--discovery multicast|peers|server] [--link-loss HOST:P] [--key-file FILE] [--only NODES] [--peers ADDRS]; --help explains them)\n' \
     "${PROG}" "$1" "${PROG}" >&2
   exit 2
 }
@@ -145,6 +149,7 @@ while (($#)); do
     --realtime) REALTIME=1; shift ;;
     --rate) need_value "$@"; RATE="$2"; shift 2 ;;
     --loss) need_value "$@"; LOSS="$2"; shift 2 ;;
+    --window) need_value "$@"; WINDOW="$2"; shift 2 ;;
     --slow)
       need_value "$@"
       [[ "$2" =~ ^([0-9]+):([0-9]*\.?[0-9]+)(:[0-9]+)?$ ]] ||
@@ -198,6 +203,12 @@ if ((REALTIME)) && ((${#CRASH_AT[@]})); then
 fi
 [[ "${LOSS}" =~ ^[0-9]*\.?[0-9]+$ ]] && awk -v p="${LOSS}" 'BEGIN { exit !(p >= 0 && p < 0.99) }' ||
   usage_error "--loss must be a probability in [0, 0.99), got '${LOSS}'"
+[[ "${WINDOW}" =~ ^[0-9]{1,6}$ ]] && ((10#${WINDOW} >= 1 && 10#${WINDOW} <= 100000)) ||
+  usage_error "--window must be an integer in [1, 100000] (steps), got '${WINDOW}'"
+WINDOW=$((10#${WINDOW}))
+if ((WINDOW != 100)) && ! ((REALTIME)) && awk -v p="${LOSS}" 'BEGIN { exit !(p == 0) }'; then
+  usage_error '--window needs --realtime or --loss (a lossless run has no realised-pattern bound)'
+fi
 if [[ -n "${HOSTS}" ]]; then
   [[ "${HOSTS}" =~ ^[0-9]+$ && "${HOSTS}" -ge 1 ]] || [[ -f "${HOSTS}" ]] ||
     usage_error "--hosts must be a number of hosts >= 1 or a placement YAML file, got '${HOSTS}'"
@@ -269,7 +280,7 @@ NODES_ARGS=(--nodes-out "${OUT}/.nodes" --seed "${SEED}" --bounds "${BOUNDS}" --
 ((RECORD)) || NODES_ARGS+=(--no-record)
 for i in "${!CRASH_AT[@]}"; do NODES_ARGS+=(--crash-at "${i}:${CRASH_AT[${i}]}"); done
 if ((REALTIME)); then NODES_ARGS+=(--realtime --rate "${RATE}"); fi
-NODES_ARGS+=(--loss "${LOSS}")
+NODES_ARGS+=(--loss "${LOSS}" --window "${WINDOW}")
 for s in "${SLOW[@]+"${SLOW[@]}"}"; do NODES_ARGS+=(--slow "${s}"); done
 [[ -z "${FOXGLOVE_PORT}" ]] || NODES_ARGS+=(--foxglove "${FOXGLOVE_PORT}" --foxglove-host "${FOXGLOVE_HOST}")
 # Emulated hosts (--hosts): network namespaces named after a run id unique on this machine;

@@ -842,3 +842,21 @@ def test_repair_a_bag_whose_recorder_was_sigkilled_mid_run(tmp_path, ros_domain_
     assert said.startswith('verify: OK') and 'the bag ends mid-run' in said, said
     steps = int(said.split(' over ')[1].split()[0])
     assert last - 5 <= steps <= last, (steps, last)  # every step the bag holds, all but the last
+
+
+def test_the_bag_records_the_window_of_a_run_with_receipts(tmp_path):
+    """launch.sh --window: the bound's window K is in the bag, so replay verify recomputes
+    the bound with it; a bag that does not say (lossless, or older) has the default."""
+    from dsn_bag.reader import RunBag
+    from dsn_bag.writer import run_metadata, RunBagWriter
+    from dsn_core.bounds import DEFAULT_WINDOW
+    from dsn_msgs_py.messages import clock_frame
+    sc = load_scenario(PAPER)
+    for name, window, want in (('with', 30, 30), ('without', None, DEFAULT_WINDOW)):
+        meta = run_metadata(sc, seed=1, bounds='tight', window=window)
+        assert (layout.META_WINDOW in meta) == (window is not None)
+        w = RunBagWriter(tmp_path / name, layout.topic_specs(sc), dt=sc.dt, metadata=meta)
+        w.write('/clock', clock_frame(1, sc.dt))
+        w.close()
+        with RunBag(tmp_path / name) as rb:
+            assert rb.window == want, name

@@ -18,6 +18,7 @@ import pytest
 from test_ros_system import assert_same_run
 
 from dsn_bag import replay
+from dsn_core.bounds import DEFAULT_WINDOW
 from dsn_core.loss import full_masks, LossModel, RecordedReceipts
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
@@ -42,11 +43,14 @@ def _pattern(out: Path) -> RecordedReceipts:
         return RecordedReceipts.from_arrays(dict(f))
 
 
-def _assert_reproduced(out: Path, summary: dict, pattern: object) -> None:
-    """The run equals simulate() with ``pattern``, its bag verifies (tags included), and the
-    certificate held at every step."""
+def _assert_reproduced(out: Path, summary: dict, pattern: object, *,
+                       window: int = DEFAULT_WINDOW) -> None:
+    """The run equals simulate() with ``pattern`` (and the bound's ``window``), its bag
+    verifies (tags included; verify reads the window from the bag), and the certificate held
+    at every step."""
     sc = load_scenario(PAPER)
-    ref = simulate(sc, 1, receipts=pattern)  # type: ignore[arg-type]
+    ref = simulate(sc, 1, receipts=pattern, window=window)  # type: ignore[arg-type]
+    assert summary['window'] == window
     assert_same_run(load_trajectory(out / 'trajectory.npz'), ref.arrays)
     assert summary['switch_times'] == ref.switch_times
     assert summary['mission_complete'] and summary['bound_violations'] == 0
@@ -58,10 +62,12 @@ def _assert_reproduced(out: Path, summary: dict, pattern: object) -> None:
 def test_lockstep_with_emulated_loss_equals_simulate_with_the_same_pattern(tmp_path,
                                                                           ros_domain_id):
     """--loss 0.2: the sensors drop values by the hash of dsn_core.loss (and still wait for
-    every value, so the run is deterministic): the run is simulate(receipts=LossModel)."""
-    out, summary = _run(tmp_path, ros_domain_id, '--loss', '0.2')
+    every value, so the run is deterministic): the run is simulate(receipts=LossModel). With
+    --window 30, not the default 100 (the bounds differ by up to ~1e-4 here, so a verify that
+    assumed the default would find the first difference)."""
+    out, summary = _run(tmp_path, ros_domain_id, '--loss', '0.2', '--window', '30')
     model = LossModel(0.2, 1)
-    _assert_reproduced(out, summary, model)
+    _assert_reproduced(out, summary, model, window=30)
     # The masks the sensors reported are the model's own.
     sc = load_scenario(PAPER)
     rec = _pattern(out)

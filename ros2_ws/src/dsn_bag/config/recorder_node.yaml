@@ -52,6 +52,12 @@
     # Unit: none (a ratio). Range: 0.01..1000. Default: 1.0.
     rate: 1.0
 
+    # window: with receipts, the robot's window K of the realised-pattern bound (SPEC 5.6;
+    # scripts/launch.sh --window sets both): the summary reports it and the bag records it,
+    # so that replay verify recomputes the bound with it. Unit: steps. Range: 1..100000.
+    # Default: 100.
+    window: 100
+
     # recorded: the collector records every topic of the run into a bag (scripts/launch.sh
     # sets it unless --no-record), i.e. one more reader on each topic this node publishes;
     # the start-up gate then waits for that reader too (matched counts must be exact).

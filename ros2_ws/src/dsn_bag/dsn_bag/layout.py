@@ -79,6 +79,9 @@ META_NAMESPACE = 'dsn_nav.namespace'
 META_FINISHED = 'dsn_nav.run_finished'
 #: Real time: the run's rate (a multiple of the scenario's own; absent: lock-step).
 META_RATE = 'dsn_nav.realtime_rate'
+#: A run with receipts (real time, emulated loss): the window K of the robot's realised-pattern
+#: bound (SPEC 5.6; absent: dsn_core.bounds.DEFAULT_WINDOW, as bags before it was recorded).
+META_WINDOW = 'dsn_nav.window'
 #: Set by ``dsn-nav replay repair`` on a bag it rebuilt: ``'true'``, and how many complete
 #: messages it recovered from the damaged file.
 META_REPAIRED = 'dsn_nav.repaired'

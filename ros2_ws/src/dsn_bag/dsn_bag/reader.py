@@ -19,6 +19,7 @@ import yaml
 
 from dsn_bag import layout
 from dsn_bag.errors import BagError
+from dsn_core.bounds import DEFAULT_WINDOW
 from dsn_core.errors import DsnCoreError
 from dsn_core.scenario import Scenario, scenario_from_yaml
 
@@ -66,6 +67,9 @@ class RunBag:
         rate = self.custom.get(layout.META_RATE)
         #: A real-time run's rate (a multiple of the scenario's own); None: lock-step.
         self.rate = float(rate) if rate is not None else None
+        #: The window K of the robot's realised-pattern bound (runs with receipts; bags that
+        #: do not say were recorded with the default).
+        self.window = int(self.custom.get(layout.META_WINDOW, DEFAULT_WINDOW))
         #: Rebuilt by ``dsn-nav replay repair`` after its recorder was killed.
         self.repaired = self.custom.get(layout.META_REPAIRED) == 'true'
         self.scenario = self._scenario()

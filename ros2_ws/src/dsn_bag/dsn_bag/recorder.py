@@ -55,14 +55,16 @@ class BagRecorder:
     """
 
     def __init__(self, node: LockStepNode, path: Path | str, scenario: Scenario, *, seed: int,
-                 bounds: str, realtime: bool = False, rate: float | None = None) -> None:
+                 bounds: str, realtime: bool = False, rate: float | None = None,
+                 window: int | None = None) -> None:
         self.node = node
         self.scenario = scenario
         ns = node.get_namespace()
         specs = layout.topic_specs(scenario)
         self.writer = RunBagWriter(path, specs, dt=scenario.dt, namespace=ns,
                                    metadata=run_metadata(scenario, seed=seed, bounds=bounds,
-                                                         namespace=ns, rate=rate))
+                                                         namespace=ns, rate=rate,
+                                                         window=window))
         self.errors = 0
         self.last_receive = time.monotonic()
         self._drain_timer: Any = None

@@ -58,7 +58,7 @@ from dsn_runtime.runtime import (
 DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'bounds': 'tight', 'out_dir': '',
                             'wall_clock_origin': 0.0, 'bag_dir': '',
                             'stall_timeout': 10.0, 'receipts': False, 'realtime': False,
-                            'rate': realtime.DEFAULT_RATE}
+                            'rate': realtime.DEFAULT_RATE, 'window': DEFAULT_WINDOW}
 
 
 #: After a stop, how long (s) the recorder waits for the rows up to the stop to complete.
@@ -100,6 +100,10 @@ class RecorderNode(LockStepNode):
             'the realised pattern (receipts.npz) and its summary'))
         self.realtime, self.rate = self.clock_params(
             "real time: collect the plant's step timing (the summary's realtime entry)")
+        self.window = int(self.param(
+            'window', DEFAULTS['window'], "the robot's window K of the realised-pattern bound "
+            '(receipts; for the summary and the bag: replay verify recomputes with it)',
+            int_range=(1, 100_000)))
         self.rt_log = RealTimeLog()
         self.origin = origin if origin > 0 else self.t_created
         self._last_progress = time.monotonic()
@@ -165,7 +169,8 @@ class RecorderNode(LockStepNode):
             from dsn_bag.recorder import BagRecorder
             self.bag = BagRecorder(self, bag_dir, sc, seed=self.seed, bounds=self.mode,
                                    realtime=self.realtime,
-                                   rate=self.rate if self.realtime else None)
+                                   rate=self.rate if self.realtime else None,
+                                   window=self.window if self.with_receipts else None)
         self.start_gate(RECORDER)
 
     def on_ready(self) -> None:
@@ -402,7 +407,7 @@ class RecorderNode(LockStepNode):
             extra['receipt_pattern'] = 'recorded (real time)' if self.realtime else \
                 'emulated loss (sensors)'
             extra['uncertified_steps'] = int(np.sum(~np.isfinite(rec.arrays()['h_c'])))
-            extra['window'] = DEFAULT_WINDOW  # the robot's default (launch.sh sets no other)
+            extra['window'] = self.window
         if self.realtime:
             extra['realtime'] = self.rt_log.summary(sc, got.diags, rate=self.rate)
         if self.bag is not None:

@@ -27,7 +27,6 @@ from dsn_bag.errors import VerifyError
 from dsn_bag.reader import RunBag
 from dsn_bag.timing import RealTimeLog
 from dsn_core import rng
-from dsn_core.bounds import DEFAULT_WINDOW
 from dsn_core.controller import TaskSwitchController
 from dsn_core.estimator import Array, SensorEstimator, Value
 from dsn_core.loss import heard_in_round
@@ -173,7 +172,7 @@ def analyze(path: Path | str, out: Path | str | None = None) -> RunResult:
             pattern = p.rt.pattern(sc, p.diags)
             extra['receipt_pattern'] = ('recorded (real time)' if rb.rate is not None
                                         else 'emulated loss (sensors)')  # as the collector
-            extra['window'] = DEFAULT_WINDOW  # the robot's default (launch.sh sets no other)
+            extra['window'] = rb.window
             extra['uncertified_steps'] = int(np.sum(~np.isfinite(rec.arrays()['h_c'])))
         if p.rt.timing:
             extra['realtime'] = p.rt.summary(sc, p.diags, rate=rb.rate)
@@ -347,6 +346,7 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
         sc = rb.scenario
         seed = rb.seed
         bounds = rb.bounds
+        window = rb.window
         rec = _Recorded(rb, m.Auth(key) if key is not None else None)
     if rec.reconfigs:
         raise VerifyError(f'{path}: the run has {rec.reconfigs} crash-fault announcement(s) on '
@@ -358,7 +358,8 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
     checked = dict.fromkeys(('report', 'control', 'trigger_status', 'task', 'measurement',
                              'consensus', 'estimate'), 0)
     pattern = rec.rt.pattern(sc, rec.diag) if rec.rt.receipts else None
-    robot = TaskSwitchController(sc, bounds=bounds, lossy=pattern is not None)
+    robot = TaskSwitchController(sc, bounds=bounds, lossy=pattern is not None,
+                                 window=window)
     # Masks of the steps the robot has not been given yet (a receipts run), in order.
     pending: list[tuple[int, Any]] = []
     sensors = {i: SensorEstimator(sc, i, rng.initial_estimate(sc, seed, i))

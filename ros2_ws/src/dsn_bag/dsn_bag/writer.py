@@ -36,16 +36,18 @@ TYPESTORE = schemas.register(get_typestore(Stores.ROS2_JAZZY))
 
 
 def run_metadata(sc: Scenario, *, seed: int, bounds: str, namespace: str = '',
-                 finished: bool = False, rate: float | None = None) -> dict[str, str]:
+                 finished: bool = False, rate: float | None = None,
+                 window: int | None = None) -> dict[str, str]:
     """``custom_data`` describing the run (every value a string, as rosbag2 requires;
-    ``rate``: a real-time run's)."""
+    ``rate``: a real-time run's; ``window``: a run with receipts, its bound's window K)."""
     src = Path(sc.source) if sc.source else None
     text = src.read_text(encoding='utf-8') if src is not None and src.is_file() else ''
     return {layout.META_FORMAT: layout.FORMAT, layout.META_SCENARIO_NAME: sc.name,
             layout.META_SCENARIO_FILE: str(sc.source or ''), layout.META_SCENARIO_YAML: text,
             layout.META_SEED: str(seed), layout.META_BOUNDS: bounds, layout.META_DT: repr(sc.dt),
             layout.META_NAMESPACE: namespace, layout.META_FINISHED: str(finished).lower(),
-            **({} if rate is None else {layout.META_RATE: repr(float(rate))})}
+            **({} if rate is None else {layout.META_RATE: repr(float(rate))}),
+            **({} if window is None else {layout.META_WINDOW: str(int(window))})}
 
 
 class RunBagWriter:

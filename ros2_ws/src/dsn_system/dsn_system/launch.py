@@ -31,7 +31,7 @@ import socket
 import sys
 from typing import Any, BinaryIO
 
-from dsn_core.bounds import BOUND_MODES
+from dsn_core.bounds import BOUND_MODES, DEFAULT_WINDOW
 from dsn_core.errors import DsnCoreError
 from dsn_core.scenario import Scenario
 from dsn_runtime.runtime import cached_scenario, write_scenario_cache
@@ -177,7 +177,7 @@ def _specs(args: argparse.Namespace) -> list[NodeSpec]:
                       wall_clock_origin=args.wall_clock_origin, crash_at=dict(args.crash_at),
                       foxglove_port=args.foxglove, foxglove_host=args.foxglove_host,
                       realtime=args.realtime, rate=args.rate, loss=args.loss,
-                      slow=dict(args.slow))
+                      slow=dict(args.slow), window=args.window)
 
 
 def write_nodes(out: BinaryIO, args: argparse.Namespace, specs: list[NodeSpec] | None = None,
@@ -346,6 +346,9 @@ def _parser() -> argparse.ArgumentParser:
                        '(default: %(default)s)')
         q.add_argument('--loss', type=float, default=0.0, metavar='P',
                        help='emulated message loss probability (default: %(default)s)')
+        q.add_argument('--window', type=int, default=DEFAULT_WINDOW, metavar='K',
+                       help="with receipts: the window of the robot's realised-pattern bound "
+                       '(default: %(default)s)')
         q.add_argument('--slow', type=_slow, action='append', default=[],
                        metavar='SENSOR:SECONDS[:FROM_ROUND]', help="delay that sensor's "
                        'consensus values (of the rounds from FROM_ROUND on; fault injection; '

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from dsn_core.bounds import DEFAULT_WINDOW
 from dsn_core.scenario import Scenario
 
 #: Name, package and executable of the nodes every run has, in start order (recorder first:
@@ -83,8 +84,8 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
               crash_at: Mapping[int, str] | None = None,
               auth_key_file: str = '', foxglove_port: int | None = None,
               foxglove_host: str = '', realtime: bool = False, rate: float = 1.0,
-              loss: float = 0.0, slow: Mapping[int, tuple[float, int]] | None = None
-              ) -> list[NodeSpec]:
+              loss: float = 0.0, slow: Mapping[int, tuple[float, int]] | None = None,
+              window: int = DEFAULT_WINDOW) -> list[NodeSpec]:
     """Every node of a run of scenario file ``scenario`` (designed: ``sc``), in start order.
 
     Parameters
@@ -116,6 +117,10 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
     slow
         Fault injection: sensor id -> (seconds, first round): its consensus values of the
         rounds from that one on (0: all) go out that much late.
+    window
+        A run with receipts: the window K of the robot's realised-pattern bound (SPEC 5.6),
+        given to the robot and to the collector (which records it in the bag, so that
+        ``replay verify`` recomputes the bound with it).
 
     A run with receipts (real time or loss) has the sensors put their receipt masks on their
     estimates and the robot and the collector read them (``receipts``). The collector keeps
@@ -128,7 +133,8 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
         common['recorded'] = record
     key: dict[str, Any] = {'auth_key_file': auth_key_file} if auth_key_file else {}
     clock: dict[str, Any] = {'realtime': True, 'rate': float(rate)} if realtime else {}
-    receipts: dict[str, Any] = {'receipts': True} if realtime or loss > 0 else {}
+    receipts: dict[str, Any] = ({'receipts': True, 'window': int(window)}
+                                if realtime or loss > 0 else {})
     rec: dict[str, Any] = {**common, 'seed': seed, 'bounds': bounds, **receipts, **clock}
     if out_dir:
         rec['out_dir'] = out_dir

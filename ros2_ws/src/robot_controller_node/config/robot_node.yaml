@@ -49,6 +49,8 @@
 
     # window: K of the realised-pattern bound (SPEC 5.6): the recursion keeps the products of
     # the last K steps' consensus matrices. Unit: steps. Range: 1..100000. Default: 100.
+    # launch.sh sets it from --window, for the robot and the recorder alike: the recorder
+    # writes it into the bag, and replay verify recomputes the bound with it.
     window: 100
 
     # recorded: the collector records every topic of the run into a bag (scripts/launch.sh
