@@ -1338,15 +1338,19 @@ class PaperBounds:
 
 
 def make_tracker(scenario: Scenario, mode: str, *, lossy: bool = False,
-                 window: int = DEFAULT_WINDOW) -> TightBounds | PaperBounds:
+                 window: int = DEFAULT_WINDOW,
+                 coefficients: list[TightCoefficients] | None = None
+                 ) -> TightBounds | PaperBounds:
     """The bound tracker of ``mode`` (``oracle`` reports the ``tight`` bounds for checking).
 
     ``lossy``/``window``: the tight tracker follows the realised receipt pattern (SPEC 5.6);
     the ``paper`` mode has no such version (it assumes lossless consensus).
+    ``coefficients``: the tasks' :func:`tight_coefficients` if the caller has them already
+    (ignored by ``paper``).
     """
     if mode == 'paper':
         return PaperBounds(scenario)
-    return TightBounds(scenario, lossy=lossy, window=window)
+    return TightBounds(scenario, coefficients, lossy=lossy, window=window)
 
 
 # ------------------------------------------------------------------------------------------
@@ -1362,7 +1366,9 @@ class RunningTimeBound:
     earliest: int
 
 
-def running_time_bounds(scenario: Scenario, mode: str) -> list[RunningTimeBound]:
+def running_time_bounds(scenario: Scenario, mode: str, *,
+                        coefficients: list[TightCoefficients] | None = None
+                        ) -> list[RunningTimeBound]:
     """Theorem 2's running-time bound per task, chained with worst-case initial bounds.
 
     For task ``eta`` with local steps ``m = 0, 1, ...`` let
@@ -1372,10 +1378,11 @@ def running_time_bounds(scenario: Scenario, mode: str) -> list[RunningTimeBound]
     task starts from the worst bounds over every local step the switch may happen at
     (``dwell - 1 .. Dt - 1``); the bounds are monotone in their initial values, so the
     worst case is the maximum of each. ``oracle`` has no certified bound: it is reported as
-    ``tight``.
+    ``tight``. ``coefficients``: the tasks' :func:`tight_coefficients`, if the caller has
+    them already (``tight`` and ``oracle``; computed here otherwise).
     """
     sc = scenario
-    tracker = make_tracker(sc, mode)
+    tracker = make_tracker(sc, mode, coefficients=coefficients)
     out: list[RunningTimeBound] = []
     H = sc.horizon
     feasible = True

@@ -72,14 +72,18 @@ def certify(scenario: Scenario, *, search_L: bool | None = None,
     """
     sc = scenario
     ctrl = paper_controller_parameters(sc)
-    rt = {mode: running_time_bounds(sc, mode) for mode in ('tight', 'paper')}
+    # The tight coefficients are the costly part at scale: computed once per task, for the
+    # steady bounds below and for Theorem 2's chain.
+    coefs = [tight_coefficients(sc, task.index) for task in sc.tasks]
+    rt = {'tight': running_time_bounds(sc, 'tight', coefficients=coefs),
+          'paper': running_time_bounds(sc, 'paper')}
     tasks: list[dict[str, Any]] = []
     for task in sc.tasks:
         eta = task.index
         net = task.network
         C_stack = np.vstack([sc.sensors[i].C for i in net.members])
         pp = paper_task_parameters(sc, eta, ctrl)
-        tc = tight_coefficients(sc, eta)
+        tc = coefs[eta - 1]
         steady = tc.bounds(10 ** 12, 0.0, 0.0)
         # Paper steady state: hbar_e -> sqrt(b_tilde), hbar_c -> sqrt(beta/lmin* S_inf),
         # S_inf = (||BK|| sqrt(b_tilde) + q_w)^2 / (1 - lambda).
