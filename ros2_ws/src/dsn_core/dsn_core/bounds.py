@@ -15,6 +15,7 @@ step); tasks are 1-based; members of a network are in ascending id order.
 
 from __future__ import annotations
 
+from collections.abc import Generator
 from dataclasses import dataclass
 import math
 from typing import Any
@@ -258,6 +259,137 @@ def _batched_norm(X: Array) -> Array:
     return np.linalg.norm(X, 2, axis=(-2, -1))
 
 
+#: Powers of ``Psi`` that :func:`tight_coefficients` holds at once (its memory: this many
+#: ``(dim, dim)`` arrays and their selector products, whatever the number of steps).
+POWER_CHUNK = 32
+#: Relative widening of the cheap bracket on ``||Psi^m||_2`` (:func:`_norm_bracket`): far
+#: above the rounding of the bracket's own sums and of the SVD it stands in for.
+_BRACKET_MARGIN = 1e-8
+
+
+def _norm_bracket(P: Array) -> tuple[float, float]:
+    """Cheap rigorous bounds ``lo <= ||P||_2 <= hi`` of a finite square matrix, ``O(dim^2)``.
+
+    ``hi`` is the Frobenius norm; ``lo = ||P^T u||`` for the largest column ``u`` scaled to
+    unit length (one step of the power iteration, at least the largest column norm). Both are
+    widened by :data:`_BRACKET_MARGIN`, so that they also bracket the SVD's rounded
+    ``||P||_2``. A sum of squares that overflows makes ``hi`` (or ``lo``) ``inf`` only where
+    ``||P||_2 > 1e154``; an overflowing column gives ``lo = 0`` (no information).
+    """
+    sq = P * P
+    col = np.sum(sq, axis=0)
+    hi = math.sqrt(float(np.sum(col))) * (1.0 + _BRACKET_MARGIN)
+    j = int(np.argmax(col))
+    nu = math.sqrt(float(col[j]))
+    # u = the unit largest column (so that P^T u overflows only where ||P|| does).
+    lo = float(np.linalg.norm(P.T @ (P[:, j] / nu))) if 0.0 < nu < math.inf else 0.0
+    return lo * (1.0 - _BRACKET_MARGIN), hi
+
+
+def _power_verdict(P: Array) -> str:
+    """What the power sequence does with ``P = Psi^m``: ``'diverged'`` (``||P||_2`` above
+    :data:`BLOWUP` or not finite: not kept), ``'converged'`` (kept, at most
+    :data:`TAIL_THRESHOLD`: the last power) or ``'keep'``.
+
+    The same verdict as testing the SVD's ``||P||_2``, which is computed only when the cheap
+    bracket of :func:`_norm_bracket` straddles a threshold (a few steps of a sequence).
+    """
+    if not np.isfinite(P).all():
+        return 'diverged'
+    lo, hi = _norm_bracket(P)
+    if hi <= TAIL_THRESHOLD:
+        return 'converged'
+    if lo > BLOWUP:
+        return 'diverged'
+    if not (lo > TAIL_THRESHOLD and hi <= BLOWUP):
+        nP = norm2(P)
+        if not nP <= BLOWUP:
+            return 'diverged'
+        if nP <= TAIL_THRESHOLD:
+            return 'converged'
+    return 'keep'
+
+
+def _power_chunks(Psi: Array, cap: int) -> Generator[Array, None, tuple[bool, bool]]:
+    """``Psi^m`` for ``m = 0, 1, ...`` in stacks of up to :data:`POWER_CHUNK` (k, dim, dim):
+    at most ``cap`` powers, up to and including the first below :data:`TAIL_THRESHOLD`, never
+    one above :data:`BLOWUP` (:func:`_power_verdict`). Returns (``StopIteration.value``)
+    ``(converged, diverged)``. Each power is ``Psi @`` the previous one, so the sequence and
+    its SVD norms (:func:`_power_norms`) can be recomputed bit for bit."""
+    P = np.eye(Psi.shape[0])
+    buf = [P]
+    count = 1
+    converged = diverged = False
+    while count < cap:
+        P = Psi @ P
+        verdict = _power_verdict(P)
+        if verdict == 'diverged':
+            diverged = True
+            break
+        buf.append(P)
+        count += 1
+        if len(buf) == POWER_CHUNK:
+            yield np.array(buf)
+            buf = []
+        if verdict == 'converged':
+            converged = True
+            break
+    if buf:
+        yield np.array(buf)
+    return converged, diverged
+
+
+def _power_norms(Psi: Array, count: int) -> list[float]:
+    """``||Psi^m||_2`` (SVD) for ``m = 0 .. count - 1``, the powers formed as in
+    :func:`_power_chunks` (``||Psi^0|| = 1``); one ``(dim, dim)`` power in memory."""
+    P = np.eye(Psi.shape[0])
+    out = [1.0]
+    for _ in range(1, count):
+        P = Psi @ P
+        out.append(norm2(P))
+    return out
+
+
+def _selector_terms(sysm: ErrorSystem, sel: dict[str, Selector], Pw: Array, *, J_w: Array,
+                    J_v: Array, independent: bool, q_w: float,
+                    q_v: float) -> dict[str, tuple[Array, ...]]:
+    """``(||S Psi^m J_E||, ||S Psi^m J_c||, increment)`` over a stack of powers ``Pw``
+    (k, dim, dim) for every selector ``S`` of ``sel`` (``J_w``, ``J_v`` as
+    :func:`tight_coefficients` has them): the increment of SPEC 5.2's noise sum
+    ``||S Psi^m J_w|| q_w + min(sqrt(N) ||S Psi^m J_v||, sum_i ||S Psi^m J_{v,i}||) q_v``.
+
+    The selectors without ``D`` (``e_k``, ``c``) are the ``n``-row blocks of ``Psi^m``, taken
+    together as a view (k, N + 1, n, dim); ``J_E`` (independent errors) and ``J_c`` select
+    columns, so those products are slices. Every other product is one ``(r, dim) @ (dim, c)``
+    matrix product per power and selector, batched, and every norm one per matrix, so each
+    value has the bits it has when computed on its own.
+    """
+    n, N = sysm.n, sysm.N
+    Nn = N * n
+    k = Pw.shape[0]
+    cols = sysm.v_cols
+    sqN = math.sqrt(N)
+    groups: list[tuple[list[str], Array]] = [
+        ([f'e{i}' for i in range(N)] + ['c'], Pw.reshape(k, N + 1, n, sysm.dim))]
+    for name, s in sel.items():
+        if s.D is not None:
+            S = _apply(s, np.eye(sysm.dim))
+            groups.append(([name], np.einsum('rd,kde->kre', S, Pw)[:, None]))
+    out: dict[str, tuple[Array, ...]] = {}
+    for names, X in groups:                     # X: (k, selectors, rows, dim)
+        aa = _batched_norm(X[..., :Nn] if independent else X @ sysm.J_E_same)
+        bb = _batched_norm(X[..., Nn:])
+        nw = _batched_norm(X @ J_w) * q_w
+        nv_all = sqN * _batched_norm(X @ J_v)
+        nv_sum = np.zeros(nv_all.shape)
+        for i in range(N):
+            nv_sum += _batched_norm(X @ J_v[:, cols[i]:cols[i + 1]])
+        inc = nw + np.minimum(nv_all, nv_sum) * q_v
+        for j, name in enumerate(names):
+            out[name] = (aa[:, j], bb[:, j], inc[:, j])
+    return out
+
+
 @np.errstate(over='ignore', invalid='ignore')  # overflow: +inf, no certificate (below)
 def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = None,
                        network: Network | None = None,
@@ -270,6 +402,13 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
     ``network`` replaces the task's network (a re-designed survivor network, see
     :mod:`dsn_core.faults`); ``independent`` overrides the choice of ``J_E`` (a reconfiguration
     within a task starts from independent errors: every survivor keeps its own estimate).
+
+    The powers ``Psi^m`` (``m = 0 .. K0 - 1``, until ``||Psi^m||_2 <= TAIL_THRESHOLD``, above
+    ``BLOWUP`` or the horizon) are streamed :data:`POWER_CHUNK` at a time
+    (:func:`_power_chunks`), never stored together; when they converge, the tail needs their
+    SVD norms, recomputed in a second pass (:func:`_power_norms`). Cost: ``K0`` products of
+    ``(dim, dim)`` matrices (twice if converged) and, per power, ``N + 3`` selectors' products
+    with ``J_w``, ``J_v`` and its ``N`` blocks.
     """
     sc = scenario
     sysm = error_system(sc, eta, network)
@@ -277,55 +416,39 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
     indep = (eta == 1) if independent is None else independent
     J_E = sysm.J_E_indep if indep else sysm.J_E_same
     J_c, J_w, J_v = sysm.J_c, sysm.J_w_lossless, sysm.j_v()
-    cols = sysm.v_cols
     N = sysm.N
-    # Selector matrices (rows of z whose norm is wanted).
-    sel = {s.name: _apply(s, np.eye(sysm.dim)) for s in selectors(sysm, sc.task(eta).D)
-           if s.name != 'z'}
-    sel['e_s'] = sel[f'e{sysm.s}']
+    sel = {s.name: s for s in selectors(sysm, sc.task(eta).D) if s.name != 'z'}
     cap = (sc.horizon if max_steps is None else max_steps) + 1
-    powers = [np.eye(sysm.dim)]
-    pnorms = [1.0]
-    converged = diverged = False
-    while len(powers) < cap:
-        P = Psi @ powers[-1]
-        nP = norm2(P) if np.isfinite(P).all() else math.inf
-        if not nP <= BLOWUP:
-            # An error system this unstable has no certificate from here on: the entry after
-            # the last finite power is +inf (every later m reads it).
-            diverged = True
+    parts: dict[str, list[tuple[Array, ...]]] = {name: [] for name in sel}
+    chunks = _power_chunks(Psi, cap)
+    while True:
+        try:
+            Pw = next(chunks)
+        except StopIteration as stop:
+            converged, diverged = stop.value
             break
-        powers.append(P)
-        pnorms.append(nP)
-        if nP <= TAIL_THRESHOLD:
-            converged = True
-            break
-    Pw = np.array(powers)                       # (K0, dim, dim)
-    K0 = Pw.shape[0]
+        terms = _selector_terms(sysm, sel, Pw, J_w=J_w, J_v=J_v, independent=indep,
+                                q_w=sc.q_w, q_v=sc.q_v)
+        for name, t in terms.items():
+            parts[name].append(t)
+    K0 = sum(t[0].shape[0] for t in parts['c'])
+    if converged:
+        pnorms = _power_norms(Psi, K0)
+        # Rigorous tail for every m >= K0: ||Psi^m|| <= Mx * delta (see module notes).
+        delta = pnorms[-1]
+        Mx = max(pnorms[:-1])
+        sum_head = float(np.sum(pnorms[:-1]))
+        tail_pow = Mx * delta
+        tail_sum = delta / (1.0 - delta) * sum_head
     a: dict[str, Array] = {}
     b: dict[str, Array] = {}
     g: dict[str, Array] = {}
     sqN = math.sqrt(N)
-    for name, S in sel.items():
-        SP = np.einsum('rd,kde->kre', S, Pw)      # S Psi^m, (K0, r, dim)
-        aa = _batched_norm(SP @ J_E)
-        bb = _batched_norm(SP @ J_c)
-        nw = _batched_norm(SP @ J_w) * sc.q_w
-        nv_all = sqN * _batched_norm(SP @ J_v)
-        nv_sum = np.zeros(K0)
-        for k in range(N):
-            nv_sum += _batched_norm(SP @ J_v[:, cols[k]:cols[k + 1]])
-        nv = np.minimum(nv_all, nv_sum) * sc.q_v
-        inc = nw + nv
+    for name, s in sel.items():
+        aa, bb, inc = (np.concatenate([t[i] for t in parts[name]]) for i in range(3))
         gg = np.concatenate([[0.0], np.cumsum(inc)[:-1]])   # sum over j < m
         if converged:
-            # Rigorous tail for every m >= K0: ||Psi^m|| <= Mx * delta (see module notes).
-            delta = pnorms[-1]
-            Mx = max(pnorms[:-1])
-            sum_head = float(np.sum(pnorms[:-1]))
-            tail_pow = Mx * delta
-            tail_sum = delta / (1.0 - delta) * sum_head
-            nS = norm2(S)
+            nS = norm2(_apply(s, np.eye(sysm.dim)))
             aa = np.append(aa, nS * tail_pow * norm2(J_E))
             bb = np.append(bb, nS * tail_pow * norm2(J_c))
             tail_inc = nS * (norm2(J_w) * sc.q_w + sqN * norm2(J_v) * sc.q_v)
@@ -343,6 +466,7 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
             gg = np.where(bad, math.inf, gg)
         a[name], b[name], g[name] = aa, bb, gg
     for dct in (a, b, g):
+        dct['e_s'] = dct[f'e{sysm.s}'].copy()
         dct['e'] = np.vstack([dct.pop(f'e{k}') for k in range(N)])
     return TightCoefficients(a=a, b=b, g=g, exact_steps=K0, converged=converged,
                              spectral_radius=design.spectral_radius(Psi))
