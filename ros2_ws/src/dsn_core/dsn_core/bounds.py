@@ -360,30 +360,37 @@ def _selector_terms(sysm: ErrorSystem, sel: dict[str, Selector], Pw: Array, *, J
 
     The selectors without ``D`` (``e_k``, ``c``) are the ``n``-row blocks of ``Psi^m``, taken
     together as a view (k, N + 1, n, dim); ``J_E`` (independent errors) and ``J_c`` select
-    columns, so those products are slices. Every other product is one ``(r, dim) @ (dim, c)``
-    matrix product per power and selector, batched, and every norm one per matrix, so each
-    value has the bits it has when computed on its own.
+    columns, so those products are slices (exactly the product with a one-1-per-column
+    matrix). Their other products are one ``Psi^m @ J`` per power (BLAS computes each row
+    block of it as the ``(n, dim) @ (dim, c)`` product alone would on the scenarios checked,
+    see the commit that introduced it); the ``D`` selectors' products are one per power and
+    selector, batched, and every norm is one LAPACK call per matrix.
     """
     n, N = sysm.n, sysm.N
     Nn = N * n
     k = Pw.shape[0]
     cols = sysm.v_cols
     sqN = math.sqrt(N)
-    groups: list[tuple[list[str], Array]] = [
-        ([f'e{i}' for i in range(N)] + ['c'], Pw.reshape(k, N + 1, n, sysm.dim))]
+
+    def rows(J: Array) -> Array:
+        return (Pw @ J).reshape(k, N + 1, n, J.shape[1])
+
+    groups: list[tuple[list[str], Array, Any]] = [
+        ([f'e{i}' for i in range(N)] + ['c'], Pw.reshape(k, N + 1, n, sysm.dim), rows)]
     for name, s in sel.items():
         if s.D is not None:
             S = _apply(s, np.eye(sysm.dim))
-            groups.append(([name], np.einsum('rd,kde->kre', S, Pw)[:, None]))
+            X = np.einsum('rd,kde->kre', S, Pw)[:, None]
+            groups.append(([name], X, X.__matmul__))
     out: dict[str, tuple[Array, ...]] = {}
-    for names, X in groups:                     # X: (k, selectors, rows, dim)
-        aa = _batched_norm(X[..., :Nn] if independent else X @ sysm.J_E_same)
+    for names, X, times in groups:              # X: (k, selectors, rows, dim)
+        aa = _batched_norm(X[..., :Nn] if independent else times(sysm.J_E_same))
         bb = _batched_norm(X[..., Nn:])
-        nw = _batched_norm(X @ J_w) * q_w
-        nv_all = sqN * _batched_norm(X @ J_v)
+        nw = _batched_norm(times(J_w)) * q_w
+        nv_all = sqN * _batched_norm(times(J_v))
         nv_sum = np.zeros(nv_all.shape)
         for i in range(N):
-            nv_sum += _batched_norm(X @ J_v[:, cols[i]:cols[i + 1]])
+            nv_sum += _batched_norm(times(J_v[:, cols[i]:cols[i + 1]]))
         inc = nw + np.minimum(nv_all, nv_sum) * q_v
         for j, name in enumerate(names):
             out[name] = (aa[:, j], bb[:, j], inc[:, j])
