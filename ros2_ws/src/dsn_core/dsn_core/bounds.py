@@ -316,26 +316,31 @@ def _power_chunks(Psi: Array, cap: int) -> Generator[Array, None, tuple[bool, bo
     one above :data:`BLOWUP` (:func:`_power_verdict`). Returns (``StopIteration.value``)
     ``(converged, diverged)``. Each power is ``Psi @`` the previous one, so the sequence and
     its SVD norms (:func:`_power_norms`) can be recomputed bit for bit."""
-    P = np.eye(Psi.shape[0])
-    buf = [P]
+    dim = Psi.shape[0]
+    buf = np.empty((POWER_CHUNK, dim, dim))
+    buf[0] = np.eye(dim)
+    used = 1                                    # powers in buf
+    P = buf[0]
     count = 1
     converged = diverged = False
     while count < cap:
-        P = Psi @ P
+        if used == POWER_CHUNK:
+            yield buf
+            buf = np.empty((POWER_CHUNK, dim, dim))
+            used = 0
+        np.matmul(Psi, P, out=buf[used])
+        P = buf[used]
         verdict = _power_verdict(P)
         if verdict == 'diverged':
             diverged = True
             break
-        buf.append(P)
+        used += 1
         count += 1
-        if len(buf) == POWER_CHUNK:
-            yield np.array(buf)
-            buf = []
         if verdict == 'converged':
             converged = True
             break
-    if buf:
-        yield np.array(buf)
+    if used:
+        yield buf[:used]
     return converged, diverged
 
 
@@ -375,22 +380,35 @@ def _selector_terms(sysm: ErrorSystem, sel: dict[str, Selector], Pw: Array, *, J
     def rows(J: Array) -> Array:
         return (Pw @ J).reshape(k, N + 1, n, J.shape[1])
 
-    groups: list[tuple[list[str], Array, Any]] = [
-        ([f'e{i}' for i in range(N)] + ['c'], Pw.reshape(k, N + 1, n, sysm.dim), rows)]
+    blocks = [np.ascontiguousarray(J_v[:, cols[i]:cols[i + 1]]) for i in range(N)]
+
+    def block_rows() -> Array:
+        # Power by power (a power stays in cache for its N matrix-vector products).
+        out = np.empty((k, sysm.dim, int(cols[-1])))
+        for p in range(k):
+            for i, v in enumerate(blocks):
+                np.matmul(Pw[p], v, out=out[p, :, cols[i]:cols[i + 1]])
+        return out.reshape(k, N + 1, n, -1)
+
+    groups: list[tuple[list[str], Array, Any, Any]] = [
+        ([f'e{i}' for i in range(N)] + ['c'], Pw.reshape(k, N + 1, n, sysm.dim), rows,
+         block_rows)]
     for name, s in sel.items():
         if s.D is not None:
             S = _apply(s, np.eye(sysm.dim))
             X = np.einsum('rd,kde->kre', S, Pw)[:, None]
-            groups.append(([name], X, X.__matmul__))
+            groups.append(([name], X, X.__matmul__,
+                           lambda X=X: np.concatenate([X @ v for v in blocks], axis=-1)))
     out: dict[str, tuple[Array, ...]] = {}
-    for names, X, times in groups:              # X: (k, selectors, rows, dim)
+    for names, X, times, per_block in groups:   # X: (k, selectors, rows, dim)
         aa = _batched_norm(X[..., :Nn] if independent else times(sysm.J_E_same))
         bb = _batched_norm(X[..., Nn:])
         nw = _batched_norm(times(J_w)) * q_w
         nv_all = sqN * _batched_norm(times(J_v))
+        Y = per_block()                         # (k, selectors, rows, sum M_i)
         nv_sum = np.zeros(nv_all.shape)
         for i in range(N):
-            nv_sum += _batched_norm(times(J_v[:, cols[i]:cols[i + 1]]))
+            nv_sum += _batched_norm(Y[..., cols[i]:cols[i + 1]])
         inc = nw + np.minimum(nv_all, nv_sum) * q_v
         for j, name in enumerate(names):
             out[name] = (aa[:, j], bb[:, j], inc[:, j])
