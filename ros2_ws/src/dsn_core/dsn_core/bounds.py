@@ -121,11 +121,15 @@ class ErrorSystem:
         return (W @ X.reshape(N, n * c)).reshape(*W.shape[:-2], N * n, c)
 
     def _e_rows(self, W_L: Array | None, X: Array) -> Array:
-        """``(W (x) I_n) X`` for ``W_L`` (..., N, N); ``None``: the lossless ``W_L``, computed
-        as ``np.kron(W_L, I_n) @ X`` (SPEC 5.2's coefficients keep their bits)."""
-        if W_L is None:
-            return np.kron(self.W_L, np.eye(self.n)) @ X
-        return self._kron_apply(W_L, X)
+        """``(W (x) I_n) X`` for ``W_L`` (..., N, N); ``None``: the lossless ``W_L``.
+
+        Always as ``W @ X`` reshaped (``N^2 n c`` operations, not the ``(N n)^2 c`` of
+        ``np.kron(W_L, I_n) @ X``, which the lossless case used to be). The two agree bit for
+        bit on the seed and mixed scenarios (each entry is the same sum in the same order, the
+        Kronecker zeros adding nothing), so SPEC 5.2's coefficients kept their bits there;
+        from ``N n`` in the hundreds BLAS splits the longer sum, and the last bits may differ.
+        """
+        return self._kron_apply(self.W_L if W_L is None else W_L, X)
 
     def psi(self, W_L: Array | None = None) -> Array:
         """``Psi`` for the consensus product(s) ``W_L`` (..., N, N) (default: lossless)."""
