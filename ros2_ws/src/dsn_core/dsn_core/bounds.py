@@ -483,6 +483,8 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
             tail_inc = nS * (norm2(J_w) * sc.q_w + sqN * norm2(J_v) * sc.q_v)
             gg = np.append(gg, gg[-1] + inc[-1] + tail_inc * tail_sum)
         if diverged:
+            # An error system this unstable has no certificate from here on: the entry after
+            # the last finite power is +inf (every later m reads it; set below).
             aa, bb, gg = np.append(aa, 0.0), np.append(bb, 0.0), np.append(gg, 0.0)
         # No certificate where a coefficient overflowed (+inf or NaN) or the powers diverged:
         # the entry is 0 eps0 + 0 c0 + inf, so the bound is +inf for every eps0, c0 (an inf
