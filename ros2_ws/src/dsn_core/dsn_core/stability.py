@@ -32,8 +32,10 @@ from dsn_core.scenario import Network, Scenario
 DEFAULT_L_MAX = 200
 #: Largest ``Psi`` (rows) whose smallest stable ``L`` loading searches for the warning: a scan
 #: of ``L = 1..200`` then takes well under a second (one ``52 x 52`` eigenvalue problem, the
-#: 12-sensor ring, takes about 0.2 ms; a ``404 x 404`` one, the 100-sensor ring, about 0.3 s
-#: on one core, so 60 s for the scan). Larger networks are searched by ``dsn-nav certify``.
+#: 12-sensor ring, takes about 0.2 ms; a ``404 x 404`` one, the 100-sensor ring, 0.10-0.13 s
+#: of CPU with one BLAS thread, so 20-26 s for the scan, and 5-10x that with OpenBLAS's
+#: threads on a loaded machine: docs/PERFORMANCE.md). Larger networks are searched by
+#: ``dsn-nav certify``.
 LOAD_SEARCH_MAX_DIM = 160
 
 
