@@ -84,7 +84,7 @@ def test_a_kill_round_reports_each_case_and_the_printed_detections(tmp_path):
         'def test_skipped():\n'
         '    pass\n', encoding='utf-8')
     r = kill_round(tests, tmp_path / 'r.xml', tmp_path / 'r.log', timeout=120)
-    assert r.rc == 1 and r.cases == 4, (tmp_path / 'r.log').read_text()
+    assert r.rc == 1 and r.cases == 4 and r.passed == 2, (tmp_path / 'r.log').read_text()
     assert sorted(r.failed) == ['test_a_false_death', 'test_skipped']
     assert r.detections == [0.912, 1.25]
 

@@ -120,6 +120,7 @@ class KillRound:
 
     rc: int
     cases: int
+    passed: int
     failed: list[str]
     detections: list[float]
     wall_s: float
@@ -148,22 +149,23 @@ def kill_round(tests: Path, junit: Path, log_path: Path, *, timeout: float) -> K
     try:
         root = ET.parse(junit).getroot()
     except (OSError, ET.ParseError) as exc:
-        return KillRound(rc, 0, [f'no pytest report ({exc}); see {log_path}'], [], wall)
+        return KillRound(rc, 0, 0, [f'no pytest report ({exc}); see {log_path}'], [], wall)
     for case in root.iter('testcase'):
         cases += 1
         if any(child.tag in ('failure', 'error', 'skipped') for child in case):
             failed.append(case.get('name', '?'))
+    passed = cases - len(failed)
     if rc != 0 and not failed:
         failed.append(f'pytest exit {rc}; see {log_path}')
     detections = [float(m) for m in _DETECTED.findall(log_path.read_text(encoding='utf-8',
                                                                          errors='replace'))]
-    return KillRound(rc, cases, failed, detections, wall)
+    return KillRound(rc, cases, passed, failed, detections, wall)
 
 
-def kill_rounds(rounds: int, burner_count: int, out: Path, *, timeout: float) -> int:
-    """``--kill-tests``: every kill test ``rounds`` times beside the burners; returns the exit
-    status."""
-    tests = Path(os.environ.get('REPO_ROOT', '.')) / KILL_TESTS
+def kill_rounds(tests: Path, rounds: int, burner_count: int, out: Path, *,
+                timeout: float) -> int:
+    """``--kill-tests``: every test of ``tests`` ``rounds`` times beside the burners; returns
+    the exit status."""
     seen: list[KillRound] = []
     loads: list[float] = []
     print(f'[stress] {rounds} rounds of {KILL_TESTS} with {burner_count} burners on '
@@ -175,7 +177,7 @@ def kill_rounds(rounds: int, burner_count: int, out: Path, *, timeout: float) ->
             seen.append(r)
             det = (f', detections {min(r.detections):.2f}-{max(r.detections):.2f} s'
                    if r.detections else '')
-            print(f'[stress] kill round {i}/{rounds}: {r.cases - len(r.failed)} of {r.cases} '
+            print(f'[stress] kill round {i}/{rounds}: {r.passed} of {r.cases} '
                   f'passed, failed {r.failed or "none"}{det}, {r.wall_s:.0f} s, load '
                   f'{loads[-1]:.1f}', flush=True)
     detections = [d for r in seen for d in r.detections]
@@ -183,7 +185,7 @@ def kill_rounds(rounds: int, burner_count: int, out: Path, *, timeout: float) ->
         'kill_rounds': len(seen), 'burners': burner_count, 'cores': os.cpu_count(),
         'load_avg_1min': round(sum(loads) / len(loads), 2),
         'cases': sum(r.cases for r in seen),
-        'passed': sum(r.cases - len(r.failed) for r in seen),
+        'passed': sum(r.passed for r in seen),
         'failed': [f'round {i}: {name}' for i, r in enumerate(seen, 1) for name in r.failed],
         'detection_s': [round(min(detections), 3), round(max(detections), 3)]
         if detections else None,
@@ -241,7 +243,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             ap.error(f'{tests} not found: run scripts/stress.sh --kill-tests from a checkout')
         args.out.mkdir(parents=True, exist_ok=True)
         # a round is 14 missions; each case has its own pytest timeout of 240 s
-        return kill_rounds(args.kill_tests, args.burners, args.out, timeout=20 * 240.0)
+        return kill_rounds(tests, args.kill_tests, args.burners, args.out,
+                           timeout=20 * 240.0)
     want = simulate(load_scenario(args.scenario), args.seed).arrays
     args.out.mkdir(parents=True, exist_ok=True)
     seen: list[RunSeen] = []
