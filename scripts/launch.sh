@@ -299,10 +299,19 @@ if [[ -n "${HOSTS}" ]]; then
   for l in "${LINK_LOSS[@]+"${LINK_LOSS[@]}"}"; do NODES_ARGS+=(--link-loss "${l}"); done
   trap 'teardown_hosts' EXIT
 fi
+# stdout: the sensor ids and the hosts, or the one-line error; stderr: the scenario's warnings
+# (one line each, e.g. an error system unstable at the configured L), shown before the run.
+PREPARE_ERR="${OUT}/.prepare.err"
 if ! PREPARED="$("${PY}" -m dsn_system.launch prepare "${SCENARIO}" "${DSN_SCENARIO_CACHE}" \
-  "${NODES_ARGS[@]}" 2>&1)"; then
-  usage_error "${PREPARED}"  # one line: the invalid scenario or placement, the live view's busy port
+  "${NODES_ARGS[@]}" 2>"${PREPARE_ERR}")"; then
+  # one line: the invalid scenario or placement, the live view's busy port (or, had prepare
+  # itself failed, the last line of what it printed)
+  PREPARED="${PREPARED:-$(tail -n 1 "${PREPARE_ERR}")}"
+  rm -f "${PREPARE_ERR}"
+  usage_error "${PREPARED}"
 fi
+while IFS= read -r line; do [[ -z "${line}" ]] || log "${line}"; done <"${PREPARE_ERR}"
+rm -f "${PREPARE_ERR}"
 SENSORS="$(sed -n 1p <<<"${PREPARED}")"
 mapfile -d '' -t FIELDS <"${OUT}/.nodes"
 rm -f "${OUT}/.nodes"
@@ -548,6 +557,9 @@ while :; do
       node_rc=0
       wait "${PIDS[${name}]}" || node_rc=$?
       DEAD[${name}]="${SECONDS}"
+      # Looked at again now that the node is gone: a sensor that dies at step 1 logged the
+      # start before it died, possibly after this pass's first look (a busy machine).
+      if ((!STARTED)) && grep -qs 'start of the run' "${OUT}"/logs/*.log; then STARTED=1; fi
       if ((STARTED)) && [[ "${name}" == discovery_server ]]; then
         log "the discovery server died (exit status ${node_rc}; see ${OUT}/logs/discovery_server.log): matched nodes go on, none can be discovered anew"
         continue

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from dsn_bag.recorder_node import FIRST_ROW_LOG
 from dsn_core.scenario import Scenario, scenario_from_dict
 
 REPO = Path(__file__).resolve().parents[1]
@@ -85,12 +86,13 @@ def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[int, str]:
 def launch_during(out: Path, act: Callable[[subprocess.Popen[str]], object], *args: str,
                   after: float = 0.0, timeout: float = 240.0,
                   start_timeout: float = 90.0) -> tuple[int, str]:
-    """Run ``scripts/launch.sh ARGS --out OUT``; ``after`` seconds past the run's first step,
-    call ``act(proc)`` (kill a node, cut a link, signal the launch); wait for the end, killing
-    the whole session if it outlives ``timeout``. Returns the exit status and the output."""
+    """Run ``scripts/launch.sh ARGS --out OUT``; ``after`` seconds past the recorder's first
+    complete step, call ``act(proc)`` (kill a node, cut a link, signal the launch); wait for
+    the end, killing the whole session if it outlives ``timeout``. Returns the exit status
+    and the output."""
     proc = launch(*args, '--out', str(out))
     try:
-        wait_for_run_start(proc, out, timeout=start_timeout)
+        wait_for_run_start(proc, out, timeout=start_timeout, recorded=True)
         time.sleep(after)
         act(proc)
     finally:
@@ -98,14 +100,17 @@ def launch_during(out: Path, act: Callable[[subprocess.Popen[str]], object], *ar
     return rc, log
 
 
-def wait_for_run_start(proc: subprocess.Popen[str], out: Path, *, timeout: float = 90.0) -> None:
+def wait_for_run_start(proc: subprocess.Popen[str], out: Path, *, timeout: float = 90.0,
+                       recorded: bool = False) -> None:
     """Block until the launch.sh run in ``out`` has started its first step (the plant logs
     'start of the run' once every node matched and the barrier released them; under load that
-    can take seconds after the plant itself matched)."""
+    can take seconds after the plant itself matched) or, with ``recorded``, until the
+    recorder holds the first complete step (so that a run stopped now has a row to keep)."""
     deadline = time.monotonic() + timeout
-    plant_log = out / 'logs' / 'plant.log'
-    while not plant_log.exists() or 'start of the run' not in plant_log.read_text():
-        assert time.monotonic() < deadline, 'the run never started'
+    log, line = (out / 'logs' / 'recorder.log', FIRST_ROW_LOG) if recorded else \
+        (out / 'logs' / 'plant.log', 'start of the run')
+    while not log.exists() or line not in log.read_text():
+        assert time.monotonic() < deadline, f'the run never started ({line!r} not in {log})'
         assert proc.poll() is None, proc.communicate()[0]
         time.sleep(0.2)
 

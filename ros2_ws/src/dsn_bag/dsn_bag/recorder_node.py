@@ -63,6 +63,12 @@ DEFAULTS: dict[str, Any] = {'scenario': '', 'seed': -1, 'bounds': 'tight', 'out_
 
 #: After a stop, how long (s) the recorder waits for the rows up to the stop to complete.
 STOP_GRACE = 2.0
+#: How often the recorder looks at its rows to log its progress (the first complete row at
+#: once, then a count every :data:`PROGRESS_LOG_EVERY` seconds).
+PROGRESS_PERIOD = 0.25
+PROGRESS_LOG_EVERY = 10.0
+#: The line the recorder logs once row 1 is complete (tests and tools wait for it).
+FIRST_ROW_LOG = 'first step recorded'
 
 
 class RecorderNode(LockStepNode):
@@ -108,6 +114,8 @@ class RecorderNode(LockStepNode):
         self.origin = origin if origin > 0 else self.t_created
         self._last_progress = time.monotonic()
         self._last_rows = 0
+        self._rows_logged = 0
+        self._progress_logged = 0.0
         sc = cached_scenario(str(scenario_path(path)))
         self.scenario = sc
         self.seed = sc.seed if seed < 0 else seed
@@ -176,9 +184,28 @@ class RecorderNode(LockStepNode):
     def on_ready(self) -> None:
         """Start the stall watchdog (a bound on every wait: no run hangs forever)."""
         self._last_progress = time.monotonic()
+        self._progress_timer = self.create_timer(PROGRESS_PERIOD, self._log_progress)
         if self.stall_timeout > 0:
             self._stall_timer = self.create_timer(min(0.5, self.stall_timeout / 4),
                                                   self._check_stall)
+
+    def _log_progress(self) -> None:
+        """Log the first complete row, then every :data:`PROGRESS_LOG_EVERY` s the count."""
+        if self.recorded:
+            self._progress_timer.cancel()
+            return
+        got, sc = self.collected, self.scenario
+        before, rows = self._rows_logged, self._rows_logged
+        while got.row_complete(sc, rows + 1):
+            rows += 1
+        self._rows_logged = rows
+        now = time.monotonic()
+        if rows and not before:
+            self.get_logger().info(f'{FIRST_ROW_LOG} (t = 1; {rows} complete rows)')
+            self._progress_logged = now
+        elif rows > before and now - self._progress_logged >= PROGRESS_LOG_EVERY:
+            self.get_logger().info(f'progress: {rows} steps recorded')
+            self._progress_logged = now
 
     def _check_stall(self) -> None:
         if self.recorded or self.end is not None or self.stop_reason is not None:
