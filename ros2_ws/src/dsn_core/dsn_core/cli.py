@@ -32,13 +32,12 @@ from pathlib import Path
 import shlex
 import sys
 import time
-from typing import Any, NoReturn, TextIO
-import warnings
+from typing import Any, NoReturn
 
 import numpy as np
 
 from dsn_core.bounds import BOUND_MODES, DEFAULT_WINDOW
-from dsn_core.errors import DsnCoreError, DsnCoreWarning
+from dsn_core.errors import DsnCoreError, one_line_warnings
 from dsn_core.faults import Fault
 from dsn_core.loss import bounds_note, CERTIFIED_NOTE, LossModel, RecordedReceipts
 from dsn_core.scenario import DISTRIBUTIONS, load_scenario, Scenario, with_noise
@@ -605,24 +604,9 @@ COMMANDS = {'certify': cmd_certify, 'simulate': cmd_simulate, 'montecarlo': cmd_
             'compare': cmd_compare, 'losssweep': cmd_losssweep}
 
 
-def _one_line_warnings(shown: Callable[..., None]) -> Callable[..., None]:
-    """A ``warnings.showwarning`` that prints a core warning as one line ``dsn-nav: warning:
-    ...`` and hands any other to ``shown`` (the one in force before)."""
-    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
-             file: TextIO | None = None, line: str | None = None) -> None:
-        if issubclass(category, DsnCoreWarning):
-            print(f'dsn-nav: warning: {message}', file=sys.stderr)
-        else:
-            shown(message, category, filename, lineno, file, line)
-    return show
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
-    with warnings.catch_warnings():     # restores showwarning and the filters on return
-        warnings.showwarning = _one_line_warnings(warnings.showwarning)
-        # Once per text: a scenario loaded twice in one command warns once.
-        warnings.filterwarnings('once', category=DsnCoreWarning)
+    with one_line_warnings('dsn-nav: '):
         return _main(argv)
 
 

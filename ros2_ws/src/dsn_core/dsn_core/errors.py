@@ -6,6 +6,12 @@ Every error names what is wrong, so that a command-line front end can print it a
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+import contextlib
+import sys
+from typing import TextIO
+import warnings
+
 
 class DsnCoreError(Exception):
     """Base class of every error raised on purpose by dsn_core."""
@@ -76,6 +82,26 @@ class RunFilesError(DsnCoreError, ValueError):
 class DsnCoreWarning(UserWarning):
     """Base class of every warning issued on purpose by dsn_core (``dsn-nav`` prints each as
     one line ``dsn-nav: warning: ...``)."""
+
+
+@contextlib.contextmanager
+def one_line_warnings(prefix: str) -> Iterator[None]:
+    """Within the block, a :class:`DsnCoreWarning` prints once per text as one line
+    ``PREFIX warning: MESSAGE`` on stderr (no source line, no repeat: a scenario loaded twice
+    warns once); any other warning is shown as before. The filters and ``showwarning`` are
+    restored on exit."""
+    with warnings.catch_warnings():
+        shown = warnings.showwarning
+
+        def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                 file: TextIO | None = None, line: str | None = None) -> None:
+            if issubclass(category, DsnCoreWarning):
+                print(f'{prefix}warning: {message}', file=sys.stderr)
+            else:
+                shown(message, category, filename, lineno, file, line)
+        warnings.showwarning = show
+        warnings.filterwarnings('once', category=DsnCoreWarning)
+        yield
 
 
 class UnstableErrorSystemWarning(DsnCoreWarning):

@@ -30,9 +30,10 @@ from pathlib import Path
 import socket
 import sys
 from typing import Any, BinaryIO
+import warnings
 
 from dsn_core.bounds import BOUND_MODES, DEFAULT_WINDOW
-from dsn_core.errors import DsnCoreError
+from dsn_core.errors import DsnCoreError, DsnCoreWarning, one_line_warnings
 from dsn_core.scenario import Scenario
 from dsn_runtime.runtime import cached_scenario, write_scenario_cache
 from dsn_system.hosts import EmulatedHosts, HostsError, Placement, placement
@@ -384,10 +385,19 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit status."""
+    """Entry point; returns the exit status. The scenario's warnings print once, as one line
+    each, from ``prepare`` (launch.sh shows them as ``[launch] warning: ...``); the later
+    commands load the same scenario and stay quiet about them."""
     args = _parser().parse_args(argv)
     if args.command == 'prepare':
-        return prepare(args)
+        with one_line_warnings(''):
+            return prepare(args)
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', DsnCoreWarning)
+        return _command(args)
+
+
+def _command(args: argparse.Namespace) -> int:
     if args.command == 'nodes':
         write_nodes(sys.stdout.buffer, args)
         return 0
