@@ -136,6 +136,15 @@ def assert_no_node_left(nodes: dict[str, int]) -> None:
     assert not alive, f'still running after launch.sh ended: {alive}'
 
 
+def fast_overflow() -> dict[str, Any]:
+    """A 4-sensor ring at L = 1 with the seed's velocity pole x10: its estimates and state
+    overflow within ~170 steps (the seed's own 4-ring is unstable at L = 1 too); simulate
+    stops it at step 164 ('the norm of the true state x is not finite')."""
+    d = ring(4, L=1, horizon=400)
+    d['plant']['A'][1][1] *= 10
+    return d
+
+
 def ring(sensors: int, *, L: int = 5, horizon: int | None = None) -> dict[str, Any]:
     """The seed scenario with one ``sensors``-sensor ring network used by every task (issue 13):
     the seed's plant, noise, observer poles and tasks; odd ids measure ``p_x``, even ``p_y``

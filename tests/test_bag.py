@@ -10,6 +10,7 @@ import json
 import math
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -860,3 +861,28 @@ def test_the_bag_records_the_window_of_a_run_with_receipts(tmp_path):
         w.close()
         with RunBag(tmp_path / name) as rb:
             assert rb.window == want, name
+
+
+@pytest.mark.parametrize(('x', 'diverged_at', 'want'), [
+    (np.zeros(4), None, None),
+    (np.zeros(4), 5, 'stopped at step 5 as diverged, but its states recomputed there are finite'),
+    (None, 5, 'x(t) is not recorded'),
+    (np.full(4, 1e200), None, 'is not finite, but the run went on'),
+    (np.full(4, 1e200), 7, 'but the run was stopped at step 7'),
+    (np.full(4, 1e200), 5,
+     'step 5: the norm of the true state x is not finite (the run diverged)'),
+], ids=['finite', 'finite-but-stopped', 'no-truth', 'went-on', 'other-step', 'stopped-here'])
+def test_verify_holds_a_diverged_stop_to_the_cores_rule(x, diverged_at, want):
+    """replay verify recomputes simulate's finiteness check at each step (recorded x(t), the
+    recomputed estimates) and holds the recorder's stop (the bag's diverged_at) to it."""
+    from types import SimpleNamespace
+
+    from dsn_bag.errors import VerifyError
+    from dsn_bag.replay import _diverged
+    rec = SimpleNamespace(truth={} if x is None else {5: x}, diverged_at=diverged_at)
+    sensors = {1: SimpleNamespace(xhat=np.zeros(4))}
+    if want is None or want.startswith('step 5:'):
+        assert _diverged(rec, 5, [1], sensors) == want
+    else:
+        with pytest.raises(VerifyError, match=re.escape(want)):
+            _diverged(rec, 5, [1], sensors)

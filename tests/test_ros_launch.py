@@ -9,13 +9,18 @@ import subprocess
 
 import pytest
 from test_ros_system import assert_same_run
+import yaml
 
+from dsn_bag import replay
 from dsn_core.bounds import NO_RECONFIGURATION
+from dsn_core.errors import UnstableErrorSystemWarning
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
+from dsn_msgs_py.messages import Auth
 
 from helpers import (
     assert_no_node_left,
+    fast_overflow,
     finish,
     LAUNCH,
     launch,
@@ -151,3 +156,36 @@ def test_launch_timeout_fails_with_a_reason_and_still_writes_a_summary(tmp_path,
     assert_no_node_left(node_pids(out))
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['mission_complete'] is False and summary['run_finished'] is False
+
+
+@pytest.mark.timeout(240)
+def test_a_diverging_run_stops_where_simulate_stops_and_its_bag_verifies(tmp_path,
+                                                                         ros_domain_id):
+    """A scenario whose error system is unstable at its L: launch.sh warns once, as one
+    line, and runs it; the recorder stops the run at the first step whose states are not
+    finite, with simulate's reason and rows bit for bit (instead of computing on infinities
+    until a refused message stalls it), and replay verify checks the stop."""
+    path = tmp_path / 'fast.yaml'
+    path.write_text(yaml.safe_dump(fast_overflow(), sort_keys=False), encoding='utf-8')
+    out = tmp_path / 'run'
+    proc = launch('--scenario', str(path), '--out', str(out), '--timeout', '180',
+                  '--domain-id', str(ros_domain_id))
+    rc, log = finish(proc, timeout=220)
+    assert rc == 1, log
+    warned = [ln for ln in log.splitlines() if 'warning' in ln.lower()]
+    assert len(warned) == 1 and warned[0].startswith('[launch] warning: '), log
+    assert 'unstable at L = 1' in warned[0] and 'Traceback' not in log
+    assert_no_node_left(node_pids(out))
+    with pytest.warns(UnstableErrorSystemWarning):
+        ref = simulate(load_scenario(path), 1)
+    assert ref.extra['diverged'] and ref.steps == 163
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['stop_reason'] == ref.extra['stop_reason'] and summary['diverged'], summary
+    assert summary['steps'] == ref.steps and not summary['mission_complete']
+    assert summary['bound_violations'] == 0
+    assert_same_run(load_trajectory(out / 'trajectory.npz'), ref.arrays)
+    assert f"mission stopped: {ref.extra['stop_reason']}" in log
+    with pytest.warns(UnstableErrorSystemWarning):     # the bag's own copy of the scenario
+        v = replay.verify(out / 'bag', key=Auth.from_file(out / '.auth_key').key)
+    assert v.stop_reason == ref.extra['stop_reason'] and v.steps == ref.steps
+    assert v.checked['control'] == ref.steps

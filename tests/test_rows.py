@@ -95,3 +95,30 @@ def test_a_lost_estimate_is_nan_and_left_out_of_the_error(paper):
     ids = list(a['sensor_ids'])
     assert np.isnan(a['xhat'][0, ids.index(2)]).all()
     assert a['est_error'][0] == pytest.approx(np.linalg.norm(X))
+
+
+def test_the_states_of_a_step_come_from_its_row_or_the_decision_before(paper):
+    """What the recorder checks for finiteness at the start of step t (simulate's rule):
+    x(t) and the members' x_hat_i(t); the members from row t's decision or, while it is
+    missing (refused on the wire: a term overflowed), from the decision at t - 1."""
+    got = rows.Collected()
+    members = paper.task(1).network.members
+    assert got.step_states(paper, 1) is None                  # nothing yet
+    got.truth[1] = X
+    assert got.step_states(paper, 1) is None                  # estimates missing
+    for i in members:
+        rows.keep_estimate(got.estimates, Estimate(t=1, sender=i, epoch=1, xhat=X + i))
+    x, xhat = got.step_states(paper, 1)                       # no decision yet: task 1
+    assert np.array_equal(x, X) and sorted(xhat) == sorted(members)
+    got.truth[2] = 2 * X
+    for i in members:
+        rows.keep_estimate(got.estimates, Estimate(t=2, sender=i, epoch=1, xhat=X - i))
+    assert got.step_states(paper, 2) is None                  # no decision at 1 or 2
+    got.diags[1] = _diag(1)
+    x, xhat = got.step_states(paper, 2)                       # from the decision at 1
+    assert np.array_equal(x, 2 * X) and np.array_equal(xhat[members[0]], X - members[0])
+    got.diags[2] = _diag(2, members=tuple(members[:2]))       # row 2's own members win
+    assert sorted(got.step_states(paper, 2)[1]) == sorted(members[:2])
+    del got.diags[2]
+    got.faults.append({'t': 2, 'sensor': members[-1], 'recovery': 1})
+    assert got.step_states(paper, 2) is None                  # with faults: the row's own

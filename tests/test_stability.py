@@ -20,7 +20,7 @@ from dsn_core.errors import UnstableErrorSystemWarning
 from dsn_core.scenario import load_scenario, Scenario, scenario_from_dict
 from dsn_core.simulate import non_finite, simulate
 
-from helpers import MIXED, PAPER, ring
+from helpers import fast_overflow, MIXED, PAPER, ring
 
 
 def _load_quietly(doc: dict) -> Scenario:
@@ -41,14 +41,6 @@ def _with_L(sc: Scenario, L: int) -> Scenario:
     return dataclasses.replace(sc, networks={net.name: net},
                                tasks=tuple(dataclasses.replace(t, network=net)
                                            for t in sc.tasks))
-
-
-def _fast_overflow() -> dict:
-    """A 4-sensor ring at L = 1 with the seed's velocity pole x10: its estimates and state
-    overflow within ~170 steps (the seed's own 4-ring is unstable at L = 1 too)."""
-    d = ring(4, L=1, horizon=400)
-    d['plant']['A'][1][1] *= 10
-    return d
 
 
 @pytest.fixture(scope='module')
@@ -137,7 +129,7 @@ def test_twelve_ring_diverges_without_violations_counted(ring12):
 
 
 def test_a_run_that_overflows_stops_with_a_reason_and_keeps_its_rows():
-    sc = _load_quietly(_fast_overflow())
+    sc = _load_quietly(fast_overflow())
     res = simulate(sc, 1)
     s = res.summary()
     assert not s['mission_complete'] and s['diverged']
@@ -155,17 +147,14 @@ def test_a_run_that_overflows_stops_with_a_reason_and_keeps_its_rows():
 
 
 def test_non_finite_names_the_state_or_the_sensors():
-    class Est:
-        def __init__(self, v):
-            self.xhat = np.array(v, dtype=float)
-
     x = np.zeros(2)
-    sensors = {1: Est([0, 0]), 2: Est([np.nan, 0]), 3: Est([np.inf, 0]), 4: Est([1e200, 0])}
-    assert non_finite(x, sensors, [1]) is None
-    assert non_finite(np.array([np.inf, 0]), sensors, [1]) == 'the true state x'
-    assert non_finite(x, sensors, [1, 2, 3]) == 'the estimate of sensors [2, 3]'
-    assert non_finite(x, sensors, [1, 4]) == 'the estimation error of sensor [4]'
-    assert non_finite(np.array([1e200, 1e200]), sensors, [1]) == 'the norm of the true state x'
+    xhat = {1: np.array([0.0, 0.0]), 2: np.array([np.nan, 0.0]), 3: np.array([np.inf, 0.0]),
+            4: np.array([1e200, 0.0])}
+    assert non_finite(x, xhat, [1]) is None
+    assert non_finite(np.array([np.inf, 0]), xhat, [1]) == 'the true state x'
+    assert non_finite(x, xhat, [1, 2, 3]) == 'the estimate of sensors [2, 3]'
+    assert non_finite(x, xhat, [1, 4]) == 'the estimation error of sensor [4]'
+    assert non_finite(np.array([1e200, 1e200]), xhat, [1]) == 'the norm of the true state x'
 
 
 def _write(tmp_path: Path, doc: dict, name: str) -> Path:
@@ -187,7 +176,7 @@ def test_cli_certify_prints_the_warning_once_as_one_line(tmp_path: Path, capsys)
 
 
 def test_cli_simulate_of_a_diverging_run_exits_3_with_the_reason(tmp_path: Path, capsys):
-    path = _write(tmp_path, _fast_overflow(), 'fast.yaml')
+    path = _write(tmp_path, fast_overflow(), 'fast.yaml')
     out = tmp_path / 'run'
     assert main(['simulate', str(path), '--out', str(out)]) == EXIT_DIVERGED == 3
     cap = capsys.readouterr()

@@ -82,6 +82,10 @@ META_RATE = 'dsn_nav.realtime_rate'
 #: A run with receipts (real time, emulated loss): the window K of the robot's realised-pattern
 #: bound (SPEC 5.6; absent: dsn_core.bounds.DEFAULT_WINDOW, as bags before it was recorded).
 META_WINDOW = 'dsn_nav.window'
+#: A run stopped because a state stopped being finite (SPEC 8; ``simulate``'s rule): the step
+#: whose states were not (absent: the run did not diverge). Messages of that step on were
+#: sent while the nodes were being stopped; ``replay verify`` checks the stop, not them.
+META_DIVERGED_AT = 'dsn_nav.diverged_at'
 #: Set by ``dsn-nav replay repair`` on a bag it rebuilt: ``'true'``, and how many complete
 #: messages it recovered from the damaged file.
 META_REPAIRED = 'dsn_nav.repaired'

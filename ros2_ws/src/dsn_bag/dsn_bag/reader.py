@@ -70,6 +70,10 @@ class RunBag:
         #: The window K of the robot's realised-pattern bound (runs with receipts; bags that
         #: do not say were recorded with the default).
         self.window = int(self.custom.get(layout.META_WINDOW, DEFAULT_WINDOW))
+        #: The step whose states stopped being finite, where the recorder stopped the run
+        #: (None: it did not diverge).
+        diverged = self.custom.get(layout.META_DIVERGED_AT)
+        self.diverged_at = int(diverged) if diverged is not None else None
         #: Rebuilt by ``dsn-nav replay repair`` after its recorder was killed.
         self.repaired = self.custom.get(layout.META_REPAIRED) == 'true'
         self.scenario = self._scenario()

@@ -129,13 +129,16 @@ class BagRecorder:
             then()
         self._drain_timer = self.node.create_timer(0.05, check)
 
-    def close(self, *, finished: bool) -> None:
-        """Finalize the bag (idempotent); ``finished``: the run reached its mission end."""
+    def close(self, *, finished: bool, diverged_at: int | None = None) -> None:
+        """Finalize the bag (idempotent); ``finished``: the run reached its mission end (or
+        its stop); ``diverged_at``: the step whose states were not finite, if it stopped so."""
         if self.writer.closed:
             return
         # The flush timer may fire after this: a closed writer's flush does nothing (and the
         # timer is not cancelled here, where the context may already be shut down).
         self.writer.set_metadata(layout.META_FINISHED, str(finished).lower())
+        if diverged_at is not None:
+            self.writer.set_metadata(layout.META_DIVERGED_AT, str(diverged_at))
         self.writer.close()
         w = self.writer
         self.node.get_logger().info(

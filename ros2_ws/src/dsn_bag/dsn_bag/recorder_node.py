@@ -31,7 +31,7 @@ from dsn_bag.timing import RealTimeLog
 from dsn_core.bounds import BOUND_MODES, DEFAULT_WINDOW, NO_RECONFIGURATION
 from dsn_core.errors import ReconfigurationError
 from dsn_core.faults import survivor_network
-from dsn_core.simulate import RunResult, write_run
+from dsn_core.simulate import diverged_reason, non_finite, RunResult, write_run
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
 from dsn_msgs_py.messages import (
@@ -115,6 +115,10 @@ class RecorderNode(LockStepNode):
         self._last_progress = time.monotonic()
         self._last_rows = 0
         self._rows_logged = 0
+        #: Rows whose start-of-step states were found finite (:meth:`_check_finite`).
+        self._finite_through = 0
+        #: Whether the run was stopped because a state stopped being finite.
+        self.diverged = False
         self._progress_logged = 0.0
         sc = cached_scenario(str(scenario_path(path)))
         self.scenario = sc
@@ -194,6 +198,7 @@ class RecorderNode(LockStepNode):
         if self.recorded:
             self._progress_timer.cancel()
             return
+        self._check_finite()
         got, sc = self.collected, self.scenario
         before, rows = self._rows_logged, self._rows_logged
         while got.row_complete(sc, rows + 1):
@@ -206,6 +211,33 @@ class RecorderNode(LockStepNode):
         elif rows > before and now - self._progress_logged >= PROGRESS_LOG_EVERY:
             self.get_logger().info(f'progress: {rows} steps recorded')
             self._progress_logged = now
+
+    def _check_finite(self) -> None:
+        """Stop the run at the first step whose states are not finite, with the simulator's
+        rule and reason (:func:`dsn_core.simulate.non_finite`): rows up to the step before,
+        and the nodes are stopped instead of computing on infinities."""
+        if self.stop_reason is not None or self.end is not None:
+            return
+        got, sc = self.collected, self.scenario
+        while True:
+            t = self._finite_through + 1
+            states = got.step_states(sc, t)
+            if states is None:
+                return
+            x, xhat = states
+            what = non_finite(x, xhat, sorted(xhat))
+            if what is not None:
+                self.diverged = True
+                self._stop(t - 1, diverged_reason(t, what))
+                return
+            if not got.row_complete(sc, t):
+                return
+            self._finite_through = t
+
+    @property
+    def diverged_at(self) -> int | None:
+        """The step whose states were not finite (None: the run did not diverge)."""
+        return self.stop_t + 1 if self.diverged and self.stop_t is not None else None
 
     def _check_stall(self) -> None:
         if self.recorded or self.end is not None or self.stop_reason is not None:
@@ -252,6 +284,7 @@ class RecorderNode(LockStepNode):
             return
         if self._keep_first('ground_truth', g.t, self.truth):
             self.truth[g.t] = g.x
+            self._check_finite()
 
     def _on_control(self, msg: bytes) -> None:
         self.counts[topics.CONTROL] += 1
@@ -276,6 +309,7 @@ class RecorderNode(LockStepNode):
         if not self._keep_first('trigger_status', d.t, self.diags):
             return
         self.diags[d.t] = d
+        self._check_finite()
         self._check_done()
 
     def _on_timing(self, msg: bytes) -> None:
@@ -392,7 +426,7 @@ class RecorderNode(LockStepNode):
 
     def _done(self) -> None:
         if self.bag is not None:
-            self.bag.close(finished=True)
+            self.bag.close(finished=True, diverged_at=self.diverged_at)
         if self.out_dir:
             self.write(Path(self.out_dir))
         self.finish()
@@ -402,6 +436,8 @@ class RecorderNode(LockStepNode):
         sc = self.scenario
         got = self.collected
         rows = got.complete_rows(sc)
+        if self.diverged and self.stop_t is not None:
+            rows = min(rows, self.stop_t)   # the nodes computed on until they were stopped
         rec, switches, lost = got.assemble(sc, rows)
         complete = bool(self.recorded and self.end is not None and self.end.mission_complete
                         and self.stop_reason is None)
@@ -428,6 +464,8 @@ class RecorderNode(LockStepNode):
             extra['estimates_lost'] = lost
             extra['dead_sensors'] = sorted(f['sensor'] for f in self.faults)
             extra['stop_reason'] = self.stop_reason
+        if self.diverged:
+            extra['diverged'] = True
         receipts = None
         if self.with_receipts:
             receipts = self.rt_log.pattern(sc, got.diags)
@@ -466,7 +504,7 @@ class RecorderNode(LockStepNode):
     def close(self) -> None:
         """On shutdown: finalize the bag, write what we have, if not written yet."""
         if self.bag is not None:
-            self.bag.close(finished=self.recorded)
+            self.bag.close(finished=self.recorded, diverged_at=self.diverged_at)
         if self.out_dir and not self.written:
             self.write(Path(self.out_dir))
 

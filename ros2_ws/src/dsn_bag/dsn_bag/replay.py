@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,7 @@ from dsn_core import rng
 from dsn_core.controller import TaskSwitchController
 from dsn_core.estimator import Array, SensorEstimator, Value
 from dsn_core.loss import heard_in_round
-from dsn_core.simulate import RunResult, write_run
+from dsn_core.simulate import diverged_reason, non_finite, RunResult, write_run
 from dsn_msgs_py import messages as m
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
@@ -204,6 +205,11 @@ class VerifyReport:
     truncated: bool
     #: Frames whose authentication tag was checked (``verify(key=...)``; 0 without a key).
     tags_checked: int = 0
+    #: A run the recorder stopped because a state stopped being finite: the reason, as the
+    #: core states it at the step it recomputed, and how many messages of that step on (sent
+    #: while the nodes were being stopped) were left unchecked.
+    stop_reason: str | None = None
+    after_stop: int = 0
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -225,6 +231,10 @@ class _Recorded:
         known = frozenset(sc.sensors)
         reporters = ids  # any sensor can report after a crash reconfiguration
         self.finished = rb.finished
+        self.diverged_at = rb.diverged_at
+        #: Messages of the steps from ``diverged_at`` on that do not decode (a value that is
+        #: not finite: the nodes computed on until they were stopped).
+        self.after_stop = 0
         self.reconfigs = 0
         self.meas: dict[tuple[int, int], m.Measurement] = {}
         self.cons: dict[tuple[int, int, int], m.Consensus] = {}
@@ -299,7 +309,24 @@ class _Recorded:
                 elif kind == topics.MISSION_END:
                     self.end = m.MissionEnd.decode(msg)
             except DecodeError as exc:
+                step = m.step_of(kind, bytes(msg)) if kind in m.TYPES else None
+                if self.diverged_at is not None and step is not None \
+                        and step >= self.diverged_at:
+                    self.after_stop += 1
+                    continue
                 raise VerifyError(f'{topic}: recorded message does not decode: {exc}') from None
+
+    def drop_from(self, t0: int) -> int:
+        """Forget the protocol messages of steps ``t0`` on (a diverged run's last messages);
+        return how many there were."""
+        stores: list[dict[Any, Any]] = [self.meas, self.cons, self.est, self.report, self.task,
+                                        self.control, self.diag]
+        n = 0
+        for store in stores:
+            for key in [k for k in store if (k[1] if isinstance(k, tuple) else k) >= t0]:
+                del store[key]
+                n += 1
+        return n
 
     def _put(self, store: dict[Any, Any], key: Any, value: Any, topic: str) -> None:
         if key in store:
@@ -377,11 +404,15 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
     steps = 0
     recorded_switches: list[int] = []
     truncated = False
+    stop_reason = None
     t = 0
     try:
         while True:
             t += 1
             if rec.finished and end_t is not None and t > end_t:
+                break
+            stop_reason = _diverged(rec, t, robot.network.members, sensors)
+            if stop_reason is not None:
                 break
             rep = rec.get(rec.report, t, topics.REPORT, t)
             if not _same(rep.xhat, xhat_s):
@@ -478,6 +509,9 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
             xhat_s = sensors[net.reporting].xhat
     except _Truncated:
         truncated = True
+    after_stop = rec.after_stop
+    if stop_reason is not None:
+        after_stop += rec.drop_from(t)
     if recorded_switches != [s for s in robot.switch_times if s <= steps]:
         raise VerifyError(f'first difference: switching times: recorded {recorded_switches}, '
                           f'computed {list(robot.switch_times)}')
@@ -490,4 +524,25 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
         if extra:
             raise VerifyError(f'recorded message(s) the core does not produce: {extra[0]}')
     return VerifyReport(steps=steps, switch_times=recorded_switches, checked=checked,
-                        mission_complete=robot.done, truncated=truncated, tags_checked=rec.tags)
+                        mission_complete=robot.done, truncated=truncated, tags_checked=rec.tags,
+                        stop_reason=stop_reason, after_stop=after_stop)
+
+
+def _diverged(rec: _Recorded, t: int, members: Sequence[int],
+              sensors: dict[int, SensorEstimator]) -> str | None:
+    """The simulator's stop reason if the states at the start of step ``t`` (the recorded
+    ``x(t)``, the recomputed estimates) are not finite, None if they are; a VerifyError if
+    the recorder's stop (``diverged_at``) is not where the core finds it."""
+    x = rec.truth.get(t)
+    what = None if x is None else non_finite(x, {i: sensors[i].xhat for i in members}, members)
+    if what is None:
+        if rec.diverged_at == t:
+            raise VerifyError(f'first difference: the run was stopped at step {t} as diverged, '
+                              'but ' + ('x(t) is not recorded' if x is None else
+                                        'its states recomputed there are finite'))
+        return None
+    if rec.diverged_at != t:
+        raise VerifyError(f'first difference: step {t}: {what} is not finite, but the run '
+                          + ('went on' if rec.diverged_at is None else
+                             f'was stopped at step {rec.diverged_at}'))
+    return diverged_reason(t, what)

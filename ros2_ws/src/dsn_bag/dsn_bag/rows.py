@@ -140,6 +140,34 @@ class Collected:
             return False
         return row_estimates(sc, d, self.estimates, self.recoveries) is not None
 
+    def step_states(self, sc: Scenario, t: int,
+                    ) -> tuple[np.ndarray, dict[int, np.ndarray]] | None:
+        """``x(t)`` and the members' ``{i: x_hat_i(t)}`` at the start of step ``t``, the states
+        the simulator checks there (:func:`dsn_core.simulate.non_finite`); None while a part
+        is missing. The members are those of row ``t``'s decision or, while that is missing
+        (a decision whose terms overflowed is refused on the wire), those of the network the
+        decision at ``t - 1`` handed the run to (fault-free runs only: with faults, the
+        members in force are the decision's own)."""
+        x = self.truth.get(t)
+        if x is None:
+            return None
+        d = self.diags.get(t)
+        if d is not None:
+            est = row_estimates(sc, d, self.estimates, self.recoveries)
+            return None if est is None else (x, est)
+        prev = self.diags.get(t - 1)
+        if self.faults or (t > 1 and prev is None):
+            return None
+        eta, gen = (prev.eta_next, prev.gen) if prev is not None else (1, 0)
+        have = self.estimates.get(t, {})
+        out = {}
+        for i in sc.task(eta).network.members:
+            got = have.get(i, {}).get(gen)
+            if got is None:
+                return None
+            out[i] = got
+        return x, out
+
     def complete_rows(self, sc: Scenario) -> int:
         """Length of the longest prefix ``t = 1..k`` of complete rows."""
         k = 0

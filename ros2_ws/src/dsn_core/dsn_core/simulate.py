@@ -17,7 +17,7 @@ Arrays in a :class:`RunResult` are indexed by ``k = t - 1``.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 import json
 import math
@@ -307,11 +307,11 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
     diverged = False
     for k in range(H):
         t = k + 1
-        what = non_finite(x, sensors, robot.network.members)
+        what = non_finite(x, {i: s.xhat for i, s in sensors.items()}, robot.network.members)
         if what is not None:
             # An unstable error system overflows to inf, then NaN: stop with the rows so far
             # instead of deciding, switching and counting violations on infinities.
-            stop_reason = f'step {t}: {what} is not finite (the run diverged)'
+            stop_reason = diverged_reason(t, what)
             diverged = True
             break
         try:
@@ -359,23 +359,28 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
 
 
 @np.errstate(over='ignore', invalid='ignore')     # an overflow is what this looks for
-def non_finite(x: Array, sensors: dict[int, SensorEstimator],
-               members: Sequence[int]) -> str | None:
+def non_finite(x: Array, xhat: Mapping[int, Array], members: Sequence[int]) -> str | None:
     """What is not finite at the start of a step (``None``: everything is): the true state
-    ``x``, the estimate of a member of the network in force, or an error ``||x_hat_i - x||``
-    or ``||x||`` whose norm overflows (entries above ~1e154: every norm the step would take,
-    in the trigger, the bounds' check and the record, is then +inf)."""
+    ``x``, the estimate ``xhat[i]`` of a member of the network in force, or an error
+    ``||x_hat_i - x||`` or ``||x||`` whose norm overflows (entries above ~1e154: every norm
+    the step would take, in the trigger, the bounds' check and the record, is then +inf).
+    The simulator asks it of its own states, the ROS recorder of each recorded row."""
     if not np.isfinite(x).all():
         return 'the true state x'
-    bad = [i for i in members if not np.isfinite(sensors[i].xhat).all()]
+    bad = [i for i in members if not np.isfinite(xhat[i]).all()]
     if bad:
         return f"the estimate of sensor{'s' if len(bad) > 1 else ''} {bad}"
     if not math.isfinite(float(np.linalg.norm(x))):
         return 'the norm of the true state x'
-    bad = [i for i in members if not math.isfinite(float(np.linalg.norm(sensors[i].xhat - x)))]
+    bad = [i for i in members if not math.isfinite(float(np.linalg.norm(xhat[i] - x)))]
     if bad:
         return f"the estimation error of sensor{'s' if len(bad) > 1 else ''} {bad}"
     return None
+
+
+def diverged_reason(t: int, what: str) -> str:
+    """The stop reason of a run whose step ``t`` found ``what`` (:func:`non_finite`)."""
+    return f'step {t}: {what} is not finite (the run diverged)'
 
 
 def receipt_summary(receipts: ReceiptPattern, bounds: str, arrays: dict[str, Array],
