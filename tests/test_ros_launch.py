@@ -185,6 +185,8 @@ def test_a_diverging_run_stops_where_simulate_stops_and_its_bag_verifies(tmp_pat
     assert summary['bound_violations'] == 0
     assert_same_run(load_trajectory(out / 'trajectory.npz'), ref.arrays)
     assert f"mission stopped: {ref.extra['stop_reason']}" in log
+    # the nodes sent on until they were stopped: sent minus recorded is not a loss count
+    assert summary['bag_lost'] is None and 'the run was stopped' in summary['bag_check']
     with pytest.warns(UnstableErrorSystemWarning):     # the bag's own copy of the scenario
         v = replay.verify(out / 'bag', key=Auth.from_file(out / '.auth_key').key)
     assert v.stop_reason == ref.extra['stop_reason'] and v.steps == ref.steps

@@ -9,6 +9,10 @@ recorded, only where they differ: empty when nothing was lost).
 ``/diagnostics`` is left out of ``bag_lost``: it is every node's wall-clock status (1 Hz), not
 part of the lock-step record, and a node keeps sending it after the collector has closed the
 bag at the end of the run; the difference is reported as ``bag_unrecorded_status``.
+
+A run the recorder stopped early (``stop_reason``: a dead robot or plant, a network that
+cannot go on, a diverged state) has no ``bag_lost`` either: its nodes went on sending until
+they were stopped, after the bag was closed, and ``bag_check`` says so.
 """
 
 from __future__ import annotations
@@ -48,6 +52,12 @@ def merge(out: Path, *, partial: bool = False) -> dict[str, Any]:
         summary['bag_check'] = ("not made: the sent counts are this machine's nodes only "
                                 "(launch.sh --only); copy every machine's DIR/counts/*.json "
                                 'here and run python -m dsn_system.launch merge-counts DIR')
+    elif got is not None and summary.get('stop_reason') is not None:
+        summary['bag_lost'] = None
+        summary['bag_check'] = (f"not made: the run was stopped ({summary['stop_reason']}) "
+                                'and its nodes sent on until they were stopped, after the '
+                                'bag was closed: sent minus recorded counts those, not losses '
+                                '(replay verify finds a missing message of the recorded steps)')
     elif got is not None:
         topics = sorted(set(sent) | set(got))
         diff = {t: sent.get(t, 0) - got.get(t, 0) for t in topics

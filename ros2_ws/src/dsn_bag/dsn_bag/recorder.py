@@ -67,6 +67,11 @@ class BagRecorder:
                                                          window=window))
         self.errors = 0
         self.last_receive = time.monotonic()
+        #: While draining a run stopped before step ``_quiet_before`` (it diverged there and
+        #: the nodes send on until they are stopped): when a message of an earlier step last
+        #: arrived (log time below ``_quiet_before_ns``).
+        self._quiet_before_ns: int | None = None
+        self.last_receive_before = self.last_receive
         self._drain_timer: Any = None
         self._drain_start = 0.0
         self.flush_timer = node.create_timer(FLUSH_PERIOD, self._flush)
@@ -106,7 +111,9 @@ class BagRecorder:
             if self.writer.closed:
                 return
             try:
-                write(topic, raw)
+                stamp = write(topic, raw)
+                if self._quiet_before_ns is not None and stamp < self._quiet_before_ns:
+                    self.last_receive_before = self.last_receive
             except BagError as exc:
                 self.errors += 1
                 self.node.get_logger().warning(f'not recorded ({topic}): {exc}')
@@ -115,15 +122,20 @@ class BagRecorder:
     def _flush(self) -> None:
         self.writer.flush()
 
-    def drain(self, then: Callable[[], None]) -> None:
+    def drain(self, then: Callable[[], None], *, before: int | None = None) -> None:
         """Call ``then`` once no message has arrived for :data:`DRAIN_QUIET` s (or after
         :data:`DRAIN_MAX` s): messages of the last step may still be on their way to these
-        subscriptions when the collector's own have everything."""
+        subscriptions when the collector's own have everything. ``before``: only messages of
+        steps before it count (a run stopped there whose nodes send on until stopped)."""
         self._drain_start = time.monotonic()
+        if before is not None:
+            self._quiet_before_ns = layout.step_time_ns(before, self.scenario.dt)
+            self.last_receive_before = self._drain_start
 
         def check() -> None:
             now = time.monotonic()
-            if now - self.last_receive < DRAIN_QUIET and now - self._drain_start < DRAIN_MAX:
+            last = self.last_receive if before is None else self.last_receive_before
+            if now - last < DRAIN_QUIET and now - self._drain_start < DRAIN_MAX:
                 return
             self._drain_timer.cancel()
             then()

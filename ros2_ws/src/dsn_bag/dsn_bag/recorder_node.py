@@ -420,7 +420,8 @@ class RecorderNode(LockStepNode):
         if all(got.row_complete(self.scenario, t) for t in range(1, last + 1)):
             self.recorded = True
             if self.bag is not None:
-                self.bag.drain(self._done)  # the bag's last messages may still be in flight
+                # The bag's last messages may still be in flight.
+                self.bag.drain(self._done, before=self.diverged_at)
             else:
                 self._done()
 
