@@ -68,7 +68,7 @@ from dsn_runtime.runtime import (
 #: Parameter defaults (see config/robot_node.yaml).
 DEFAULTS: dict[str, Any] = {'scenario': '', 'bounds': 'tight', 'probe_after': 2.0,
                             'answer_timeout': 1.0, 'receipts': False, 'realtime': False,
-                            'rate': realtime.DEFAULT_RATE, 'mask_wait': 0.25,
+                            'rate': realtime.DEFAULT_RATE, 'mask_wait': 0.5,
                             'window': DEFAULT_WINDOW}
 
 
