@@ -92,3 +92,27 @@ def test_discovery_bad_input_is_one_clear_error(tmp_path, args, message):
     assert done.returncode == 2, done.stderr
     assert done.stderr.count('error:') == 1 and message in done.stderr, done.stderr
     assert not (tmp_path / 'run').exists()
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.usefixtures('netns')
+def test_a_run_goes_on_when_its_discovery_server_dies(tmp_path, ros_domain_id):
+    """The server SIGKILLed right after the first step, in a mission that runs on well past
+    the participants' 20 s lease: every node had matched every endpoint through it, so the
+    run goes on and completes bit for bit (launch.sh says the server died, and no node is
+    taken for dead)."""
+    out = tmp_path / 'run'
+    scenario = long_mission(tmp_path, dwell=4000)
+    rc, log = launch_during(
+        out, lambda _: os.kill(node_pids(out)['discovery_server'], signal.SIGKILL),
+        '--scenario', str(scenario), '--hosts', '5', '--discovery', 'server', '--timeout',
+        '250', '--domain-id', str(ros_domain_id), timeout=280, start_timeout=150)
+    assert rc == 0, log
+    assert 'the discovery server died (exit status 137' in log
+    assert_no_node_left(node_pids(out))
+    ref = simulate(load_scenario(scenario), 1)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['mission_complete'] and summary['switch_times'] == ref.switch_times
+    assert not summary.get('faults'), summary
+    print('mission wall after the server died:', summary['mission_wall_seconds'], 's')
+    assert_same_run(load_trajectory(out / 'trajectory.npz'), ref.arrays)
