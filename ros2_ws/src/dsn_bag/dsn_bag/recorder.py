@@ -67,9 +67,9 @@ class BagRecorder:
                                                          window=window))
         self.errors = 0
         self.last_receive = time.monotonic()
-        #: While draining a run stopped before step ``_quiet_before`` (it diverged there and
-        #: the nodes send on until they are stopped): when a message of an earlier step last
-        #: arrived (log time below ``_quiet_before_ns``).
+        #: While draining a run stopped because it diverged at some step (its nodes send on
+        #: until they are stopped): that step's log time, and when a message of an earlier
+        #: step last arrived.
         self._quiet_before_ns: int | None = None
         self.last_receive_before = self.last_receive
         self._drain_timer: Any = None

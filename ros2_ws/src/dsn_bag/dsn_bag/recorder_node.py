@@ -114,12 +114,14 @@ class RecorderNode(LockStepNode):
         self.origin = origin if origin > 0 else self.t_created
         self._last_progress = time.monotonic()
         self._last_rows = 0
+        #: The complete rows ``1..k`` found so far, in step order (:meth:`_check_finite`).
+        self._rows_through = 0
+        #: The row count and the time of the last progress line (:meth:`_log_progress`).
         self._rows_logged = 0
-        #: Rows whose start-of-step states were found finite (:meth:`_check_finite`).
-        self._finite_through = 0
-        #: Whether the run was stopped because a state stopped being finite.
-        self.diverged = False
         self._progress_logged = 0.0
+        #: The step whose states were not finite, where the run was stopped (None: it was
+        #: not).
+        self.diverged_at: int | None = None
         sc = cached_scenario(str(scenario_path(path)))
         self.scenario = sc
         self.seed = sc.seed if seed < 0 else seed
@@ -199,45 +201,36 @@ class RecorderNode(LockStepNode):
             self._progress_timer.cancel()
             return
         self._check_finite()
-        got, sc = self.collected, self.scenario
-        before, rows = self._rows_logged, self._rows_logged
-        while got.row_complete(sc, rows + 1):
-            rows += 1
-        self._rows_logged = rows
-        now = time.monotonic()
-        if rows and not before:
+        rows, now = self._rows_through, time.monotonic()
+        if rows and not self._rows_logged:
             self.get_logger().info(f'{FIRST_ROW_LOG} (t = 1; {rows} complete rows)')
-            self._progress_logged = now
-        elif rows > before and now - self._progress_logged >= PROGRESS_LOG_EVERY:
+        elif rows > self._rows_logged and now - self._progress_logged >= PROGRESS_LOG_EVERY:
             self.get_logger().info(f'progress: {rows} steps recorded')
-            self._progress_logged = now
+        else:
+            return
+        self._rows_logged, self._progress_logged = rows, now
 
     def _check_finite(self) -> None:
-        """Stop the run at the first step whose states are not finite, with the simulator's
-        rule and reason (:func:`dsn_core.simulate.non_finite`): rows up to the step before,
-        and the nodes are stopped instead of computing on infinities."""
-        if self.stop_reason is not None or self.end is not None:
-            return
+        """Walk the complete rows in step order; while the run goes on, stop it at the first
+        step whose states are not finite, with the simulator's rule and reason
+        (:func:`dsn_core.simulate.non_finite`): rows up to the step before, and the nodes
+        are stopped instead of computing on infinities."""
         got, sc = self.collected, self.scenario
         while True:
-            t = self._finite_through + 1
-            states = got.step_states(sc, t)
+            t = self._rows_through + 1
+            states = got.step_states(sc, t)   # None: row t is not complete either
             if states is None:
                 return
-            x, xhat = states
-            what = non_finite(x, xhat, sorted(xhat))
-            if what is not None:
-                self.diverged = True
-                self._stop(t - 1, diverged_reason(t, what))
-                return
+            if self.stop_reason is None and self.end is None:
+                x, xhat = states
+                what = non_finite(x, xhat, sorted(xhat))
+                if what is not None:
+                    self.diverged_at = t
+                    self._stop(t - 1, diverged_reason(t, what))
+                    return
             if not got.row_complete(sc, t):
                 return
-            self._finite_through = t
-
-    @property
-    def diverged_at(self) -> int | None:
-        """The step whose states were not finite (None: the run did not diverge)."""
-        return self.stop_t + 1 if self.diverged and self.stop_t is not None else None
+            self._rows_through = t
 
     def _check_stall(self) -> None:
         if self.recorded or self.end is not None or self.stop_reason is not None:
@@ -437,8 +430,8 @@ class RecorderNode(LockStepNode):
         sc = self.scenario
         got = self.collected
         rows = got.complete_rows(sc)
-        if self.diverged and self.stop_t is not None:
-            rows = min(rows, self.stop_t)   # the nodes computed on until they were stopped
+        if self.diverged_at is not None:    # the nodes computed on until they were stopped
+            rows = min(rows, self.diverged_at - 1)
         rec, switches, lost = got.assemble(sc, rows)
         complete = bool(self.recorded and self.end is not None and self.end.mission_complete
                         and self.stop_reason is None)
@@ -465,7 +458,7 @@ class RecorderNode(LockStepNode):
             extra['estimates_lost'] = lost
             extra['dead_sensors'] = sorted(f['sensor'] for f in self.faults)
             extra['stop_reason'] = self.stop_reason
-        if self.diverged:
+        if self.diverged_at is not None:
             extra['diverged'] = True
         receipts = None
         if self.with_receipts:
