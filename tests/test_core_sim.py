@@ -3,6 +3,8 @@ trigger, determinism, and the per-node functions."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -14,8 +16,10 @@ from dsn_core.estimator import (
     feedback_control,
     HandOver,
     local_update,
+    network_round,
     SensorEstimator,
 )
+from dsn_core.loss import received_neighbours, round_slots
 from dsn_core.montecarlo import run_montecarlo
 from dsn_core.scenario import load_scenario, scenario_from_dict
 from dsn_core.simulate import simulate
@@ -150,6 +154,43 @@ def test_consensus_round_has_the_bits_of_numpys_elementwise_expression():
         assert np.array(consensus_round(tuple(own.tolist()), as_tuples, alpha)).tobytes() == want
     with pytest.raises(ValueError, match='3 components, expected 2'):
         consensus_round((1.0, 2.0), [(1, (1.0, 2.0, 3.0))], 0.25)
+
+
+def test_network_round_is_every_members_consensus_round_to_the_bit(paper):
+    """The batched rounds of the ROS-free loop (``network_round`` over ``round_slots``) are
+    each member's own ``consensus_round`` over the neighbours its mask says arrived: random
+    graphs (isolated members, irregular and regular degrees), masks or none, -0.0, infinities
+    and values over 400 decades."""
+    rs = np.random.default_rng(11)
+    base = paper.task(1).network
+    for k in range(400):
+        N = 1 + k % 9
+        ids = tuple(sorted(int(i) for i in rs.choice(40, size=N, replace=False)))
+        pairs = [(a, b) for x, a in enumerate(ids) for b in ids[x + 1:]]
+        keep = rs.random(len(pairs)) < (1.0 if k % 5 == 0 else rs.uniform(0.1, 0.9))
+        net = dataclasses.replace(base, name=f'g{k}', members=ids, L=1 + k % 3,
+                                  edges=tuple(p for p, y in zip(pairs, keep, strict=True) if y),
+                                  alpha=float(rs.uniform(0.01, 0.5)))
+        n = 1 + k % 4
+        x = rs.standard_normal((N, n)) * 10.0 ** rs.integers(-200, 200, size=(N, 1))
+        x[rs.random((N, n)) < 0.1] = -0.0
+        if k % 7 == 0:
+            x[rs.integers(N), rs.integers(n)] = rs.choice([np.inf, -np.inf])
+        deg = [len(net.neighbours(i)) for i in ids]
+        masks = None if k % 2 else np.array(
+            [[int(rs.integers(0, 2 ** d)) for d in deg] for _ in range(net.L)], dtype=np.uint64)
+        index, heard = round_slots(net, masks)
+        want = {i: tuple(x[a].tolist()) for a, i in enumerate(ids)}
+        got = x
+        for rnd in range(net.L):
+            with np.errstate(invalid='ignore'):      # inf - inf, as the scalar round does
+                got = network_round(got, index, None if heard is None else heard[rnd],
+                                    net.alpha)
+            want = {i: consensus_round(want[i], [
+                (j, want[j]) for j in (net.neighbours(i) if masks is None else
+                                       received_neighbours(net, i, int(masks[rnd, a])))],
+                net.alpha) for a, i in enumerate(ids)}
+            assert got.tobytes() == np.array([want[i] for i in ids]).tobytes(), (k, rnd)
 
 
 def test_vector_norm_has_the_bits_of_numpys_norm():

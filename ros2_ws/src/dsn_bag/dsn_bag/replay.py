@@ -29,8 +29,8 @@ from dsn_bag.reader import RunBag
 from dsn_bag.timing import RealTimeLog
 from dsn_core import rng
 from dsn_core.controller import TaskSwitchController
-from dsn_core.estimator import Array, SensorEstimator, Value
-from dsn_core.loss import heard_in_round
+from dsn_core.estimator import network_round, SensorEstimator
+from dsn_core.loss import round_slots
 from dsn_core.simulate import diverged_reason, non_finite, RunResult, write_run
 from dsn_msgs_py import messages as m
 from dsn_msgs_py import topics
@@ -472,39 +472,38 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
             if h is not None:
                 for i in h.recipients:
                     sensors[i].receive_handover(h)
-            vals: dict[int, Array | Value] = {i: sensors[i].local_update(t, ys[i])
-                                               for i in net.members}
+            vals = np.array([sensors[i].local_update(t, ys[i]) for i in net.members])
             masks = None
             if pattern is not None:
                 masks = pattern.masks(net, t)
                 if masks is None:
                     rec.get({}, t, "receipts (the members' estimates)", t + 1)
                 pending.append((t, masks))
+            index, heard = round_slots(net, masks)
             for rnd in range(net.L + 1):
                 if rnd > 0:
-                    heard = heard_in_round(net, masks, rnd)
-                    vals = {i: sensors[i].consensus(vals[i], [(j, vals[j]) for j in heard[i]])
-                            for i in net.members}
+                    vals = network_round(vals, index, None if heard is None else heard[rnd - 1],
+                                         net.alpha)
                 if rnd == net.L:
                     break
-                for i in net.members:
+                for a, i in enumerate(net.members):
                     if not net.neighbours(i):
                         continue
                     topic = topics.consensus_topic(i)
                     cm = rec.get(rec.cons, (i, t, rnd), topic, t)
-                    if cm.epoch != dec.eta_next or not _same(cm.value, vals[i]):
+                    if cm.epoch != dec.eta_next or not _same(cm.value, vals[a]):
                         raise _fail(topic, t, f'round l={rnd} (epoch, value)',
                                     (cm.epoch, cm.value.tolist()),
-                                    (dec.eta_next, np.asarray(vals[i]).tolist()))
+                                    (dec.eta_next, vals[a].tolist()))
                     checked['consensus'] += 1
-            for i in net.members:
-                sensors[i].finish_step(vals[i])
-            for i in net.members:
+            for a, i in enumerate(net.members):
+                sensors[i].finish_step(vals[a])
+            for a, i in enumerate(net.members):
                 topic = topics.estimate_topic(i)
                 e = rec.get(rec.est, (i, t + 1), topic, t + 1)
-                if e.epoch != dec.eta_next or not _same(e.xhat, vals[i]):
+                if e.epoch != dec.eta_next or not _same(e.xhat, vals[a]):
                     raise _fail(topic, t + 1, '(epoch, x_hat)', (e.epoch, e.xhat.tolist()),
-                                (dec.eta_next, np.asarray(vals[i]).tolist()))
+                                (dec.eta_next, vals[a].tolist()))
                 checked['estimate'] += 1
             xhat_s = sensors[net.reporting].xhat
     except _Truncated:

@@ -8,8 +8,10 @@ A sensor node calls, at step ``t``:
 3. ``L`` times :func:`consensus_round` with the neighbours' values of the previous round;
 4. :meth:`SensorEstimator.finish_step` with ``x_bar_{i,L}``, which becomes ``x_hat_i(t+1)``.
 
-The ROS-free simulator and the ROS sensor node call exactly these functions in this order with
-the same inputs, so both produce bit-identical estimates.
+The ROS sensor node calls exactly these functions in this order. The ROS-free simulator calls
+the same ones, except that it runs each round for all members at once with
+:func:`network_round`, which performs each member's :func:`consensus_round` operation for
+operation; so both produce bit-identical estimates.
 """
 
 from __future__ import annotations
@@ -78,6 +80,42 @@ def consensus_round(own: Array | Value, neighbours: Sequence[tuple[int, Array | 
     if acc is None:
         acc = [0.0] * len(own)
     return tuple([o - alpha * a for o, a in zip(own, acc, strict=True)])
+
+
+def network_round(x: Array, index: NDArray[np.intp], heard: NDArray[np.bool_] | None,
+                  alpha: float) -> Array:
+    """:func:`consensus_round` of every member of a network at once, bit for bit.
+
+    Parameters
+    ----------
+    x : (N, n) array
+        The members' values of the previous round (members ascending).
+    index : (D, N) int array
+        ``index[k, a]``: the position of member ``a``'s ``k``-th neighbour (ascending id),
+        ``D`` the largest degree; slots past a member's degree are never used
+        (:func:`dsn_core.loss.round_slots`).
+    heard : (D, N) bool array or None
+        Which slots this round uses (a neighbour whose value arrived); ``None``: every slot
+        (a regular graph, nothing lost).
+    alpha
+        The network's consensus weight.
+
+    Returns the ``(N, n)`` values of this round. Each member's row is the IEEE operations of
+    :func:`consensus_round` in its order: the sum ``0 + d_1 + d_2 + ...`` of the used
+    differences ``d_k = own - x_k`` over the slots in ascending neighbour id (``0 + d`` is the
+    scalar ``d + 0.0``; a slot not used adds nothing), then ``own - alpha * sum``. So the
+    ROS-free loop costs a few numpy calls a round instead of a Python call per member, with
+    the numbers each sensor node computes alone (``tests/test_core_sim.py``).
+    """
+    acc = np.zeros_like(x)
+    for k in range(index.shape[0]):
+        d = np.subtract(x, x.take(index[k], axis=0))
+        if heard is None:
+            acc += d
+        else:
+            np.add(acc, d, out=acc, where=heard[k][:, None])
+    acc *= alpha
+    return np.subtract(x, acc, out=acc)
 
 
 @dataclass(frozen=True)

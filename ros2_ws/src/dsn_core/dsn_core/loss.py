@@ -101,9 +101,10 @@ _derived_cache: dict[tuple[int, str], tuple[Network, Any]] = {}
 
 def _derived(network: Network, kind: str) -> Any:
     """A read-only array derived from ``network`` alone (``'full'``: :func:`full_masks`,
-    ``'slots'``: :func:`_slots`), computed once per network object: the robot checks and
-    converts a step's masks every step, and recomputing these was most of that cost. Keyed by
-    identity (a network is immutable), for the last :data:`_DERIVED_NETWORKS` networks."""
+    ``'slots'``: :func:`_slots`, ``'table'``: :func:`_table`), computed once per network
+    object: the robot checks and converts a step's masks every step, and recomputing these was
+    most of that cost. Keyed by identity (a network is immutable), for the last
+    :data:`_DERIVED_NETWORKS` networks."""
     key = (id(network), kind)
     hit = _derived_cache.get(key)
     if hit is not None and hit[0] is network:
@@ -111,6 +112,10 @@ def _derived(network: Network, kind: str) -> Any:
     if kind == 'full':
         value: Any = full_masks(network)
         value.flags.writeable = False
+    elif kind == 'table':
+        value = _table(network)
+        for arr in (value.index, value.present, value.bits):
+            arr.flags.writeable = False
     else:
         value = _slots(network)
         for arr in (value.recv, value.send, value.row, value.col, value.bit):
@@ -379,6 +384,51 @@ def _slots(network: Network) -> _Slots:
                   np.array(bit, dtype=np.uint64))
 
 
+@dataclass(frozen=True)
+class _Table:
+    """Each member's neighbours as slots: ``index[k, a]`` is the position of the ``k``-th
+    neighbour (ascending id) of member ``a`` (``a`` itself past its degree), ``present[k, a]``
+    whether ``a`` has a ``k``-th neighbour, ``bits[k] = k``."""
+
+    index: NDArray[np.intp]
+    present: NDArray[np.bool_]
+    bits: NDArray[np.uint64]
+    regular: bool
+
+
+def _table(network: Network) -> _Table:
+    sl: _Slots = _derived(network, 'slots')
+    N = network.size
+    D = int(sl.bit.max()) + 1 if sl.bit.size else 0
+    index = np.repeat(np.arange(N, dtype=np.intp)[None, :], D, axis=0)
+    present = np.zeros((D, N), dtype=bool)
+    k = sl.bit.astype(np.intp)
+    index[k, sl.row] = sl.col
+    present[k, sl.row] = True
+    return _Table(index, present, np.arange(D, dtype=np.uint64)[:, None], bool(present.all()))
+
+
+def round_slots(network: Network, masks: MaskArray | None
+                ) -> tuple[NDArray[np.intp], NDArray[np.bool_] | None]:
+    """The slots of :func:`dsn_core.estimator.network_round` for one step of ``network``.
+
+    Returns ``index`` (``(D, N)``: the member positions of each member's neighbours, ascending
+    id, ``D`` the largest degree) and ``heard`` (``(L, D, N)``: whether round ``l`` uses slot
+    ``k`` of member ``a``: a neighbour whose bit is set in the step's masks, every neighbour
+    when ``masks`` is ``None``), or ``heard = None`` when every round uses every slot (a
+    regular graph with nothing lost): the lock-step rounds then skip the selection.
+    """
+    tab: _Table = _derived(network, 'table')
+    if masks is None:
+        if tab.regular:
+            return tab.index, None
+        return tab.index, np.broadcast_to(tab.present, (network.L, *tab.present.shape))
+    if tab.regular and np.array_equal(masks, _derived(network, 'full')):
+        return tab.index, None
+    got = (np.asarray(masks, dtype=np.uint64)[:, None, :] >> tab.bits) & np.uint64(1)
+    return tab.index, got.astype(bool) & tab.present
+
+
 def emulated_masks(network: Network, seeds: ArrayLike, t: int, probability: float) -> MaskArray:
     """The masks of step ``t`` under i.i.d. loss, for one or many runs.
 
@@ -418,16 +468,6 @@ def emulated_masks(network: Network, seeds: ArrayLike, t: int, probability: floa
 def received_neighbours(network: Network, i: int, mask: int) -> tuple[int, ...]:
     """The neighbours of ``i`` whose bit is set in ``mask`` (ascending id)."""
     return tuple(j for k, j in enumerate(network.neighbours(i)) if (int(mask) >> k) & 1)
-
-
-def heard_in_round(network: Network, masks: MaskArray | None,
-                   rnd: int) -> dict[int, tuple[int, ...]]:
-    """Member -> the neighbours whose values round ``rnd`` (1-based) used, by the step's
-    ``(L, N)`` masks (``None``: lock-step, every neighbour)."""
-    if masks is None:
-        return {i: network.neighbours(i) for i in network.members}
-    return {i: received_neighbours(network, i, int(masks[rnd - 1, a]))
-            for a, i in enumerate(network.members)}
 
 
 def mask_of(network: Network, i: int, received: Iterable[int]) -> int:

@@ -31,15 +31,15 @@ from dsn_core import rng
 from dsn_core.bounds import DEFAULT_WINDOW
 from dsn_core.controller import Decision, TaskSwitchController
 from dsn_core.errors import LossModelError, ReconfigurationError
-from dsn_core.estimator import measure, SensorEstimator
+from dsn_core.estimator import measure, network_round, SensorEstimator
 from dsn_core.faults import Fault
 from dsn_core.loss import (
     bounds_note,
-    heard_in_round,
     LossModel,
     MaskArray,
     ReceiptPattern,
     RecordedReceipts,
+    round_slots,
 )
 from dsn_core.scenario import Network, Scenario
 
@@ -405,21 +405,21 @@ def sensor_step(sc: Scenario, net: Network, sensors: dict[int, SensorEstimator],
     consensus rounds, ``x_hat(t + 1)``; returns the masks used (``None``: lock-step).
 
     With ``receipts`` round ``l`` gives each sensor the neighbours its mask says arrived, in
-    ascending id, to the same :func:`~dsn_core.estimator.consensus_round`: with full masks
-    the very same calls as lock-step.
+    ascending id: with full masks the very same numbers as lock-step. The rounds run for all
+    members at once (:func:`~dsn_core.estimator.network_round`), with the bits each sensor's
+    own :func:`~dsn_core.estimator.consensus_round` computes.
     """
-    ys = {i: measure(sc.sensors[i].C, x, v[i][t - 1]) for i in net.members}
-    # Arrays, then consensus Values.
-    vals: dict[int, Any] = {i: sensors[i].local_update(t, ys[i]) for i in net.members}
+    xs = [sensors[i].local_update(t, measure(sc.sensors[i].C, x, v[i][t - 1]))
+          for i in net.members]
     masks = None if receipts is None else receipts.masks(net, t)
     if receipts is not None and masks is None:
         raise LossModelError('receipts', f'step {t}: no masks, the run cannot be reproduced')
+    index, heard = round_slots(net, masks)
+    vals = np.array(xs)
     for rnd in range(net.L):
-        heard = heard_in_round(net, masks, rnd + 1)
-        vals = {i: sensors[i].consensus(vals[i], [(j, vals[j]) for j in heard[i]])
-                for i in net.members}
-    for i in net.members:
-        sensors[i].finish_step(vals[i])
+        vals = network_round(vals, index, None if heard is None else heard[rnd], net.alpha)
+    for a, i in enumerate(net.members):
+        sensors[i].finish_step(vals[a])
     return masks
 
 
