@@ -214,6 +214,28 @@ def _norm(x: Array) -> Array:
     return np.sqrt(np.einsum('...k,...k->...', x, x))
 
 
+class _TaskRows:
+    """The per-run rows of the task tables for the runs' current tasks (runs ``r``).
+
+    ``e_idx`` 0-based task of each run; ``rep`` its reporting sensor's position; ``DT``
+    (R, n, dmax) ``D^T`` and ``c`` (R, dmax) its target area, ``radius``, ``dwell``;
+    ``member`` (Nt, R) whether sensor ``q`` is in run ``r``'s network; ``tstart_max`` the
+    latest start of a current task. Valid until a run switches.
+    """
+
+    def __init__(self, eta: NDArray[np.int64], tstart: NDArray[np.int64],
+                 rep_idx: NDArray[np.int64], DT_pad: Array, c_pad: Array, radius: Array,
+                 dwell: NDArray[np.int64], member: NDArray[np.bool_]) -> None:
+        self.e_idx = eta - 1
+        self.rep = rep_idx[self.e_idx]
+        self.DT = DT_pad[self.e_idx]
+        self.c = c_pad[self.e_idx]
+        self.radius = radius[self.e_idx]
+        self.dwell = dwell[self.e_idx]
+        self.member = member[self.e_idx].T
+        self.tstart_max = int(tstart.max())
+
+
 def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str = 'tight',
                    horizon: int | None = None, record_xhat: bool = False,
                    switching: bool = True,
@@ -344,6 +366,11 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
     rec_u = np.full((H, R, p), np.nan)
     rec_xhat = np.full((H, Nt, R, n), np.nan) if record_xhat else None
 
+    # What depends only on the runs' tasks (eta, tstart): gathered again after a switch.
+    tasks: _TaskRows | None = None
+    # The tight bounds once every run is past its task's last coefficient step: then they
+    # are the same each step until a switch (lossless only: under loss they are overridden).
+    saturated: tuple[Array, Array, Array, Array, Array] | None = None
     last_k = 0
     for k in range(H):
         if not alive.any():
@@ -353,12 +380,14 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         if progress is not None and k % 50 == 0:
             progress(k, H)
         every = bool(alive.all())
-        e_idx = eta - 1
+        if tasks is None:
+            tasks = _TaskRows(eta, tstart, rep_idx, DT_pad, c_pad, radius, dwell, member)
+        e_idx = tasks.e_idx
         m = t - tstart
         mi = np.minimum(m, Tmax)
         rr = r_pad[e_idx, mi]
         ur = u_pad[e_idx, mi]
-        xs = XH[rep_idx[e_idx], ar]
+        xs = XH[tasks.rep, ar]
         if bounds == 'paper':
             first = eta == 1
             j = np.where(first, m - 1, m)
@@ -372,28 +401,30 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             he_prev = he
             hbar_e, hbar_c = he, hc
             h_e, h_c, e_s = Dn[e_idx] * he, Dn[e_idx] * hc, he
+        elif saturated is not None:
+            hbar_e, hbar_c, h_e, h_c, e_s = saturated
         else:
             kk = np.minimum(m, Kmax - 1)
             abg = T_abg[e_idx, kk]                                 # (R, 3, Nmax + 4)
             vals = abg[:, 0] * eps0[:, None] + abg[:, 1] * c0[:, None] + abg[:, 2]
             hbar_e = np.max(vals[:, :Nmax], axis=1)
             hbar_c, h_e, h_c, e_s = (vals[:, Nmax + q] for q in range(4))
+            if realised is None and t - tasks.tstart_max >= Kmax - 1:
+                saturated = hbar_e, hbar_c, h_e, h_c, e_s
             if realised is not None:                               # overridden in place
                 hbar_c, h_e, h_c, e_s = (a.copy() for a in (hbar_c, h_e, h_c, e_s))
             if realised is not None and rec_gain is not None:
                 realised.override(hbar_e, hbar_c, h_e, h_c, e_s, rec_gain[k])
-        DT = DT_pad[e_idx]                                         # (R, n, dmax)
-        ck = c_pad[e_idx]
         if bounds == 'oracle':
-            f = _norm(_dot(X, DT) - ck)
+            f = _norm(_dot(X, tasks.DT) - tasks.c)
         else:                                                      # g_e, g_c
-            g = _norm(_dot(np.stack([xs, rr]), DT) - ck)
+            g = _norm(_dot(np.stack([xs, rr]), tasks.DT) - tasks.c)
             f = np.minimum(h_e + g[0], h_c + g[1])
-        hit = f <= radius[e_idx]
+        hit = f <= tasks.radius
         count = np.where(hit, count + 1, 0 if consecutive else count)
         # Record (pre-switch view, as the reference loop does).
         err = _norm(XH - X[None])                                  # (Nt, R)
-        est = np.max(np.where(member[e_idx].T, err, -np.inf), axis=0)
+        est = np.max(np.where(tasks.member, err, -np.inf), axis=0)
         row = np.stack([est, _norm(X - rr), f, h_e, h_c, hbar_e, hbar_c])
         if every:
             rec[:, k] = row
@@ -410,7 +441,7 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         steps[alive] = t
         live = alive
         # Accomplishment and switching.
-        acc_mask = live & (count >= dwell[e_idx]) & switching
+        acc_mask = live & (count >= tasks.dwell) & switching
         if acc_mask.any():
             switch_times[acc_mask, e_idx[acc_mask]] = t
             fin = acc_mask & (eta == d)
@@ -438,6 +469,7 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                 eta[sw] += 1
                 tstart[sw] = t
                 count[sw] = 0
+                tasks = saturated = None
                 rr = rr.copy()
                 ur = ur.copy()
                 rr[sw] = r_new
