@@ -163,8 +163,8 @@ class _TaskArrays:
     """One task's network in the batched form of the sensor step.
 
     ``idx`` its members' positions in the sorted sensor ids; ``CT`` (Nm, 1, n, M_max) and
-    ``GT`` (Nm, 1, M_max, n) the members' ``C_i^T`` and ``G_i^T``, zero-padded, and ``ACT``
-    (Nm, 1, n, n + M_max) ``[A^T, C_i^T]``; ``WL`` the lossless consensus of a step, ``W^L``
+    ``GT`` (Nm, M_max, n) the members' ``C_i^T`` and ``G_i^T``, zero-padded, and ``ACT``
+    (Nm, n, n + M_max) ``[A^T, C_i^T]``; ``WL`` the lossless consensus of a step, ``W^L``
     with ``W = I - alpha L`` (``None``: one member).
     """
 
@@ -182,15 +182,15 @@ def _task_arrays(sc: Scenario, pos: dict[int, int]) -> list[_TaskArrays]:
         net = task.network
         Nm = net.size
         CT = np.zeros((Nm, 1, sc.n, Mmax))
-        GT = np.zeros((Nm, 1, Mmax, sc.n))
+        GT = np.zeros((Nm, Mmax, sc.n))
         for a, i in enumerate(net.members):
             M_i = sc.sensors[i].C.shape[0]
             CT[a, 0, :, :M_i] = sc.sensors[i].C.T
-            GT[a, 0, :M_i, :] = net.gains[i].T
+            GT[a, :M_i, :] = net.gains[i].T
         WL = None
         if Nm > 1:
             WL = np.linalg.matrix_power(np.eye(Nm) - net.alpha * net.laplacian, net.L)
-        ACT = np.concatenate([np.broadcast_to(sc.A.T, (Nm, 1, sc.n, sc.n)), CT], axis=3)
+        ACT = np.concatenate([np.broadcast_to(sc.A.T, (Nm, sc.n, sc.n)), CT[:, 0]], axis=2)
         out.append(_TaskArrays(idx=np.array([pos[i] for i in net.members]), CT=CT, GT=GT,
                                ACT=ACT, WL=WL))
     return out
@@ -206,6 +206,20 @@ def _dot(x: Array, m: Array) -> Array:
     was computed in (``tests/test_montecarlo_chunks.py`` checks that none does).
     """
     return np.einsum('...k,...kj->...j', x, m)
+
+
+def _member_dot(x: Array, m: Array) -> Array:
+    """``x[a] @ m[a]`` of every member ``a``: ``x`` (Nm, R, k), ``m`` (Nm, k, j) -> (Nm, R, j)
+    (a transposed view).
+
+    The sums of :func:`_dot`, element by element (over ``k`` in order, a product and an add
+    at a time), with the runs as :func:`numpy.einsum`'s innermost loop: for a short ``j``
+    (the ``n + M`` columns of ``[A^T, C_i^T]``) several times faster than ``_dot``, whose
+    inner loop runs over ``j``. ``tests/test_montecarlo_chunks.py`` holds it to the same
+    numbers in every batch.
+    """
+    xt = np.ascontiguousarray(x.transpose(0, 2, 1))
+    return np.einsum('akr,akj->ajr', xt, m).transpose(0, 2, 1)
 
 
 def _norm(x: Array) -> Array:
@@ -502,8 +516,8 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             # Algorithm 2 for every member at once: A x_hat + B u_hat + G_i (y_i - C_i x_hat).
             y = _dot(Xr, ta.CT) + V
             u_hat = _dot(Xm - rq, K_T) + uq
-            XAC = _dot(Xm, ta.ACT)                                 # [x_hat A^T, x_hat C_i^T]
-            Xm = XAC[..., :n] + _dot(u_hat, B_T) + _dot(y - XAC[..., n:], ta.GT)
+            XAC = _member_dot(Xm, ta.ACT)                          # [x_hat A^T, x_hat C_i^T]
+            Xm = XAC[..., :n] + _dot(u_hat, B_T) + _member_dot(y - XAC[..., n:], ta.GT)
             if ta.WL is not None and loss_seeds is None:
                 Xm = np.einsum('ab,b...->a...', ta.WL, Xm)      # sum_b W^L_ab x_b, b in order
             elif net.size > 1 and loss is not None and loss_seeds is not None:
