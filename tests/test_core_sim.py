@@ -4,6 +4,7 @@ trigger, determinism, and the per-node functions."""
 from __future__ import annotations
 
 import dataclasses
+import zlib
 
 import numpy as np
 import pytest
@@ -21,7 +22,7 @@ from dsn_core.estimator import (
 )
 from dsn_core.loss import received_neighbours, round_slots
 from dsn_core.montecarlo import run_montecarlo
-from dsn_core.scenario import load_scenario, scenario_from_dict
+from dsn_core.scenario import load_scenario, scenario_from_dict, with_noise
 from dsn_core.simulate import simulate
 
 from helpers import assert_close, PAPER, raw, variant
@@ -123,6 +124,31 @@ def test_named_streams_are_independent(paper):
     w = rng.process_noise(paper, 9, 50)
     assert (np.abs(w) <= paper.process_noise.half_width).all()
     np.testing.assert_array_equal(rng.process_noise(paper, 9, 10), w[:10])
+
+
+@pytest.mark.parametrize('name', ['process', 'measurement/3', 'initial/12', ''])
+def test_batched_stream_states_are_numpys(name):
+    seeds = [0, 1, 7, 2 ** 31, 2 ** 32 - 1, 2 ** 32, 2 ** 64 + 3, 2 ** 127 + 11, 2 ** 128 - 1]
+    got = rng._pcg64_states(seeds, zlib.crc32(name.encode('utf-8')))
+    for s, (state, inc) in zip(seeds, got, strict=True):
+        want = rng.stream(s, name).bit_generator.state
+        assert want['state'] == {'state': state, 'inc': inc}, s
+        assert (want['has_uint32'], want['uinteger']) == (0, 0)
+
+
+@pytest.mark.parametrize('distribution', ['uniform', 'corner'])
+@pytest.mark.parametrize('which', ['paper', 'mixed'])
+def test_batched_draws_are_the_streams_draws(which, distribution, paper, mixed):
+    sc = with_noise(paper if which == 'paper' else mixed, distribution)
+    seeds = [2 ** 32 - 2, 2 ** 32 - 1, 2 ** 32, 5, 5, 2 ** 130]  # the last: draw_noise's path
+    for s, got in zip(seeds, rng.draw_noise_runs(sc, seeds, horizon=40), strict=True):
+        want = rng.draw_noise(sc, s, horizon=40)
+        assert got.w.tobytes() == want.w.tobytes()
+        for i in sorted(sc.sensors):
+            assert got.v[i].tobytes() == want.v[i].tobytes()
+            assert got.e0[i].tobytes() == want.e0[i].tobytes()
+    with pytest.raises(ValueError):                  # as SeedSequence raises for stream()
+        list(rng.draw_noise_runs(sc, [3, -1], horizon=40))
 
 
 def test_consensus_round_sums_neighbours_in_ascending_id():

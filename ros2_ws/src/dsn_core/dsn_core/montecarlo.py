@@ -141,16 +141,15 @@ class _Noise:
 
 
 def _draw(sc: Scenario, seeds: list[int], H: int) -> _Noise:
-    """The named streams of every run (:func:`dsn_core.rng.draw_noise`), one run at a time
-    into preallocated arrays (no second copy of the whole experiment's noise)."""
+    """The named streams of every run (:func:`dsn_core.rng.draw_noise_runs`), one run at a
+    time into preallocated arrays (no second copy of the whole experiment's noise)."""
     ids = sorted(sc.sensors)
     R, n = len(seeds), sc.n
     Mmax = max(sc.sensors[i].C.shape[0] for i in ids)
     w = np.empty((R, H, n))
     v = np.zeros((R, len(ids), H, Mmax))
     xh = np.empty((len(ids), R, n))
-    for j, s in enumerate(seeds):
-        tr = rng.draw_noise(sc, s, horizon=H)
+    for j, tr in enumerate(rng.draw_noise_runs(sc, seeds, horizon=H)):
         w[j] = tr.w
         for q, i in enumerate(ids):
             v[j, q, :, :tr.v[i].shape[1]] = tr.v[i]

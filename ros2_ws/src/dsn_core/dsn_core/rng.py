@@ -14,6 +14,7 @@ draws of the ROS-free simulator exactly, node by node.
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 import zlib
 
@@ -29,6 +30,75 @@ def stream(seed: int, name: str) -> np.random.Generator:
     """The generator of stream ``name`` for ``seed``."""
     key = zlib.crc32(name.encode('utf-8'))
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(key,))))
+
+
+# numpy's SeedSequence (numpy/random/bit_generator.pyx, stream-compatible across versions by
+# NumPy's policy) and PCG64 seeding (pcg64.h), for :func:`_pcg64_states`.
+_POOL = 4
+_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43b0d7e5, 0x931e8875, 0x8b51f9dd, 0x58f38ded
+_MIX_L, _MIX_R = 0xca01f9dd, 0x4973f715
+_PCG_MULT = (2549297995355413924 << 64) + 4865540595714422341
+_MASK128 = (1 << 128) - 1
+
+
+def _hashmix(value: NDArray[np.uint32], const: int) -> tuple[NDArray[np.uint32], int]:
+    """SeedSequence's ``hashmix`` of ``value`` (element-wise, mod 2^32) and the next constant."""
+    value = value ^ np.uint32(const)
+    const = (const * _MULT_A) & 0xFFFFFFFF
+    value = value * np.uint32(const)
+    return value ^ (value >> np.uint32(16)), const
+
+
+def _mix(x: NDArray[np.uint32], y: NDArray[np.uint32]) -> NDArray[np.uint32]:
+    r = np.uint32(_MIX_L) * x - np.uint32(_MIX_R) * y
+    return r ^ (r >> np.uint32(16))
+
+
+def _pcg64_states(seeds: Sequence[int], key: int) -> list[tuple[int, int]]:
+    """``(state, inc)`` of ``PCG64(SeedSequence(seed, spawn_key=(key,)))`` for every seed in
+    ``seeds`` (each ``0 <= seed < 2**128``, ``0 <= key < 2**32``), the seeds' SeedSequence
+    hashes computed side by side: the same states as numpy's, bit for bit
+    (``tests/test_core_sim.py`` compares them), without a SeedSequence object per seed.
+
+    The entropy of a seed below 2^128 with a one-word spawn key is 5 words: the seed's four
+    32-bit words (least significant first) and the key; 4 are hashed into the pool, every
+    pool word is mixed with every other, then the key into each; the pool gives 8 output
+    words, 4 uint64 ``s_hi, s_lo, i_hi, i_lo`` that seed PCG64 with state ``s`` and
+    sequence ``i``.
+    """
+    big = [int(s) for s in seeds]
+    ent = np.array([[(s >> (32 * w)) & 0xFFFFFFFF for w in range(_POOL)] + [key]
+                    for s in big], dtype=np.uint32).T                    # (5, seeds)
+    const = _INIT_A
+    pool = []
+    for w in range(_POOL):
+        h, const = _hashmix(ent[w], const)
+        pool.append(h)
+    for src in range(_POOL):
+        for dst in range(_POOL):
+            if src != dst:
+                h, const = _hashmix(pool[src], const)
+                pool[dst] = _mix(pool[dst], h)
+    for dst in range(_POOL):
+        h, const = _hashmix(ent[_POOL], const)
+        pool[dst] = _mix(pool[dst], h)
+    const = _INIT_B
+    words = []
+    for w in range(8):
+        v = pool[w % _POOL] ^ np.uint32(const)
+        const = (const * _MULT_B) & 0xFFFFFFFF
+        v = v * np.uint32(const)
+        words.append(v ^ (v >> np.uint32(16)))
+    w64 = [words[2 * q].astype(np.uint64) | (words[2 * q + 1].astype(np.uint64) << np.uint64(32))
+           for q in range(4)]
+    out = []
+    for s_hi, s_lo, i_hi, i_lo in zip(*(a.tolist() for a in w64), strict=True):
+        inc = ((((i_hi << 64) | i_lo) << 1) | 1) & _MASK128
+        state = inc                                        # step from 0: 0 * mult + inc
+        state = (state + ((s_hi << 64) | s_lo)) & _MASK128
+        state = (state * _PCG_MULT + inc) & _MASK128
+        out.append((state, inc))
+    return out
 
 
 def draw(spec: NoiseSpec, gen: np.random.Generator, shape: tuple[int, ...]) -> Array:
@@ -90,3 +160,37 @@ def draw_noise(scenario: Scenario, seed: int, *, horizon: int | None = None) -> 
         w=process_noise(scenario, seed, H),
         v={i: measurement_noise(scenario, seed, i, H) for i in ids},
         e0={i: initial_error(scenario, seed, i) for i in ids})
+
+
+def draw_noise_runs(scenario: Scenario, seeds: Sequence[int], *,
+                    horizon: int | None = None) -> Iterator[NoiseTrace]:
+    """:func:`draw_noise` of each of ``seeds`` in turn: the same streams and numbers, their
+    generators' states computed for all seeds at once (:func:`_pcg64_states`) and loaded
+    into one reused generator, instead of a SeedSequence and a PCG64 built per stream.
+
+    Seeds outside ``[0, 2**128)`` go through :func:`draw_noise` (which raises for negative
+    seeds, as :func:`stream` does).
+    """
+    H = scenario.horizon if horizon is None else horizon
+    if not all(0 <= s < 2 ** 128 for s in seeds):
+        yield from (draw_noise(scenario, s, horizon=H) for s in seeds)
+        return
+    ids = sorted(scenario.sensors)
+    bg = np.random.PCG64(0)
+    gen = np.random.Generator(bg)
+    names = (['process'] + [f'measurement/{i}' for i in ids] + [f'initial/{i}' for i in ids])
+    states = {name: _pcg64_states(seeds, zlib.crc32(name.encode('utf-8'))) for name in names}
+
+    def take(name: str, j: int, spec: NoiseSpec, shape: tuple[int, ...]) -> Array:
+        state, inc = states[name][j]
+        bg.state = {'bit_generator': 'PCG64', 'state': {'state': state, 'inc': inc},
+                    'has_uint32': 0, 'uinteger': 0}
+        return draw(spec, gen, shape)
+
+    for j in range(len(seeds)):
+        yield NoiseTrace(
+            w=take('process', j, scenario.process_noise, (H, scenario.n)),
+            v={i: take(f'measurement/{i}', j, scenario.measurement_noise,
+                       (H, scenario.sensors[i].C.shape[0])) for i in ids},
+            e0={i: take(f'initial/{i}', j, scenario.initial_error, (scenario.n,))
+                for i in ids})
