@@ -221,6 +221,16 @@ def _member_dot(x: Array, m: Array) -> Array:
     return np.einsum('akr,akj->ajr', xt, m).transpose(0, 2, 1)
 
 
+def _run_dot(x: Array, m_r: Array) -> Array:
+    """``x[..., r, :] @ m[r]`` of every run ``r``: ``x`` (..., R, k) and ``m`` given as
+    ``m_r`` (k, j, R) -> (..., R, j), C-contiguous.
+
+    As :func:`_member_dot`: the sums of :func:`_dot` with the runs as the innermost loop.
+    """
+    xt = np.ascontiguousarray(np.swapaxes(x, -1, -2))
+    return np.ascontiguousarray(np.swapaxes(np.einsum('...kr,kjr->...jr', xt, m_r), -1, -2))
+
+
 def _norm(x: Array) -> Array:
     """``||x||`` over the last axis, as ``sqrt(x . x)`` by :func:`numpy.einsum` (the same in
     every batch, as :func:`_dot`)."""
@@ -231,7 +241,8 @@ class _TaskRows:
     """The per-run rows of the task tables for the runs' current tasks (runs ``r``).
 
     ``e_idx`` 0-based task of each run; ``rep`` its reporting sensor's position; ``DT``
-    (R, n, dmax) ``D^T`` and ``c`` (R, dmax) its target area, ``radius``, ``dwell``;
+    ``D^T`` (n, dmax, R: for :func:`_run_dot`) and ``c`` (R, dmax) its target area,
+    ``radius``, ``dwell``;
     ``member`` (Nt, R) whether sensor ``q`` is in run ``r``'s network; ``tstart_max`` the
     latest start of a current task. Valid until a run switches.
     """
@@ -241,7 +252,7 @@ class _TaskRows:
                  dwell: NDArray[np.int64], member: NDArray[np.bool_]) -> None:
         self.e_idx = eta - 1
         self.rep = rep_idx[self.e_idx]
-        self.DT = DT_pad[self.e_idx]
+        self.DT = np.ascontiguousarray(DT_pad[self.e_idx].transpose(1, 2, 0))
         self.c = c_pad[self.e_idx]
         self.radius = radius[self.e_idx]
         self.dwell = dwell[self.e_idx]
@@ -429,9 +440,9 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             if realised is not None and rec_gain is not None:
                 realised.override(hbar_e, hbar_c, h_e, h_c, e_s, rec_gain[k])
         if bounds == 'oracle':
-            f = _norm(_dot(X, tasks.DT) - tasks.c)
+            f = _norm(_run_dot(X, tasks.DT) - tasks.c)
         else:                                                      # g_e, g_c
-            g = _norm(_dot(np.stack([xs, rr]), tasks.DT) - tasks.c)
+            g = _norm(_run_dot(np.stack([xs, rr]), tasks.DT) - tasks.c)
             f = np.minimum(h_e + g[0], h_c + g[1])
         hit = f <= tasks.radius
         count = np.where(hit, count + 1, 0 if consecutive else count)
