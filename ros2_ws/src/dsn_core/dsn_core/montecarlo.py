@@ -242,9 +242,10 @@ class _TaskRows:
 
     ``e_idx`` 0-based task of each run; ``rep`` its reporting sensor's position; ``DT``
     ``D^T`` (n, dmax, R: for :func:`_run_dot`) and ``c`` (R, dmax) its target area,
-    ``radius``, ``dwell``;
-    ``member`` (Nt, R) whether sensor ``q`` is in run ``r``'s network; ``tstart_max`` the
-    latest start of a current task. Valid until a run switches.
+    ``radius``, ``dwell``; ``sensors`` the positions of the sensors in some run's network,
+    ``in_net`` (sensors, R) whether ``sensors[q]`` is in run ``r``'s, ``None`` if all are in
+    every run's (the runs share one task); ``tstart_max`` the latest start of a current
+    task. Valid until a run switches.
     """
 
     def __init__(self, eta: NDArray[np.int64], tstart: NDArray[np.int64],
@@ -256,7 +257,10 @@ class _TaskRows:
         self.c = c_pad[self.e_idx]
         self.radius = radius[self.e_idx]
         self.dwell = dwell[self.e_idx]
-        self.member = member[self.e_idx].T
+        in_net = member[self.e_idx].T                              # (Nt, R)
+        self.sensors = np.nonzero(in_net.any(axis=1))[0]
+        in_net = in_net[self.sensors]
+        self.in_net = None if in_net.all() else in_net
         self.tstart_max = int(tstart.max())
 
 
@@ -447,8 +451,10 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         hit = f <= tasks.radius
         count = np.where(hit, count + 1, 0 if consecutive else count)
         # Record (pre-switch view, as the reference loop does).
-        err = _norm(XH - X[None])                                  # (Nt, R)
-        est = np.max(np.where(tasks.member, err, -np.inf), axis=0)
+        err = _norm(XH[tasks.sensors] - X[None])                   # (sensors, R)
+        if tasks.in_net is not None:
+            err = np.where(tasks.in_net, err, -np.inf)
+        est = np.max(err, axis=0)
         row = np.stack([est, _norm(X - rr), f, h_e, h_c, hbar_e, hbar_c])
         if every:
             rec[:, k] = row
