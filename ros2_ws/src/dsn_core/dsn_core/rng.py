@@ -14,8 +14,9 @@ draws of the ROS-free simulator exactly, node by node.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+import functools
 import zlib
 
 import numpy as np
@@ -130,21 +131,33 @@ class NoiseTrace:
     e0: dict[int, Array]
 
 
+def _process(scenario: Scenario, gen: np.random.Generator, horizon: int) -> Array:
+    return draw(scenario.process_noise, gen, (horizon, scenario.n))
+
+
+def _measurement(scenario: Scenario, sensor_id: int, gen: np.random.Generator,
+                 horizon: int) -> Array:
+    return draw(scenario.measurement_noise, gen,
+                (horizon, scenario.sensors[sensor_id].C.shape[0]))
+
+
+def _initial(scenario: Scenario, sensor_id: int, gen: np.random.Generator) -> Array:
+    return draw(scenario.initial_error, gen, (scenario.n,))
+
+
 def process_noise(scenario: Scenario, seed: int, horizon: int) -> Array:
     """``w(t)`` for ``t = 1..horizon`` as an (horizon, n) array."""
-    return draw(scenario.process_noise, stream(seed, 'process'), (horizon, scenario.n))
+    return _process(scenario, stream(seed, 'process'), horizon)
 
 
 def measurement_noise(scenario: Scenario, seed: int, sensor_id: int, horizon: int) -> Array:
     """``v_i(t)`` of sensor ``sensor_id`` for ``t = 1..horizon`` as (horizon, M_i)."""
-    M_i = scenario.sensors[sensor_id].C.shape[0]
-    return draw(scenario.measurement_noise, stream(seed, f'measurement/{sensor_id}'),
-                (horizon, M_i))
+    return _measurement(scenario, sensor_id, stream(seed, f'measurement/{sensor_id}'), horizon)
 
 
 def initial_error(scenario: Scenario, seed: int, sensor_id: int) -> Array:
     """``x_hat_i(1) - x(1)`` of sensor ``sensor_id``."""
-    return draw(scenario.initial_error, stream(seed, f'initial/{sensor_id}'), (scenario.n,))
+    return _initial(scenario, sensor_id, stream(seed, f'initial/{sensor_id}'))
 
 
 def initial_estimate(scenario: Scenario, seed: int, sensor_id: int) -> Array:
@@ -152,14 +165,20 @@ def initial_estimate(scenario: Scenario, seed: int, sensor_id: int) -> Array:
     return scenario.x1 + initial_error(scenario, seed, sensor_id)
 
 
+def _trace(scenario: Scenario, horizon: int,
+           gen: Callable[[str], np.random.Generator]) -> NoiseTrace:
+    """Every draw of a run, stream ``name``'s generator given by ``gen(name)``."""
+    ids = sorted(scenario.sensors)
+    return NoiseTrace(
+        w=_process(scenario, gen('process'), horizon),
+        v={i: _measurement(scenario, i, gen(f'measurement/{i}'), horizon) for i in ids},
+        e0={i: _initial(scenario, i, gen(f'initial/{i}')) for i in ids})
+
+
 def draw_noise(scenario: Scenario, seed: int, *, horizon: int | None = None) -> NoiseTrace:
     """Every draw of a run with ``seed`` (for all sensors of the scenario)."""
     H = scenario.horizon if horizon is None else horizon
-    ids = sorted(scenario.sensors)
-    return NoiseTrace(
-        w=process_noise(scenario, seed, H),
-        v={i: measurement_noise(scenario, seed, i, H) for i in ids},
-        e0={i: initial_error(scenario, seed, i) for i in ids})
+    return _trace(scenario, H, lambda name: stream(seed, name))
 
 
 def draw_noise_runs(scenario: Scenario, seeds: Sequence[int], *,
@@ -175,22 +194,17 @@ def draw_noise_runs(scenario: Scenario, seeds: Sequence[int], *,
     if not all(0 <= s < 2 ** 128 for s in seeds):
         yield from (draw_noise(scenario, s, horizon=H) for s in seeds)
         return
-    ids = sorted(scenario.sensors)
     bg = np.random.PCG64(0)
     gen = np.random.Generator(bg)
-    names = (['process'] + [f'measurement/{i}' for i in ids] + [f'initial/{i}' for i in ids])
-    states = {name: _pcg64_states(seeds, zlib.crc32(name.encode('utf-8'))) for name in names}
+    states: dict[str, list[tuple[int, int]]] = {}
 
-    def take(name: str, j: int, spec: NoiseSpec, shape: tuple[int, ...]) -> Array:
+    def loaded(j: int, name: str) -> np.random.Generator:
+        if name not in states:
+            states[name] = _pcg64_states(seeds, zlib.crc32(name.encode('utf-8')))
         state, inc = states[name][j]
         bg.state = {'bit_generator': 'PCG64', 'state': {'state': state, 'inc': inc},
                     'has_uint32': 0, 'uinteger': 0}
-        return draw(spec, gen, shape)
+        return gen
 
     for j in range(len(seeds)):
-        yield NoiseTrace(
-            w=take('process', j, scenario.process_noise, (H, scenario.n)),
-            v={i: take(f'measurement/{i}', j, scenario.measurement_noise,
-                       (H, scenario.sensors[i].C.shape[0])) for i in ids},
-            e0={i: take(f'initial/{i}', j, scenario.initial_error, (scenario.n,))
-                for i in ids})
+        yield _trace(scenario, H, functools.partial(loaded, j))
