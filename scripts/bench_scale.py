@@ -307,6 +307,9 @@ def process_rate(g: Generated, workdir: Path, timeout: float) -> dict[str, Any]:
             round(len(nodes) / (os.cpu_count() or 1), 1), 'exit_status': proc.returncode,
             'steps': s['steps'], 'mission_complete': s['mission_complete'],
             'bit_for_bit': diff is None, **({} if diff is None else {'difference': diff}),
+            'stop_reason': s.get('stop_reason'),
+            # Messages sent that the bag lacks (None: not compared, e.g. a stopped run).
+            'bag_lost': None if s.get('bag_lost') is None else sum(s['bag_lost'].values()),
             'mission_s': round(mission, 2), 'wall_s': round(s['wall_seconds'], 2),
             'startup_s': round(s['wall_seconds'] - mission, 2),
             'steps_per_s': round(s['steps'] / mission, 2) if mission > 0 else None,
@@ -456,7 +459,7 @@ def main() -> int:
                           f"{row['mission_s']} s ({row['steps_per_s']} steps/s), start-up "
                           f"{row['startup_s']} s, peak memory per node {mem.get('median')} MB "
                           f"(max {mem.get('max')}, all {mem.get('total')}), bit for bit: "
-                          f"{row['bit_for_bit']}, mission "
+                          f"{row['bit_for_bit']}, bag lost {row['bag_lost']}, mission "
                           f"{'complete' if row['mission_complete'] else 'NOT complete'}",
                           flush=True)
     except DsnCoreError as exc:

@@ -154,6 +154,34 @@ def test_sensor_id_not_in_the_scenario_is_rejected(ros_context):
         SensorNode(context=ros_context, parameter_overrides=params(sensor_id=99))
 
 
+def test_the_stall_watchdog_takes_a_recorder_behind_the_run_for_progress(ros_context, tmp_path,
+                                                                        monkeypatch):
+    """No step decided for ``stall_timeout`` ends the run, unless the bag took messages of the
+    step protocol meanwhile: a recorder behind the run (its queue in order, decisions behind
+    thousands of consensus values) is not a stalled run."""
+    import dsn_bag.recorder_node as rn
+    node = RecorderNode(context=ros_context, parameter_overrides=params(
+        stall_timeout=1.0, bag_dir=str(tmp_path / 'bag')))
+    try:
+        clock = [100.0]
+        monkeypatch.setattr(rn.time, 'monotonic', lambda: clock[0])
+        node.on_ready()
+        assert node.bag is not None
+        for _ in range(4):           # 3 s without a decision, step messages still coming
+            clock[0] += 0.75
+            node.bag.step_messages += 40
+            node._check_stall()
+            assert node.stop_reason is None
+        clock[0] += 0.75             # nothing at all for 0.75 s: not yet
+        node._check_stall()
+        assert node.stop_reason is None
+        clock[0] += 0.5              # 1.25 s
+        node._check_stall()
+        assert node.stop_reason == 'stalled: no step decided for 1 s after step 0'
+    finally:
+        node.destroy_node()
+
+
 def _with_args(ros_domain_id: int, args: list[str], make, check=None):
     """Create a node in a context initialised with ``--ros-args args``; return its parameter
     values (and run ``check(node)`` before it is destroyed)."""

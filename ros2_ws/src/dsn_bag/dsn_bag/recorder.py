@@ -39,6 +39,10 @@ DRAIN_MAX = 5.0
 #: How often (s, wall clock) the messages received so far are put into the bag's file: the
 #: most a SIGKILLed recorder loses is what it received in this long.
 FLUSH_PERIOD = 0.2
+#: The topics (by kind) of the step protocol itself, whose every message belongs to some step:
+#: none is sent while the run is stalled (the recovery's questions and the health topics are
+#: not among them).
+STEP_KINDS = frozenset({'consensus', 'measurement', 'estimate'})
 
 
 def reader_qos(offered: QoSProfile) -> QoSProfile:
@@ -66,6 +70,9 @@ class BagRecorder:
                                                          namespace=ns, rate=rate,
                                                          window=window))
         self.errors = 0
+        #: Messages of the step protocol received (consensus values, measurements and
+        #: estimates of some step): the recorder's stall watchdog counts them as progress.
+        self.step_messages = 0
         self.last_receive = time.monotonic()
         #: While draining a run stopped because it diverged at some step (its nodes send on
         #: until they are stopped): that step's log time, and when a message of an earlier
@@ -87,7 +94,8 @@ class BagRecorder:
         for spec in specs:
             msg_type = topics.TYPES[spec.kind]
             sub = node.subscribe(msg_type, spec.name,
-                                 self._writer_of(layout.resolve(spec.name, ns)),
+                                 self._writer_of(layout.resolve(spec.name, ns),
+                                                 spec.kind in STEP_KINDS),
                                  reader_qos(spec.qos))
             self.subs.append(sub)
             node.require(sub.get_publisher_count, need.get(spec.name, 1),
@@ -103,11 +111,12 @@ class BagRecorder:
         """Messages written per (absolute) topic."""
         return dict(self.writer.counts)
 
-    def _writer_of(self, topic: str) -> Callable[[bytes], None]:
+    def _writer_of(self, topic: str, step: bool) -> Callable[[bytes], None]:
         write = self.writer.write
 
         def cb(raw: bytes) -> None:
             self.last_receive = time.monotonic()
+            self.step_messages += step
             if self.writer.closed:
                 return
             try:

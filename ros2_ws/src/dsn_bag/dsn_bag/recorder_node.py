@@ -113,7 +113,7 @@ class RecorderNode(LockStepNode):
         self.rt_log = RealTimeLog()
         self.origin = origin if origin > 0 else self.t_created
         self._last_progress = time.monotonic()
-        self._last_rows = 0
+        self._last_rows = (0, 0)
         #: The complete rows ``1..k`` found so far, in step order (:meth:`_check_finite`).
         self._rows_through = 0
         #: The row count and the time of the last progress line (:meth:`_log_progress`).
@@ -236,7 +236,11 @@ class RecorderNode(LockStepNode):
         if self.recorded or self.end is not None or self.stop_reason is not None:
             self._stall_timer.cancel()
             return
-        steps = len(self.diags)
+        # Progress: a step decided, or (recording) a message of the step protocol taken. A
+        # recorder behind the run (28 processes on 2 cores, the bag taking every consensus
+        # value) processes its queue in order and sees no decision for seconds while the run
+        # goes on; a stalled run sends no step message at all.
+        steps = (len(self.diags), 0 if self.bag is None else self.bag.step_messages)
         now = time.monotonic()
         if steps != self._last_rows:
             self._last_rows, self._last_progress = steps, now
