@@ -32,9 +32,11 @@
     bag_dir: ""
 
     # stall_timeout: end the run (summary.json stop_reason "stalled: ...", exit status 5) when
-    # no step has been decided for this long after the start: the backstop for a node that
-    # hangs without losing its DDS liveliness (a dead or stopped process is found through its
-    # liveliness within ~0.5 s). 0 = never. Unit: s. Range: 0..1e6. Default: 10.0.
+    # no step has been decided for this long after the start (nor, when recording, any
+    # consensus value, measurement or estimate taken by the bag: a recorder behind the run is
+    # not a stalled run): the backstop for a node that hangs without losing its DDS
+    # liveliness (a dead or stopped process is found through its liveliness within ~0.5 s).
+    # 0 = never. Unit: s. Range: 0..1e6. Default: 10.0.
     stall_timeout: 10.0
 
     # receipts: the sensors' estimates carry receipt masks (real time, emulated loss):

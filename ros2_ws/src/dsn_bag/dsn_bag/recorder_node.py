@@ -98,8 +98,9 @@ class RecorderNode(LockStepNode):
                                  'directory (must not exist; empty = do not record)'))
         self.stall_timeout = float(self.param(
             'stall_timeout', DEFAULTS['stall_timeout'],
-            'end the run when no step is decided for this long after the start (a node that '
-            'hangs without losing its liveliness); 0 = never', float_range=(0.0, 1e6)))
+            'end the run when no step is decided (nor, recording, a step message taken by the '
+            'bag) for this long after the start (a node that hangs without losing its '
+            'liveliness); 0 = never', float_range=(0.0, 1e6)))
         self.with_receipts = bool(self.param(
             'receipts', DEFAULTS['receipts'],
             "the sensors' estimates carry receipt masks (real time, emulated loss): collect "
