@@ -320,6 +320,24 @@ def process_rate(g: Generated, workdir: Path, timeout: float) -> dict[str, Any]:
             'cpu_s_total': round(sum(cpu.values()), 1)}
 
 
+def _skipped(out: dict[str, Any], kind: str, key: str, budget: float, N: int,
+             made: dict[int, Generated]) -> bool:
+    """Whether size ``N`` of part ``kind`` is skipped (said, and noted in
+    ``out[kind_skipped]``): the last run's ``key`` seconds were over ``budget``, or there is no
+    generated scenario for it."""
+    rows = out[f'{kind}_by_N']
+    last = rows[-1] if rows else None
+    why = None
+    if last is not None and last.get(key, 0) > budget:
+        why = f"N = {last['N']} took {last[key]} s > {budget:g} s"
+    elif N not in made:
+        why = f'no generated scenario for N = {N} (see core_by_N)'
+    if why is not None:
+        out[f'{kind}_skipped'].append({'N': N, 'reason': why})
+        print(f'  N = {N}: skipped ({why})', flush=True)
+    return why is not None
+
+
 def fit(rows: list[dict[str, Any]], per_round: bool = False) -> dict[str, Any]:
     """``seconds per step = a + b N degree L`` (with ``per_round``: ``a + r L + b N degree
     L``, the fixed cost of a round's few numpy calls apart) over the core rows, by least
@@ -415,16 +433,7 @@ def main() -> int:
                   flush=True)
             with tempfile.TemporaryDirectory(prefix='bench_scale_') as tmp:
                 for N in args.ros_sizes:
-                    last = out['ros_by_N'][-1] if out['ros_by_N'] else None
-                    why = None
-                    if last is not None and last['mission_s'] > args.ros_budget:
-                        why = (f"N = {last['N']} took {last['mission_s']} s > "
-                               f'{args.ros_budget:g} s')
-                    elif N not in made:
-                        why = f'no generated scenario for N = {N} (see core_by_N)'
-                    if why is not None:
-                        out['ros_skipped'].append({'N': N, 'reason': why})
-                        print(f'  N = {N}: skipped ({why})', flush=True)
+                    if _skipped(out, 'ros', 'mission_s', args.ros_budget, N, made):
                         continue
                     row = ros_rate(made[N], Path(tmp), args.ros_budget)
                     out['ros_by_N'].append(row)
@@ -437,16 +446,7 @@ def main() -> int:
             print('as processes: scripts/launch.sh, one process per node, recorded', flush=True)
             with tempfile.TemporaryDirectory(prefix='bench_scale_') as tmp:
                 for N in args.process_sizes:
-                    last = out['process_by_N'][-1] if out['process_by_N'] else None
-                    why = None
-                    if last is not None and last.get('wall_s', 0) > args.process_budget:
-                        why = (f"N = {last['N']} took {last['wall_s']} s > "
-                               f'{args.process_budget:g} s')
-                    elif N not in made:
-                        why = f'no generated scenario for N = {N} (see core_by_N)'
-                    if why is not None:
-                        out['process_skipped'].append({'N': N, 'reason': why})
-                        print(f'  N = {N}: skipped ({why})', flush=True)
+                    if _skipped(out, 'process', 'wall_s', args.process_budget, N, made):
                         continue
                     row = process_rate(made[N], Path(tmp), 4 * args.process_budget)
                     out['process_by_N'].append(row)
