@@ -182,6 +182,27 @@ def test_the_stall_watchdog_takes_a_recorder_behind_the_run_for_progress(ros_con
         node.destroy_node()
 
 
+def test_a_publish_cut_by_sigterm_is_an_interruption_not_a_crash(ros_domain_id, monkeypatch):
+    """A node stopped in the middle of a step (rclpy's SIGTERM handler shuts the context
+    down; the callback's next publish then fails) ends quietly; the same error with the
+    context alive is a crash and propagates."""
+    from rclpy._rclpy_pybind11 import RCLError
+
+    from dsn_runtime import runtime
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(ros_domain_id))
+
+    def cut(_executor, _node):
+        rclpy.shutdown()             # what the SIGTERM handler does
+        raise RCLError("Failed to publish: publisher's context is invalid")
+
+    def broken(_executor, _node):
+        raise RCLError('Failed to publish: something else')
+
+    runtime.run(lambda: rclpy.create_node('cut'), args=[], serve=cut)
+    with pytest.raises(RCLError, match='something else'):
+        runtime.run(lambda: rclpy.create_node('broken'), args=[], serve=broken)
+
+
 def _with_args(ros_domain_id: int, args: list[str], make, check=None):
     """Create a node in a context initialised with ``--ros-args args``; return its parameter
     values (and run ``check(node)`` before it is destroyed)."""

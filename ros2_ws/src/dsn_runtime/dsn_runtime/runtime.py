@@ -170,11 +170,13 @@ def run(node_factory: Callable[[], AnyNode], args: list[str] | None = None, *,
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:
-        if node is not None or rclpy.ok():
+        if rclpy.ok():
             raise
-        # SIGINT/SIGTERM while the node was being built (the context is shut down, so creating
-        # the next endpoint fails): an interruption, not a crash.
-        print('interrupted while the node was starting up', file=sys.stderr)
+        # SIGINT/SIGTERM shut the context down while the node was being built (creating the
+        # next endpoint fails) or in the middle of a callback (its next publish fails: a run
+        # stopped mid-step): an interruption, not a crash.
+        if node is None:
+            print('interrupted while the node was starting up', file=sys.stderr)
     finally:
         if node is not None:
             close = getattr(node, 'close', None)
