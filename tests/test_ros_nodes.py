@@ -157,8 +157,8 @@ def test_sensor_id_not_in_the_scenario_is_rejected(ros_context):
 def test_the_stall_watchdog_takes_a_recorder_behind_the_run_for_progress(ros_context, tmp_path,
                                                                         monkeypatch):
     """No step decided for ``stall_timeout`` ends the run, unless the bag took messages of the
-    step protocol meanwhile: a recorder behind the run (its queue in order, decisions behind
-    thousands of consensus values) is not a stalled run."""
+    step protocol meanwhile (a recorder behind the run, its decisions queued behind thousands
+    of consensus values) or the recorder itself did not run (a check far past its period)."""
     import dsn_bag.recorder_node as rn
     node = RecorderNode(context=ros_context, parameter_overrides=params(
         stall_timeout=1.0, bag_dir=str(tmp_path / 'bag')))
@@ -167,15 +167,19 @@ def test_the_stall_watchdog_takes_a_recorder_behind_the_run_for_progress(ros_con
         monkeypatch.setattr(rn.time, 'monotonic', lambda: clock[0])
         node.on_ready()
         assert node.bag is not None
-        for _ in range(4):           # 3 s without a decision, step messages still coming
-            clock[0] += 0.75
+        for _ in range(12):          # 3 s without a decision, step messages still coming
+            clock[0] += 0.25
             node.bag.step_messages += 40
             node._check_stall()
             assert node.stop_reason is None
-        clock[0] += 0.75             # nothing at all for 0.75 s: not yet
+        clock[0] += 30.0             # the recorder did not run for 30 s (SIGSTOP): no verdict
         node._check_stall()
         assert node.stop_reason is None
-        clock[0] += 0.5              # 1.25 s
+        for _ in range(2):           # nothing at all for 0.75 s of running: not yet
+            clock[0] += 0.25
+            node._check_stall()
+        assert node.stop_reason is None
+        clock[0] += 0.25             # 1.0 s
         node._check_stall()
         assert node.stop_reason == 'stalled: no step decided for 1 s after step 0'
     finally:

@@ -190,11 +190,11 @@ class RecorderNode(LockStepNode):
 
     def on_ready(self) -> None:
         """Start the stall watchdog (a bound on every wait: no run hangs forever)."""
-        self._last_progress = time.monotonic()
+        self._last_progress = self._last_check = time.monotonic()
         self._progress_timer = self.create_timer(PROGRESS_PERIOD, self._log_progress)
         if self.stall_timeout > 0:
-            self._stall_timer = self.create_timer(min(0.5, self.stall_timeout / 4),
-                                                  self._check_stall)
+            self._stall_period = min(0.5, self.stall_timeout / 4)
+            self._stall_timer = self.create_timer(self._stall_period, self._check_stall)
 
     def _log_progress(self) -> None:
         """Log the first complete row, then every :data:`PROGRESS_LOG_EVERY` s the count."""
@@ -243,6 +243,12 @@ class RecorderNode(LockStepNode):
         # goes on; a stalled run sends no step message at all.
         steps = (len(self.diags), 0 if self.bag is None else self.bag.step_messages)
         now = time.monotonic()
+        # A check long after its period: the recorder itself did not run (stopped, or starved
+        # on a loaded machine), so that time says nothing about the run and does not count.
+        late = now - self._last_check - self._stall_period
+        self._last_check = now
+        if late > self._stall_period:
+            self._last_progress += late
         if steps != self._last_rows:
             self._last_rows, self._last_progress = steps, now
         elif now - self._last_progress >= self.stall_timeout:
