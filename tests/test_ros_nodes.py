@@ -186,6 +186,31 @@ def test_the_stall_watchdog_takes_a_recorder_behind_the_run_for_progress(ros_con
         node.destroy_node()
 
 
+@pytest.mark.parametrize('last', ['ground_truth', 'control'])
+def test_the_recording_ends_whichever_part_of_the_last_row_comes_last(ros_context, monkeypatch,
+                                                                      last):
+    """After the mission end, the message that completes the last row ends the recording,
+    whatever its topic: a recorder taking its queue in a burst (resumed after a stop) got the
+    end and every estimate and decision first, then the ground truth (or control), and waited
+    for ever."""
+    from dsn_msgs_py.messages import Control, GroundTruth, MissionEnd
+    node = RecorderNode(context=ros_context, parameter_overrides=params())
+    try:
+        sc = node.scenario
+        monkeypatch.setattr(node.collected, 'row_complete',
+                            lambda _sc, t: t in node.truth and t in node.controls)
+        control = Control(t=1, eta_next=1, u=np.zeros(sc.p), mission_complete=True)
+        other = {'ground_truth': lambda: node._on_truth(GroundTruth(1, sc.x1).encode(sc.dt)),
+                 'control': lambda: node._on_control(control.encode(sc.dt))}
+        node._on_end(MissionEnd(t=1, mission_complete=True, steps=1).encode())
+        other[{'ground_truth': 'control', 'control': 'ground_truth'}[last]]()
+        assert not node.recorded
+        other[last]()
+        assert node.recorded
+    finally:
+        node.destroy_node()
+
+
 def test_a_publish_cut_by_sigterm_is_an_interruption_not_a_crash(ros_domain_id, monkeypatch):
     """A node stopped in the middle of a step (rclpy's SIGTERM handler shuts the context
     down; the callback's next publish then fails) ends quietly; the same error with the

@@ -289,6 +289,7 @@ class RecorderNode(LockStepNode):
         if self._keep_first('ground_truth', g.t, self.truth):
             self.truth[g.t] = g.x
             self._check_finite()
+            self._check_done()   # any part of a row can be its last (a queue taken in bursts)
 
     def _on_control(self, msg: bytes) -> None:
         self.counts[topics.CONTROL] += 1
@@ -302,6 +303,7 @@ class RecorderNode(LockStepNode):
         self.controls[c.t] = c
         if self.first_step_time is None:
             self.first_step_time = time.time()
+        self._check_done()
 
     def _on_trigger(self, msg: bytes) -> None:
         self.counts[topics.TRIGGER_STATUS] += 1
