@@ -210,8 +210,7 @@ def test_network_round_is_every_members_consensus_round_to_the_bit(paper):
         got = x
         for rnd in range(net.L):
             with np.errstate(invalid='ignore'):      # inf - inf, as the scalar round does
-                got = network_round(got, index, None if heard is None else heard[rnd],
-                                    net.alpha)
+                got = network_round(got, index, heard[rnd], net.alpha)
             want = {i: consensus_round(want[i], [
                 (j, want[j]) for j in (net.neighbours(i) if masks is None else
                                        received_neighbours(net, i, int(masks[rnd, a])))],

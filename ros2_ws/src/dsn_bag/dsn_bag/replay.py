@@ -482,8 +482,7 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
             index, heard = round_slots(net, masks)
             for rnd in range(net.L + 1):
                 if rnd > 0:
-                    vals = network_round(vals, index, None if heard is None else heard[rnd - 1],
-                                         net.alpha)
+                    vals = network_round(vals, index, heard[rnd - 1], net.alpha)
                 if rnd == net.L:
                     break
                 for a, i in enumerate(net.members):

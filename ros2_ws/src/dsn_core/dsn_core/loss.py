@@ -46,7 +46,7 @@ independently over receivers, senders, rounds and steps (:func:`receipt_uniform`
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 import math
 from typing import Any, Protocol
@@ -409,24 +409,22 @@ def _table(network: Network) -> _Table:
 
 
 def round_slots(network: Network, masks: MaskArray | None
-                ) -> tuple[NDArray[np.intp], NDArray[np.bool_] | None]:
+                ) -> tuple[NDArray[np.intp], Sequence[NDArray[np.bool_] | None]]:
     """The slots of :func:`dsn_core.estimator.network_round` for one step of ``network``.
 
     Returns ``index`` (``(D, N)``: the member positions of each member's neighbours, ascending
-    id, ``D`` the largest degree) and ``heard`` (``(L, D, N)``: whether round ``l`` uses slot
-    ``k`` of member ``a``: a neighbour whose bit is set in the step's masks, every neighbour
-    when ``masks`` is ``None``), or ``heard = None`` when every round uses every slot (a
+    id, ``D`` the largest degree) and, per round ``l``, its ``heard`` (``(D, N)``: whether the
+    round uses slot ``k`` of member ``a``: a neighbour whose bit is set in the step's masks,
+    every neighbour when ``masks`` is ``None``), or ``None`` when the round uses every slot (a
     regular graph with nothing lost): the lock-step rounds then skip the selection.
     """
     tab: _Table = _derived(network, 'table')
     if masks is None:
-        if tab.regular:
-            return tab.index, None
-        return tab.index, np.broadcast_to(tab.present, (network.L, *tab.present.shape))
+        return tab.index, (None if tab.regular else tab.present,) * network.L
     if tab.regular and np.array_equal(masks, _derived(network, 'full')):
-        return tab.index, None
+        return tab.index, (None,) * network.L
     got = (np.asarray(masks, dtype=np.uint64)[:, None, :] >> tab.bits) & np.uint64(1)
-    return tab.index, got.astype(bool) & tab.present
+    return tab.index, list(got.astype(bool) & tab.present)
 
 
 def emulated_masks(network: Network, seeds: ArrayLike, t: int, probability: float) -> MaskArray:

@@ -42,10 +42,12 @@ _PCG_MULT = (2549297995355413924 << 64) + 4865540595714422341
 _MASK128 = (1 << 128) - 1
 
 
-def _hashmix(value: NDArray[np.uint32], const: int) -> tuple[NDArray[np.uint32], int]:
-    """SeedSequence's ``hashmix`` of ``value`` (element-wise, mod 2^32) and the next constant."""
+def _hashmix(value: NDArray[np.uint32], const: int,
+             mult: int = _MULT_A) -> tuple[NDArray[np.uint32], int]:
+    """SeedSequence's ``hashmix`` of ``value`` (element-wise, mod 2^32) and the next constant
+    (``mult`` ``_MULT_B``: the same hash as ``generate_state`` draws the output words)."""
     value = value ^ np.uint32(const)
-    const = (const * _MULT_A) & 0xFFFFFFFF
+    const = (const * mult) & 0xFFFFFFFF
     value = value * np.uint32(const)
     return value ^ (value >> np.uint32(16)), const
 
@@ -86,10 +88,8 @@ def _pcg64_states(seeds: Sequence[int], key: int) -> list[tuple[int, int]]:
     const = _INIT_B
     words = []
     for w in range(8):
-        v = pool[w % _POOL] ^ np.uint32(const)
-        const = (const * _MULT_B) & 0xFFFFFFFF
-        v = v * np.uint32(const)
-        words.append(v ^ (v >> np.uint32(16)))
+        h, const = _hashmix(pool[w % _POOL], const, _MULT_B)
+        words.append(h)
     w64 = [words[2 * q].astype(np.uint64) | (words[2 * q + 1].astype(np.uint64) << np.uint64(32))
            for q in range(4)]
     out = []

@@ -417,7 +417,7 @@ def sensor_step(sc: Scenario, net: Network, sensors: dict[int, SensorEstimator],
     index, heard = round_slots(net, masks)
     vals = np.array(xs)
     for rnd in range(net.L):
-        vals = network_round(vals, index, None if heard is None else heard[rnd], net.alpha)
+        vals = network_round(vals, index, heard[rnd], net.alpha)
     for a, i in enumerate(net.members):
         sensors[i].finish_step(vals[a])
     return masks
