@@ -114,7 +114,8 @@ class RecorderNode(LockStepNode):
         self.rt_log = RealTimeLog()
         self.origin = origin if origin > 0 else self.t_created
         self._last_progress = time.monotonic()
-        self._last_rows = (0, 0)
+        #: What the stall watchdog last saw: (steps decided, step messages the bag took).
+        self._last_mark = (0, 0)
         #: The complete rows ``1..k`` found so far, in step order (:meth:`_check_finite`).
         self._rows_through = 0
         #: The row count and the time of the last progress line (:meth:`_log_progress`).
@@ -241,7 +242,7 @@ class RecorderNode(LockStepNode):
         # recorder behind the run (28 processes on 2 cores, the bag taking every consensus
         # value) processes its queue in order and sees no decision for seconds while the run
         # goes on; a stalled run sends no step message at all.
-        steps = (len(self.diags), 0 if self.bag is None else self.bag.step_messages)
+        mark = (len(self.diags), 0 if self.bag is None else self.bag.step_messages)
         now = time.monotonic()
         # A check long after its period: the recorder itself did not run (stopped, or starved
         # on a loaded machine), so that time says nothing about the run and does not count.
@@ -249,8 +250,8 @@ class RecorderNode(LockStepNode):
         self._last_check = now
         if late > self._stall_period:
             self._last_progress += late
-        if steps != self._last_rows:
-            self._last_rows, self._last_progress = steps, now
+        if mark != self._last_mark:
+            self._last_mark, self._last_progress = mark, now
         elif now - self._last_progress >= self.stall_timeout:
             self._stall_timer.cancel()
             self._stop(None, f'stalled: no step decided for {self.stall_timeout:g} s after '
