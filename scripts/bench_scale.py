@@ -97,13 +97,26 @@ def timed_simulate(sc: Scenario, horizon: int | None, bounds: str = 'tight',
     return res.steps, time.perf_counter() - t0, res.mission_complete
 
 
+def setup_seconds(sc: Scenario, bounds: str) -> float:
+    """Wall seconds of the offline setup: the robot's controller, which computes every task's
+    coefficients on construction."""
+    t0 = time.perf_counter()
+    TaskSwitchController(sc, bounds=bounds)
+    return time.perf_counter() - t0
+
+
+def scenario_file(g: Generated, workdir: Path) -> Path:
+    """The generated scenario ``g`` written as ``workdir/ringN.yaml``."""
+    path = workdir / f'ring{g.scenario.task(1).network.size}.yaml'
+    path.write_text(g.text, encoding='utf-8')
+    return path
+
+
 def core_rate(sc: Scenario, *, steps: int | None, bounds: str = 'tight') -> dict[str, Any]:
     """Loop steps/s of ``simulate`` on ``sc`` (see the module notes): the offline setup is
     timed on its own (the robot's controller, which computes every task's coefficients on
     construction) and taken off the run's wall time."""
-    t0 = time.perf_counter()
-    TaskSwitchController(sc, bounds=bounds)
-    setup = time.perf_counter() - t0
+    setup = setup_seconds(sc, bounds)
     s, w, done = timed_simulate(sc, steps, bounds)
     net = sc.task(1).network
     loop = max(w - setup, 1e-9) / s
@@ -119,9 +132,7 @@ def mc_rate(sc: Scenario, runs: int) -> dict[str, Any]:
     """``runs`` missions of ``sc`` in the vectorised Monte Carlo engine (tight bounds): wall
     time, of it the setup (the task's tight coefficients, as in :func:`core_rate`), run-steps
     per second of the rest and the peak memory so far."""
-    t0 = time.perf_counter()
-    TaskSwitchController(sc, bounds='tight')
-    setup = time.perf_counter() - t0
+    setup = setup_seconds(sc, 'tight')
     t0 = time.perf_counter()
     mc = run_montecarlo(sc, runs, seed=sc.seed, bounds='tight')
     w = time.perf_counter() - t0
@@ -231,8 +242,7 @@ def ros_rate(g: Generated, workdir: Path, budget: float) -> dict[str, Any]:
 
     from dsn_system.inprocess import system
     N = g.scenario.task(1).network.size
-    path = workdir / f'ring{N}.yaml'
-    path.write_text(g.text, encoding='utf-8')
+    path = scenario_file(g, workdir)
     ctx = Context()
     rclpy.init(context=ctx)
     try:
@@ -272,8 +282,7 @@ def process_rate(g: Generated, workdir: Path, timeout: float) -> dict[str, Any]:
 
     from dsn_core.simulate import load_trajectory, trajectory_difference
     N = g.scenario.task(1).network.size
-    path = workdir / f'ring{N}.yaml'
-    path.write_text(g.text, encoding='utf-8')
+    path = scenario_file(g, workdir)
     out = workdir / f'launch{N}'
     root = Path(__file__).resolve().parent.parent
     peak: dict[str, int] = {}
