@@ -151,6 +151,22 @@ def test_batched_draws_are_the_streams_draws(which, distribution, paper, mixed):
         list(rng.draw_noise_runs(sc, [3, -1], horizon=40))
 
 
+@pytest.mark.parametrize('distribution', ['uniform', 'corner'])
+def test_streams_drawn_in_blocks_are_one_draw(distribution, mixed):
+    sc = with_noise(mixed, distribution)               # sensor 3 measures M = 2
+    seeds = [4, 2 ** 64 + 1]
+    st = rng.RunStreams(sc, seeds)
+    for j, s in enumerate(seeds):
+        want = rng.draw_noise(sc, s, horizon=40)
+        blocks = (1, 3, 7, 29)                          # odd: corner keeps a 32-bit half
+        w = np.concatenate([st.process(j, b) for b in blocks])
+        assert w.tobytes() == want.w.tobytes()
+        for i in sorted(sc.sensors):
+            v = np.concatenate([st.measurement(j, i, b) for b in blocks])
+            assert v.tobytes() == want.v[i].tobytes()
+            assert st.initial(j, i).tobytes() == want.e0[i].tobytes()
+
+
 def test_consensus_round_sums_neighbours_in_ascending_id():
     own = np.array([1.0, 2.0])
     nb = [(7, np.array([0.1, 0.2])), (2, np.array([3.0, -1.0]))]

@@ -126,35 +126,50 @@ def _pad_last(arrs: list[Array], length: int) -> Array:
     return np.stack(out)
 
 
-@dataclass
-class _Noise:
-    """Every draw of ``R`` runs, laid out for the step loop.
+#: Steps of noise drawn at a time by :class:`_Noise` (the runs of the shipped scenarios end
+#: at a third of their horizon or earlier).
+NOISE_BLOCK = 512
 
-    ``w`` (R, H, n); ``v`` (R, N_all, H, M_max), sensor ``ids[q]``'s ``v`` in ``[:, q]``,
-    zero-padded to the largest ``M_i``; ``xhat1`` (N_all, R, n) the initial estimates. Run
-    by run, so that each run's draws are written to contiguous memory.
+
+class _Noise:
+    """Every draw of ``R`` runs, laid out for the step loop and drawn a block of
+    :data:`NOISE_BLOCK` steps at a time as the loop reaches it
+    (:class:`dsn_core.rng.RunStreams`: the same numbers as drawn for the whole horizon).
+
+    ``xhat1`` (N_all, R, n) the initial estimates; :meth:`at` gives step ``k``'s ``w``
+    (R, n) and ``v`` (N_all, R, M_max), sensor ``ids[q]``'s ``v`` in ``[q]``, zero-padded to
+    the largest ``M_i``. A block is drawn for the runs alive at its first step only: the rows
+    of a run that has ended are stale, and no step reads them.
     """
 
-    w: Array
-    v: Array
-    xhat1: Array
+    def __init__(self, sc: Scenario, seeds: list[int], H: int) -> None:
+        self.ids = sorted(sc.sensors)
+        self.widths = [sc.sensors[i].C.shape[0] for i in self.ids]
+        self.streams = rng.RunStreams(sc, seeds)
+        self.horizon = H
+        R, n = len(seeds), sc.n
+        self.xhat1 = np.empty((len(self.ids), R, n))
+        for j in range(R):
+            for q, i in enumerate(self.ids):
+                self.xhat1[q, j] = sc.x1 + self.streams.initial(j, i)
+        B = min(NOISE_BLOCK, H)
+        self.w = np.empty((B, R, n))
+        self.v = np.zeros((B, len(self.ids), R, max(self.widths)))
+        self.k0 = self.k1 = 0
 
-
-def _draw(sc: Scenario, seeds: list[int], H: int) -> _Noise:
-    """The named streams of every run (:func:`dsn_core.rng.draw_noise_runs`), one run at a
-    time into preallocated arrays (no second copy of the whole experiment's noise)."""
-    ids = sorted(sc.sensors)
-    R, n = len(seeds), sc.n
-    Mmax = max(sc.sensors[i].C.shape[0] for i in ids)
-    w = np.empty((R, H, n))
-    v = np.zeros((R, len(ids), H, Mmax))
-    xh = np.empty((len(ids), R, n))
-    for j, tr in enumerate(rng.draw_noise_runs(sc, seeds, horizon=H)):
-        w[j] = tr.w
-        for q, i in enumerate(ids):
-            v[j, q, :, :tr.v[i].shape[1]] = tr.v[i]
-            xh[q, j] = sc.x1 + tr.e0[i]
-    return _Noise(w=w, v=v, xhat1=xh)
+    def at(self, k: int, alive: NDArray[np.bool_]) -> tuple[Array, Array]:
+        """``w`` and ``v`` of step index ``k`` (0-based; called for ``k = 0, 1, ...`` in
+        order, ``alive`` the runs that still need noise)."""
+        if k >= self.k1:
+            self.k0 = k
+            self.k1 = min(k + self.w.shape[0], self.horizon)
+            rows = self.k1 - k
+            st = self.streams
+            for j in np.nonzero(alive)[0].tolist():
+                self.w[:rows, j] = st.process(j, rows)
+                for q, (i, M_i) in enumerate(zip(self.ids, self.widths, strict=True)):
+                    self.v[:rows, q, j, :M_i] = st.measurement(j, i, rows)
+        return self.w[k - self.k0], self.v[k - self.k0]
 
 
 @dataclass
@@ -312,8 +327,8 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                   np.array([loss.for_run(j).seed for j in range(R)], dtype=np.uint64))
 
     # Noise, drawn per run from the named streams (identical to the reference loop).
-    noise = _draw(sc, seeds, H)
-    Wn, Vn, XH = noise.w, noise.v, noise.xhat1
+    noise = _Noise(sc, seeds, H)
+    XH = noise.xhat1
     X = np.tile(sc.x1, (R, 1))
     nets = _task_arrays(sc, pos)
 
@@ -513,6 +528,7 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         else:
             rec_u[k, live] = u_full[live]
         # Sensor updates and consensus, per task.
+        w_k, v_k = noise.at(k, alive)
         in_task = np.bincount(eta[alive], minlength=d + 1)
         for q_task, task in enumerate(sc.tasks):
             if in_task[q_task + 1] == 0:
@@ -523,11 +539,11 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             ta = nets[q_task]
             if everyone:
                 Xm = XH[ta.idx]                                    # (Nm, R, n)
-                V = Vn[:, ta.idx, k].transpose(1, 0, 2)           # (Nm, R, M_max)
+                V = v_k[ta.idx]                                    # (Nm, R, M_max)
                 Xr, rq, uq = X, rr, ur
             else:
                 Xm = XH[ta.idx[:, None], runs_q[None, :]]          # (Nm, Rq, n)
-                V = Vn[runs_q[None, :], ta.idx[:, None], k]
+                V = v_k[ta.idx[:, None], runs_q[None, :]]
                 Xr, rq, uq = X[runs_q], rr[runs_q], ur[runs_q]
             # Algorithm 2 for every member at once: A x_hat + B u_hat + G_i (y_i - C_i x_hat).
             y = _dot(Xr, ta.CT) + V
@@ -554,10 +570,10 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                 XH[ta.idx[:, None], runs_q[None, :]] = Xm
         # Plant.
         if bool(alive.all()):
-            X = _dot(X, A_T) + _dot(u_full, B_T) + Wn[:, k]
+            X = _dot(X, A_T) + _dot(u_full, B_T) + w_k
         else:
             a_runs = np.nonzero(alive)[0]
-            X[a_runs] = _dot(X[a_runs], A_T) + _dot(u_full[a_runs], B_T) + Wn[a_runs, k]
+            X[a_runs] = _dot(X[a_runs], A_T) + _dot(u_full[a_runs], B_T) + w_k[a_runs]
     used = last_k + 1
     if progress is not None:
         progress(used, used)

@@ -16,10 +16,11 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-import functools
+from typing import Any
 import zlib
 
 import numpy as np
+from numpy.random.bit_generator import ISeedSequence
 from numpy.typing import NDArray
 
 from dsn_core.scenario import NoiseSpec, Scenario
@@ -57,25 +58,28 @@ def _mix(x: NDArray[np.uint32], y: NDArray[np.uint32]) -> NDArray[np.uint32]:
     return r ^ (r >> np.uint32(16))
 
 
-def _pcg64_states(seeds: Sequence[int], key: int) -> list[tuple[int, int]]:
-    """``(state, inc)`` of ``PCG64(SeedSequence(seed, spawn_key=(key,)))`` for every seed in
-    ``seeds`` (each ``0 <= seed < 2**128``, ``0 <= key < 2**32``), the seeds' SeedSequence
-    hashes computed side by side: the same states as numpy's, bit for bit
-    (``tests/test_core_sim.py`` compares them), without a SeedSequence object per seed.
+def _pcg64_words(seeds: Sequence[int], keys: Sequence[int]) -> NDArray[np.uint64]:
+    """``SeedSequence(seed, spawn_key=(key,)).generate_state(4, np.uint64)`` for every key in
+    ``keys`` and seed in ``seeds`` (each ``0 <= seed < 2**128``, ``0 <= key < 2**32``),
+    (keys, seeds, 4): the words ``s_hi, s_lo, i_hi, i_lo`` that seed ``PCG64`` with state
+    ``s`` and sequence ``i``. The hashes of all pairs are computed side by side, the same
+    words as numpy's, bit for bit (``tests/test_core_sim.py`` compares them), without a
+    SeedSequence object per stream.
 
     The entropy of a seed below 2^128 with a one-word spawn key is 5 words: the seed's four
     32-bit words (least significant first) and the key; 4 are hashed into the pool, every
     pool word is mixed with every other, then the key into each; the pool gives 8 output
-    words, 4 uint64 ``s_hi, s_lo, i_hi, i_lo`` that seed PCG64 with state ``s`` and
-    sequence ``i``.
+    words, paired into the 4 uint64.
     """
     big = [int(s) for s in seeds]
-    ent = np.array([[(s >> (32 * w)) & 0xFFFFFFFF for w in range(_POOL)] + [key]
-                    for s in big], dtype=np.uint32).T                    # (5, seeds)
+    seed_words = np.array([[(s >> (32 * w)) & 0xFFFFFFFF for w in range(_POOL)] for s in big],
+                          dtype=np.uint32).reshape(len(big), _POOL).T          # (4, seeds)
+    key_words = np.array(list(keys), dtype=np.uint32)
+    shape = (key_words.size, len(big))
     const = _INIT_A
     pool = []
     for w in range(_POOL):
-        h, const = _hashmix(ent[w], const)
+        h, const = _hashmix(np.broadcast_to(seed_words[w], shape), const)
         pool.append(h)
     for src in range(_POOL):
         for dst in range(_POOL):
@@ -83,23 +87,46 @@ def _pcg64_states(seeds: Sequence[int], key: int) -> list[tuple[int, int]]:
                 h, const = _hashmix(pool[src], const)
                 pool[dst] = _mix(pool[dst], h)
     for dst in range(_POOL):
-        h, const = _hashmix(ent[_POOL], const)
+        h, const = _hashmix(np.broadcast_to(key_words[:, None], shape), const)
         pool[dst] = _mix(pool[dst], h)
     const = _INIT_B
     words = []
     for w in range(8):
         h, const = _hashmix(pool[w % _POOL], const, _MULT_B)
         words.append(h)
-    w64 = [words[2 * q].astype(np.uint64) | (words[2 * q + 1].astype(np.uint64) << np.uint64(32))
-           for q in range(4)]
+    return np.stack([words[2 * q].astype(np.uint64)
+                     | (words[2 * q + 1].astype(np.uint64) << np.uint64(32))
+                     for q in range(4)], axis=-1)
+
+
+def _pcg64_states(seeds: Sequence[int], key: int) -> list[tuple[int, int]]:
+    """``(state, inc)`` of ``PCG64(SeedSequence(seed, spawn_key=(key,)))`` for every seed in
+    ``seeds`` (ranges as :func:`_pcg64_words`): its words stepped as PCG64's seeding does
+    (``pcg64_srandom_r``: state 0, one step, add ``s``, one step, with ``inc = 2 i + 1``)."""
     out = []
-    for s_hi, s_lo, i_hi, i_lo in zip(*(a.tolist() for a in w64), strict=True):
+    for s_hi, s_lo, i_hi, i_lo in _pcg64_words(seeds, [key])[0].tolist():
         inc = ((((i_hi << 64) | i_lo) << 1) | 1) & _MASK128
         state = inc                                        # step from 0: 0 * mult + inc
         state = (state + ((s_hi << 64) | s_lo)) & _MASK128
         state = (state * _PCG_MULT + inc) & _MASK128
         out.append((state, inc))
     return out
+
+
+class _Words(ISeedSequence):
+    """A seed sequence that gives a PCG64 the words :func:`_pcg64_words` computed for it, so
+    ``PCG64(_Words(words))`` is the generator of :func:`stream` (numpy's bit generators
+    accept any :class:`~numpy.random.bit_generator.ISeedSequence`; PCG64 asks for 4 uint64)."""
+
+    def __init__(self, words: NDArray[np.uint64]) -> None:
+        self.words = words
+
+    def generate_state(self, n_words: int,
+                       dtype: Any = np.uint32) -> NDArray[np.uint32 | np.uint64]:
+        if n_words != self.words.size or np.dtype(dtype) != self.words.dtype:
+            msg = f'seeded for {self.words.size} uint64 words, asked {n_words} {dtype}'
+            raise ValueError(msg)
+        return self.words
 
 
 def draw(spec: NoiseSpec, gen: np.random.Generator, shape: tuple[int, ...]) -> Array:
@@ -181,30 +208,70 @@ def draw_noise(scenario: Scenario, seed: int, *, horizon: int | None = None) -> 
     return _trace(scenario, H, lambda name: stream(seed, name))
 
 
-def draw_noise_runs(scenario: Scenario, seeds: Sequence[int], *,
-                    horizon: int | None = None) -> Iterator[NoiseTrace]:
-    """:func:`draw_noise` of each of ``seeds`` in turn: the same streams and numbers, their
-    generators' states computed for all seeds at once (:func:`_pcg64_states`) and loaded
-    into one reused generator, instead of a SeedSequence and a PCG64 built per stream.
+class RunStreams:
+    """The named streams of the runs ``seeds``, drawn a block of rows at a time.
 
-    Seeds outside ``[0, 2**128)`` go through :func:`draw_noise` (which raises for negative
-    seeds, as :func:`stream` does).
+    Each stream's numbers are the ones of :func:`draw_noise` for the run's seed, whatever the
+    blocks: a uniform value takes one 64-bit output of the stream's PCG64 generator, a
+    ``corner`` value one 32-bit half (the unused half stays in the bit generator,
+    ``has_uint32``/``uinteger``), so drawing rows ``0 .. a - 1`` and then ``a .. b - 1``
+    from one generator gives the rows of one draw of ``0 .. b - 1`` (``tests/test_core_sim.py``
+    checks it for odd blocks). Each stream of each run has its own generator, made when the
+    stream is first drawn from the words of :func:`_pcg64_words`, computed for every stream
+    and run at once (one small object per stream: cheaper than loading a state into a shared
+    generator for each block).
+
+    Seeds outside ``[0, 2**128)`` are seeded through :func:`stream` (which raises for
+    negative seeds).
     """
-    H = scenario.horizon if horizon is None else horizon
-    if not all(0 <= s < 2 ** 128 for s in seeds):
-        yield from (draw_noise(scenario, s, horizon=H) for s in seeds)
-        return
-    bg = np.random.PCG64(0)
-    gen = np.random.Generator(bg)
-    states: dict[str, list[tuple[int, int]]] = {}
 
-    def loaded(j: int, name: str) -> np.random.Generator:
-        if name not in states:
-            states[name] = _pcg64_states(seeds, zlib.crc32(name.encode('utf-8')))
-        state, inc = states[name][j]
-        bg.state = {'bit_generator': 'PCG64', 'state': {'state': state, 'inc': inc},
-                    'has_uint32': 0, 'uinteger': 0}
+    def __init__(self, scenario: Scenario, seeds: Sequence[int]) -> None:
+        self.scenario = scenario
+        self.seeds = [int(s) for s in seeds]
+        ids = sorted(scenario.sensors)
+        names = (['process'] + [f'measurement/{i}' for i in ids]
+                 + [f'initial/{i}' for i in ids])
+        self._words: dict[str, NDArray[np.uint64]] | None = None
+        if all(0 <= s < 2 ** 128 for s in self.seeds):
+            words = _pcg64_words(self.seeds, [zlib.crc32(nm.encode('utf-8')) for nm in names])
+            self._words = dict(zip(names, words, strict=True))
+        self._gens: dict[str, list[np.random.Generator | None]] = {
+            nm: [None] * len(self.seeds) for nm in names}
+
+    def _gen(self, name: str, run: int) -> np.random.Generator:
+        gens = self._gens[name]
+        gen = gens[run]
+        if gen is None:
+            if self._words is None:
+                gen = stream(self.seeds[run], name)
+            else:
+                words = _Words(self._words[name][run])
+                gen = np.random.Generator(np.random.PCG64(words))  # type: ignore[arg-type]
+            gens[run] = gen
         return gen
 
-    for j in range(len(seeds)):
-        yield _trace(scenario, H, functools.partial(loaded, j))
+    def process(self, run: int, rows: int) -> Array:
+        """The next ``rows`` rows of run ``run``'s ``w(t)``, (rows, n)."""
+        return _process(self.scenario, self._gen('process', run), rows)
+
+    def measurement(self, run: int, sensor_id: int, rows: int) -> Array:
+        """The next ``rows`` rows of run ``run``'s ``v_i(t)`` of ``sensor_id``, (rows, M_i)."""
+        return _measurement(self.scenario, sensor_id,
+                            self._gen(f'measurement/{sensor_id}', run), rows)
+
+    def initial(self, run: int, sensor_id: int) -> Array:
+        """Run ``run``'s ``x_hat_i(1) - x(1)`` of ``sensor_id`` (its stream's only draw)."""
+        return _initial(self.scenario, sensor_id, self._gen(f'initial/{sensor_id}', run))
+
+
+def draw_noise_runs(scenario: Scenario, seeds: Sequence[int], *,
+                    horizon: int | None = None) -> Iterator[NoiseTrace]:
+    """:func:`draw_noise` of each of ``seeds`` in turn: the same streams and numbers, drawn
+    through :class:`RunStreams` (its generators seeded for all seeds at once, instead of a
+    SeedSequence built per stream)."""
+    H = scenario.horizon if horizon is None else horizon
+    st = RunStreams(scenario, seeds)
+    ids = sorted(scenario.sensors)
+    for j in range(len(st.seeds)):
+        yield NoiseTrace(w=st.process(j, H), v={i: st.measurement(j, i, H) for i in ids},
+                         e0={i: st.initial(j, i) for i in ids})
