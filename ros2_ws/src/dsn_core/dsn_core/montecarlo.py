@@ -183,6 +183,10 @@ class _TaskArrays:
     """
 
     idx: NDArray[np.int64]
+    #: ``idx`` as a slice where the members' positions are consecutive (a view, not a copy)
+    at: NDArray[np.int64] | slice
+    #: The reporting sensor's index among the members
+    rep: int
     CT: Array
     GT: Array
     ACT: Array
@@ -205,9 +209,17 @@ def _task_arrays(sc: Scenario, pos: dict[int, int]) -> list[_TaskArrays]:
         if Nm > 1:
             WL = np.linalg.matrix_power(np.eye(Nm) - net.alpha * net.laplacian, net.L)
         ACT = np.concatenate([np.broadcast_to(sc.A.T, (Nm, sc.n, sc.n)), CT[:, 0]], axis=2)
-        out.append(_TaskArrays(idx=np.array([pos[i] for i in net.members]), CT=CT, GT=GT,
-                               ACT=ACT, WL=WL))
+        idx = np.array([pos[i] for i in net.members])
+        out.append(_TaskArrays(idx=idx, at=_as_slice(idx), rep=net.members.index(net.reporting),
+                               CT=CT, GT=GT, ACT=ACT, WL=WL))
     return out
+
+
+def _as_slice(idx: NDArray[np.int64]) -> NDArray[np.int64] | slice:
+    """``idx`` as a slice if it is a run of consecutive positions, else ``idx``."""
+    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return slice(int(idx[0]), int(idx[0]) + idx.size)
+    return idx
 
 
 def _dot(x: Array, m: Array) -> Array:
@@ -260,13 +272,17 @@ class _TaskRows:
     ``radius``, ``dwell``; ``sensors`` the positions of the sensors in some run's network,
     ``in_net`` (sensors, R) whether ``sensors[q]`` is in run ``r``'s, ``None`` if all are in
     every run's (the runs share one task); ``tstart_max`` the latest start of a current
-    task. Valid until a run switches.
+    task; ``ref_row``, ``ref_last`` (R,) where each run's rows of the per-step reference
+    table start (less the task's start step) and end. Valid until a run switches.
     """
 
     def __init__(self, eta: NDArray[np.int64], tstart: NDArray[np.int64],
                  rep_idx: NDArray[np.int64], DT_pad: Array, c_pad: Array, radius: Array,
-                 dwell: NDArray[np.int64], member: NDArray[np.bool_]) -> None:
+                 dwell: NDArray[np.int64], member: NDArray[np.bool_], Tmax: int) -> None:
         self.e_idx = eta - 1
+        # Row of the reference table at step t: min(ref_row + t, ref_last).
+        self.ref_last = self.e_idx * (Tmax + 1) + Tmax
+        self.ref_row = self.ref_last - Tmax - tstart
         self.rep = rep_idx[self.e_idx]
         self.DT = np.ascontiguousarray(DT_pad[self.e_idx].transpose(1, 2, 0))
         self.c = c_pad[self.e_idx]
@@ -274,6 +290,9 @@ class _TaskRows:
         self.dwell = dwell[self.e_idx]
         in_net = member[self.e_idx].T                              # (Nt, R)
         self.sensors = np.nonzero(in_net.any(axis=1))[0]
+        self.sensors_at = _as_slice(self.sensors)
+        #: The one task of every run (0-based), ``None`` if the runs are in several
+        self.single = int(self.e_idx[0]) if bool(np.all(self.e_idx == self.e_idx[0])) else None
         in_net = in_net[self.sensors]
         self.in_net = None if in_net.all() else in_net
         self.tstart_max = int(tstart.max())
@@ -349,6 +368,15 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
     radius = np.array([t.radius for t in sc.tasks])
     dwell = np.array([t.dwell for t in sc.tasks])
     rep_idx = np.array([pos[t.network.reporting] for t in sc.tasks])
+    # One row per task and local step m (task k's rows from k (Tmax + 1)): r(m), u(m) and
+    # g_c = ||D r(m) - c||, the trigger's distance of the reference (the same sums as the
+    # runs' own: _run_dot and _norm, element by element).
+    ref_3d = np.empty((d, Tmax + 1, n + p + 1))
+    ref_3d[:, :, :n], ref_3d[:, :, n:n + p] = r_pad, u_pad
+    for k in range(d):
+        DT_k = np.ascontiguousarray(np.broadcast_to(DT_pad[k][:, :, None], (n, dmax, Tmax + 1)))
+        ref_3d[k, :, n + p] = _norm(_run_dot(r_pad[k], DT_k) - c_pad[k])
+    ref_tab = ref_3d.reshape(d * (Tmax + 1), n + p + 1)
     member = np.zeros((d, Nt), dtype=bool)
     for k, task in enumerate(sc.tasks):
         for i in task.network.members:
@@ -401,7 +429,6 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
     count = np.zeros(R, dtype=np.int64)
     alive = np.ones(R, dtype=bool)
     switch_times = np.full((R, d), -1, dtype=np.int64)
-    steps = np.zeros(R, dtype=np.int64)
 
     rec = np.full((len(_RECORDED), H, R), np.nan)
     rec_eta = np.zeros((H, R), dtype=np.int64)
@@ -415,22 +442,23 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
     # are the same each step until a switch (lossless only: under loss they are overridden).
     saturated: tuple[Array, Array, Array, Array, Array] | None = None
     last_k = 0
+    n_alive = R
     for k in range(H):
-        if not alive.any():
+        if n_alive == 0:
             break
         last_k = k
         t = k + 1
         if progress is not None and k % 50 == 0:
             progress(k, H)
-        every = bool(alive.all())
+        every = n_alive == R
         if tasks is None:
-            tasks = _TaskRows(eta, tstart, rep_idx, DT_pad, c_pad, radius, dwell, member)
+            tasks = _TaskRows(eta, tstart, rep_idx, DT_pad, c_pad, radius, dwell, member,
+                              Tmax)
         e_idx = tasks.e_idx
         m = t - tstart
-        mi = np.minimum(m, Tmax)
-        rr = r_pad[e_idx, mi]
-        ur = u_pad[e_idx, mi]
-        xs = XH[tasks.rep, ar]
+        ref = np.take(ref_tab, np.minimum(tasks.ref_row + t, tasks.ref_last), axis=0)
+        rr, ur = ref[:, :n], ref[:, n:n + p]
+        xs = XH[tasks.rep, ar] if tasks.single is None else XH[rep_idx[tasks.single]].copy()
         if bounds == 'paper':
             first = eta == 1
             j = np.where(first, m - 1, m)
@@ -461,29 +489,27 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         if bounds == 'oracle':
             f = _norm(_run_dot(X, tasks.DT) - tasks.c)
         else:                                                      # g_e, g_c
-            g = _norm(_run_dot(np.stack([xs, rr]), tasks.DT) - tasks.c)
-            f = np.minimum(h_e + g[0], h_c + g[1])
+            g_e = _norm(_run_dot(xs, tasks.DT) - tasks.c)
+            f = np.minimum(h_e + g_e, h_c + ref[:, n + p])
         hit = f <= tasks.radius
         count = np.where(hit, count + 1, 0 if consecutive else count)
         # Record (pre-switch view, as the reference loop does).
-        err = _norm(XH[tasks.sensors] - X[None])                   # (sensors, R)
+        err = _norm(XH[tasks.sensors_at] - X[None])                # (sensors, R)
         if tasks.in_net is not None:
             err = np.where(tasks.in_net, err, -np.inf)
-        est = np.max(err, axis=0)
-        row = np.stack([est, _norm(X - rr), f, h_e, h_c, hbar_e, hbar_c])
+        row = (err.max(axis=0), _norm(X - rr), f, h_e, h_c, hbar_e, hbar_c)
         if every:
-            rec[:, k] = row
+            np.stack(row, out=rec[:, k])
             rec_eta[k] = eta
             rec_x[k] = X
         else:
-            rec[:, k, alive] = row[:, alive]
+            rec[:, k, alive] = np.stack(row)[:, alive]
             rec_eta[k, alive] = eta[alive]
             rec_x[k, alive] = X[alive]
         if rec_xhat is not None:
             for q in range(Nt):
                 s_q = alive & member[e_idx, q]
                 rec_xhat[k, q, s_q] = XH[q, s_q]
-        steps[alive] = t
         live = alive
         # Accomplishment and switching.
         acc_mask = live & (count >= tasks.dwell) & switching
@@ -520,26 +546,27 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                 rr[sw] = r_new
                 ur[sw] = u_pad[new_idx, 0]
             alive = alive & ~fin
+            n_alive = int(np.count_nonzero(alive))
             if realised is not None:
                 realised.leave(np.nonzero(fin)[0])
-        u_full = _dot(xs - rr, K_T) + ur
-        if every:
-            rec_u[k] = u_full
-        else:
-            rec_u[k, live] = u_full[live]
+        # The robot's control: u_hat of the reporting member when every run is in one task
+        # and none switched (the same sums), else from xs.
+        u_full: Array | None = None
         # Sensor updates and consensus, per task.
         w_k, v_k = noise.at(k, alive)
-        in_task = np.bincount(eta[alive], minlength=d + 1)
-        for q_task, task in enumerate(sc.tasks):
-            if in_task[q_task + 1] == 0:
-                continue
-            everyone = in_task[q_task + 1] == R
+        if tasks is not None and tasks.single is not None and n_alive == R:
+            groups = [(tasks.single, True)]
+        else:
+            in_task = np.bincount(eta[alive], minlength=d + 1)
+            groups = [(q, bool(in_task[q + 1] == R)) for q in range(d) if in_task[q + 1]]
+            u_full = _dot(xs - rr, K_T) + ur
+        for q_task, everyone in groups:
             runs_q = ar if everyone else np.nonzero(alive & (eta == q_task + 1))[0]
-            net = task.network
+            net = sc.tasks[q_task].network
             ta = nets[q_task]
             if everyone:
-                Xm = XH[ta.idx]                                    # (Nm, R, n)
-                V = v_k[ta.idx]                                    # (Nm, R, M_max)
+                Xm = XH[ta.at]                                     # (Nm, R, n)
+                V = v_k[ta.at]                                     # (Nm, R, M_max)
                 Xr, rq, uq = X, rr, ur
             else:
                 Xm = XH[ta.idx[:, None], runs_q[None, :]]          # (Nm, Rq, n)
@@ -548,6 +575,8 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             # Algorithm 2 for every member at once: A x_hat + B u_hat + G_i (y_i - C_i x_hat).
             y = _dot(Xr, ta.CT) + V
             u_hat = _dot(Xm - rq, K_T) + uq
+            if u_full is None:
+                u_full = u_hat[ta.rep]
             XAC = _member_dot(Xm, ta.ACT)                          # [x_hat A^T, x_hat C_i^T]
             Xm = XAC[..., :n] + _dot(u_hat, B_T) + _member_dot(y - XAC[..., n:], ta.GT)
             if ta.WL is not None and loss_seeds is None:
@@ -565,11 +594,16 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                 realised.push(q_task, runs_q, np.ones((runs_q.size, 1, 1)),
                               np.zeros(runs_q.size, dtype=bool))
             if everyone:
-                XH[ta.idx] = Xm
+                XH[ta.at] = Xm
             else:
                 XH[ta.idx[:, None], runs_q[None, :]] = Xm
+        assert u_full is not None
+        if every:
+            rec_u[k] = u_full
+        else:
+            rec_u[k, live] = u_full[live]
         # Plant.
-        if bool(alive.all()):
+        if n_alive == R:
             X = _dot(X, A_T) + _dot(u_full, B_T) + w_k
         else:
             a_runs = np.nonzero(alive)[0]
@@ -578,6 +612,7 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
     if progress is not None:
         progress(used, used)
     complete = np.all(switch_times >= 0, axis=1)
+    steps = np.count_nonzero(rec_eta[:used], axis=0).astype(np.int64)  # alive: eta >= 1
     return MonteCarloResult(
         scenario=sc, seeds=seeds, bounds=bounds,
         **{name: rec[q, :used] for q, name in enumerate(_RECORDED)},
