@@ -258,10 +258,10 @@ def _run_dot(x: Array, m_r: Array) -> Array:
     return np.ascontiguousarray(np.swapaxes(np.einsum('...kr,kjr->...jr', xt, m_r), -1, -2))
 
 
-def _norm(x: Array) -> Array:
+def _norm(x: Array, out: Array | None = None) -> Array:
     """``||x||`` over the last axis, as ``sqrt(x . x)`` by :func:`numpy.einsum` (the same in
-    every batch, as :func:`_dot`)."""
-    return np.sqrt(np.einsum('...k,...k->...', x, x))
+    every batch, as :func:`_dot`), into ``out`` if given."""
+    return np.sqrt(np.einsum('...k,...k->...', x, x), out=out)
 
 
 class _TaskRows:
@@ -293,6 +293,8 @@ class _TaskRows:
         self.sensors_at = _as_slice(self.sensors)
         #: The one task of every run (0-based), ``None`` if the runs are in several
         self.single = int(self.e_idx[0]) if bool(np.all(self.e_idx == self.e_idx[0])) else None
+        #: ``D^T`` (n, dmax) of the one task, C-contiguous (the sums of _run_dot by _dot)
+        self.DT_one = None if self.single is None else np.ascontiguousarray(DT_pad[self.single])
         in_net = in_net[self.sensors]
         self.in_net = None if in_net.all() else in_net
         self.tstart_max = int(tstart.max())
@@ -486,24 +488,29 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                 hbar_c, h_e, h_c, e_s = (a.copy() for a in (hbar_c, h_e, h_c, e_s))
             if realised is not None and rec_gain is not None:
                 realised.override(hbar_e, hbar_c, h_e, h_c, e_s, rec_gain[k])
+        # This step's recorded row (into rec directly while every run is alive).
+        row = rec[:, k] if every else np.empty((len(_RECORDED), R))
+        f = row[2]
+        x_f = X if bounds == 'oracle' else xs
+        D_x = (_run_dot(x_f, tasks.DT) if tasks.DT_one is None else _dot(x_f, tasks.DT_one))
         if bounds == 'oracle':
-            f = _norm(_run_dot(X, tasks.DT) - tasks.c)
+            _norm(D_x - tasks.c, out=f)
         else:                                                      # g_e, g_c
-            g_e = _norm(_run_dot(xs, tasks.DT) - tasks.c)
-            f = np.minimum(h_e + g_e, h_c + ref[:, n + p])
+            np.minimum(h_e + _norm(D_x - tasks.c), h_c + ref[:, n + p], out=f)
         hit = f <= tasks.radius
         count = np.where(hit, count + 1, 0 if consecutive else count)
         # Record (pre-switch view, as the reference loop does).
         err = _norm(XH[tasks.sensors_at] - X[None])                # (sensors, R)
         if tasks.in_net is not None:
             err = np.where(tasks.in_net, err, -np.inf)
-        row = (err.max(axis=0), _norm(X - rr), f, h_e, h_c, hbar_e, hbar_c)
+        err.max(axis=0, out=row[0])
+        _norm(X - rr, out=row[1])
+        row[3], row[4], row[5], row[6] = h_e, h_c, hbar_e, hbar_c
         if every:
-            np.stack(row, out=rec[:, k])
             rec_eta[k] = eta
             rec_x[k] = X
         else:
-            rec[:, k, alive] = np.stack(row)[:, alive]
+            rec[:, k, alive] = row[:, alive]
             rec_eta[k, alive] = eta[alive]
             rec_x[k, alive] = X[alive]
         if rec_xhat is not None:
