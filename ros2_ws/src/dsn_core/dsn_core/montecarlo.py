@@ -165,10 +165,13 @@ class _Noise:
             self.k1 = min(k + self.w.shape[0], self.horizon)
             rows = self.k1 - k
             st = self.streams
-            for j in np.nonzero(alive)[0].tolist():
+            runs = np.nonzero(alive)[0].tolist()
+            for j in runs:
                 self.w[:rows, j] = st.process(j, rows)
-                for q, (i, M_i) in enumerate(zip(self.ids, self.widths, strict=True)):
-                    self.v[:rows, q, j, :M_i] = st.measurement(j, i, rows)
+            for q, (i, M_i) in enumerate(zip(self.ids, self.widths, strict=True)):
+                v_q = self.v[:rows, q]                 # runs side by side: fewer cache lines
+                for j in runs:
+                    v_q[:, j, :M_i] = st.measurement(j, i, rows)
         return self.w[k - self.k0], self.v[k - self.k0]
 
 
