@@ -228,40 +228,57 @@ class RunStreams:
     def __init__(self, scenario: Scenario, seeds: Sequence[int]) -> None:
         self.scenario = scenario
         self.seeds = [int(s) for s in seeds]
-        ids = sorted(scenario.sensors)
-        names = (['process'] + [f'measurement/{i}' for i in ids]
-                 + [f'initial/{i}' for i in ids])
+        sc = scenario
+        ids = sorted(sc.sensors)
+        # name -> (distribution, row width); a stream's generators are made on first draw.
+        kinds = {'process': (sc.process_noise, sc.n)}
+        kinds.update({f'measurement/{i}': (sc.measurement_noise, sc.sensors[i].C.shape[0])
+                      for i in ids})
+        kinds.update({f'initial/{i}': (sc.initial_error, sc.n) for i in ids})
         self._words: dict[str, NDArray[np.uint64]] | None = None
         if all(0 <= s < 2 ** 128 for s in self.seeds):
-            words = _pcg64_words(self.seeds, [zlib.crc32(nm.encode('utf-8')) for nm in names])
-            self._words = dict(zip(names, words, strict=True))
-        self._gens: dict[str, list[np.random.Generator | None]] = {
-            nm: [None] * len(self.seeds) for nm in names}
+            words = _pcg64_words(self.seeds, [zlib.crc32(nm.encode('utf-8')) for nm in kinds])
+            self._words = dict(zip(kinds, words, strict=True))
+        self._streams = {nm: _Stream(nm, spec, width, [None] * len(self.seeds))
+                         for nm, (spec, width) in kinds.items()}
+        self._measurement = {i: self._streams[f'measurement/{i}'] for i in ids}
+        self._initial = {i: self._streams[f'initial/{i}'] for i in ids}
 
-    def _gen(self, name: str, run: int) -> np.random.Generator:
-        gens = self._gens[name]
-        gen = gens[run]
+    def _draw(self, st: _Stream, run: int, shape: tuple[int, ...]) -> Array:
+        gen = st.gens[run]
         if gen is None:
             if self._words is None:
-                gen = stream(self.seeds[run], name)
+                gen = stream(self.seeds[run], st.name)
             else:
-                words = _Words(self._words[name][run])
+                words = _Words(self._words[st.name][run])
                 gen = np.random.Generator(np.random.PCG64(words))  # type: ignore[arg-type]
-            gens[run] = gen
-        return gen
+            st.gens[run] = gen
+        return draw(st.spec, gen, shape)
 
     def process(self, run: int, rows: int) -> Array:
         """The next ``rows`` rows of run ``run``'s ``w(t)``, (rows, n)."""
-        return _process(self.scenario, self._gen('process', run), rows)
+        st = self._streams['process']
+        return self._draw(st, run, (rows, st.width))
 
     def measurement(self, run: int, sensor_id: int, rows: int) -> Array:
         """The next ``rows`` rows of run ``run``'s ``v_i(t)`` of ``sensor_id``, (rows, M_i)."""
-        return _measurement(self.scenario, sensor_id,
-                            self._gen(f'measurement/{sensor_id}', run), rows)
+        st = self._measurement[sensor_id]
+        return self._draw(st, run, (rows, st.width))
 
     def initial(self, run: int, sensor_id: int) -> Array:
         """Run ``run``'s ``x_hat_i(1) - x(1)`` of ``sensor_id`` (its stream's only draw)."""
-        return _initial(self.scenario, sensor_id, self._gen(f'initial/{sensor_id}', run))
+        st = self._initial[sensor_id]
+        return self._draw(st, run, (st.width,))
+
+
+@dataclass
+class _Stream:
+    """One named stream of every run: its distribution, row width and generators."""
+
+    name: str
+    spec: NoiseSpec
+    width: int
+    gens: list[np.random.Generator | None]
 
 
 def draw_noise_runs(scenario: Scenario, seeds: Sequence[int], *,
