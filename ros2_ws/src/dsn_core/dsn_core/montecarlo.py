@@ -237,18 +237,24 @@ def _dot(x: Array, m: Array) -> Array:
     return np.einsum('...k,...kj->...j', x, m)
 
 
-def _member_dot(x: Array, m: Array) -> Array:
-    """``x[a] @ m[a]`` of every member ``a``: ``x`` (Nm, R, k), ``m`` (Nm, k, j) -> (Nm, R, j)
-    (a transposed view).
+def _member_dot(xt: Array, m: Array) -> Array:
+    """``x[a] @ m[a]`` of every member ``a``, laid out with the runs last: ``xt`` (Nm, k, R),
+    C-contiguous (:func:`_runs_last`), and ``m`` (Nm, k, j), or (k, j) for every member
+    -> (Nm, j, R), C-contiguous.
 
     The sums of :func:`_dot`, element by element (over ``k`` in order, a product and an add
     at a time), with the runs as :func:`numpy.einsum`'s innermost loop: for a short ``j``
     (the ``n + M`` columns of ``[A^T, C_i^T]``) several times faster than ``_dot``, whose
-    inner loop runs over ``j``. ``tests/test_montecarlo_chunks.py`` holds it to the same
-    numbers in every batch.
+    inner loop runs over ``j``. The runs must be ``xt``'s contiguous last axis: laid out
+    otherwise, einsum may pick a loop over ``k`` that sums in another order.
+    ``tests/test_montecarlo_chunks.py`` holds it to the same numbers in every batch.
     """
-    xt = np.ascontiguousarray(x.transpose(0, 2, 1))
-    return np.einsum('akr,akj->ajr', xt, m).transpose(0, 2, 1)
+    return np.einsum('akr,akj->ajr' if m.ndim == 3 else 'akr,kj->ajr', xt, m)
+
+
+def _runs_last(x: Array) -> Array:
+    """``x`` (Nm, R, k) laid out (Nm, k, R), C-contiguous."""
+    return np.ascontiguousarray(np.swapaxes(x, 1, 2))
 
 
 def _run_dot(x: Array, m_r: Array) -> Array:
@@ -587,14 +593,23 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             u_hat = _dot(Xm - rq, K_T) + uq
             if u_full is None:
                 u_full = u_hat[ta.rep]
-            XAC = _member_dot(Xm, ta.ACT)                          # [x_hat A^T, x_hat C_i^T]
-            Xm = XAC[..., :n] + _dot(u_hat, B_T) + _member_dot(y - XAC[..., n:], ta.GT)
+            # Laid out (Nm, columns, runs) from here (_member_dot).
+            XAC = _member_dot(_runs_last(Xm), ta.ACT)              # [A x_hat; C_i x_hat]
+            innov = np.subtract(np.swapaxes(y, 1, 2), XAC[:, n:],
+                                out=np.empty((y.shape[0], y.shape[2], y.shape[1])))
+            # B u_hat: _dot sums the p terms with einsum's reduction loop over them (pairwise
+            # for p > 2); up to 2 terms every order gives the same sum.
+            BU = (_member_dot(_runs_last(u_hat), B_T) if p <= 2
+                  else _runs_last(_dot(u_hat, B_T)))
+            Xt = XAC[:, :n] + BU + _member_dot(innov, ta.GT)
+            Xm = np.swapaxes(Xt, 1, 2)                             # (Nm, Rq, n), a view
             if ta.WL is not None and loss_seeds is None:
-                Xm = np.einsum('ab,b...->a...', ta.WL, Xm)      # sum_b W^L_ab x_b, b in order
+                # sum_b W^L_ab x_b, b in order (element-wise in any layout)
+                Xm = np.swapaxes(np.einsum('ab,b...->a...', ta.WL, Xt), 1, 2)
             elif net.size > 1 and loss is not None and loss_seeds is not None:
                 masks = emulated_masks(net, loss_seeds[runs_q], t, loss.probability)
                 Wr = round_matrices(net, masks)                     # (Rq, L, Nm, Nm)
-                Xb = Xm.transpose(1, 0, 2)                         # (Rq, Nm, n)
+                Xb = np.ascontiguousarray(Xm).transpose(1, 0, 2)   # (Rq, Nm, n)
                 for rnd in range(net.L):
                     Xb = Wr[:, rnd] @ Xb
                 Xm = Xb.transpose(1, 0, 2)
