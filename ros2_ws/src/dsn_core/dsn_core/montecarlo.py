@@ -51,6 +51,13 @@ from dsn_core.errors import DsnCoreError
 from dsn_core.loss import emulated_masks, LossModel, lost_any, round_matrices, step_product
 from dsn_core.scenario import Scenario
 
+try:
+    # numpy.einsum without optimize is this C function behind a Python wrapper and the
+    # __array_function__ dispatch (about 1 us a call; the step loop makes a dozen a step).
+    from numpy._core.multiarray import c_einsum as _einsum
+except ImportError:                                        # pragma: no cover (numpy < 2)
+    _einsum = np.einsum
+
 Array = NDArray[np.float64]
 
 #: The per-step, per-run series of :class:`MonteCarloResult`, in the engine's record order.
@@ -234,7 +241,7 @@ def _dot(x: Array, m: Array) -> Array:
     edge kernels for the last rows of a block), which would make a run depend on the chunk it
     was computed in (``tests/test_montecarlo_chunks.py`` checks that none does).
     """
-    return np.einsum('...k,...kj->...j', x, m)
+    return _einsum('...k,...kj->...j', x, m)
 
 
 def _member_dot(xt: Array, m: Array) -> Array:
@@ -249,7 +256,7 @@ def _member_dot(xt: Array, m: Array) -> Array:
     otherwise, einsum may pick a loop over ``k`` that sums in another order.
     ``tests/test_montecarlo_chunks.py`` holds it to the same numbers in every batch.
     """
-    return np.einsum('akr,akj->ajr' if m.ndim == 3 else 'akr,kj->ajr', xt, m)
+    return _einsum('akr,akj->ajr' if m.ndim == 3 else 'akr,kj->ajr', xt, m)
 
 
 def _runs_last(x: Array) -> Array:
@@ -264,13 +271,13 @@ def _run_dot(x: Array, m_r: Array) -> Array:
     As :func:`_member_dot`: the sums of :func:`_dot` with the runs as the innermost loop.
     """
     xt = np.ascontiguousarray(np.swapaxes(x, -1, -2))
-    return np.ascontiguousarray(np.swapaxes(np.einsum('...kr,kjr->...jr', xt, m_r), -1, -2))
+    return np.ascontiguousarray(np.swapaxes(_einsum('...kr,kjr->...jr', xt, m_r), -1, -2))
 
 
 def _norm(x: Array, out: Array | None = None) -> Array:
     """``||x||`` over the last axis, as ``sqrt(x . x)`` by :func:`numpy.einsum` (the same in
     every batch, as :func:`_dot`), into ``out`` if given."""
-    return np.sqrt(np.einsum('...k,...k->...', x, x), out=out)
+    return np.sqrt(_einsum('...k,...k->...', x, x), out=out)
 
 
 class _TaskRows:
@@ -605,7 +612,7 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             Xm = np.swapaxes(Xt, 1, 2)                             # (Nm, Rq, n), a view
             if ta.WL is not None and loss_seeds is None:
                 # sum_b W^L_ab x_b, b in order (element-wise in any layout)
-                Xm = np.swapaxes(np.einsum('ab,b...->a...', ta.WL, Xt), 1, 2)
+                Xm = np.swapaxes(_einsum('ab,b...->a...', ta.WL, Xt), 1, 2)
             elif net.size > 1 and loss is not None and loss_seeds is not None:
                 masks = emulated_masks(net, loss_seeds[runs_q], t, loss.probability)
                 Wr = round_matrices(net, masks)                     # (Rq, L, Nm, Nm)
