@@ -457,8 +457,9 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
     # What depends only on the runs' tasks (eta, tstart): gathered again after a switch.
     tasks: _TaskRows | None = None
     # The tight bounds once every run is past its task's last coefficient step: then they
-    # are the same each step until a switch (lossless only: under loss they are overridden).
-    saturated: tuple[Array, Array, Array, Array, Array] | None = None
+    # are the same each step until a switch (lossless only: under loss they are overridden);
+    # hbar_e, hbar_c, h_e, h_c, e_s and, stacked, rows 3-6 of the recorded row.
+    saturated: tuple[Array, Array, Array, Array, Array, Array] | None = None
     last_k = 0
     n_alive = R
     for k in range(H):
@@ -473,11 +474,12 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             tasks = _TaskRows(eta, tstart, rep_idx, DT_pad, c_pad, radius, dwell, member,
                               Tmax)
         e_idx = tasks.e_idx
-        m = t - tstart
         ref = np.take(ref_tab, np.minimum(tasks.ref_row + t, tasks.ref_last), axis=0)
         rr, ur = ref[:, :n], ref[:, n:n + p]
         xs = XH[tasks.rep, ar] if tasks.single is None else XH[rep_idx[tasks.single]].copy()
+        sat_rows: Array | None = None
         if bounds == 'paper':
+            m = t - tstart
             first = eta == 1
             j = np.where(first, m - 1, m)
             start = m == 0
@@ -491,15 +493,16 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             hbar_e, hbar_c = he, hc
             h_e, h_c, e_s = Dn[e_idx] * he, Dn[e_idx] * hc, he
         elif saturated is not None:
-            hbar_e, hbar_c, h_e, h_c, e_s = saturated
+            hbar_e, hbar_c, h_e, h_c, e_s, sat_rows = saturated
         else:
-            kk = np.minimum(m, Kmax - 1)
+            kk = np.minimum(t - tstart, Kmax - 1)
             abg = T_abg[e_idx, kk]                                 # (R, 3, Nmax + 4)
             vals = abg[:, 0] * eps0[:, None] + abg[:, 1] * c0[:, None] + abg[:, 2]
             hbar_e = np.max(vals[:, :Nmax], axis=1)
             hbar_c, h_e, h_c, e_s = (vals[:, Nmax + q] for q in range(4))
             if realised is None and t - tasks.tstart_max >= Kmax - 1:
-                saturated = hbar_e, hbar_c, h_e, h_c, e_s
+                saturated = (hbar_e, hbar_c, h_e, h_c, e_s,
+                             np.stack([h_e, h_c, hbar_e, hbar_c]))
             if realised is not None:                               # overridden in place
                 hbar_c, h_e, h_c, e_s = (a.copy() for a in (hbar_c, h_e, h_c, e_s))
             if realised is not None and rec_gain is not None:
@@ -521,7 +524,10 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             err = np.where(tasks.in_net, err, -np.inf)
         err.max(axis=0, out=row[0])
         _norm(X - rr, out=row[1])
-        row[3], row[4], row[5], row[6] = h_e, h_c, hbar_e, hbar_c
+        if sat_rows is None:
+            row[3], row[4], row[5], row[6] = h_e, h_c, hbar_e, hbar_c
+        else:
+            row[3:] = sat_rows
         if every:
             rec_eta[k] = eta
             rec_x[k] = X
@@ -535,8 +541,10 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                 rec_xhat[k, q, s_q] = XH[q, s_q]
         live = alive
         # Accomplishment and switching.
-        acc_mask = live & (count >= tasks.dwell) & switching
-        if acc_mask.any():
+        acc_mask = count >= tasks.dwell
+        if not every:
+            acc_mask &= live
+        if switching and acc_mask.any():
             switch_times[acc_mask, e_idx[acc_mask]] = t
             fin = acc_mask & (eta == d)
             sw = acc_mask & (eta < d)
