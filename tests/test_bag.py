@@ -399,6 +399,37 @@ def test_sigterm_mid_mission_leaves_a_finalized_bag(tmp_path, ros_domain_id, cap
     assert 'the bag ends mid-run' in capsys.readouterr().out
 
 
+@pytest.mark.timeout(420)
+def test_a_recorder_stopped_mid_run_still_records_every_message(tmp_path, ros_domain_id,
+                                                               capsys):
+    """A recorder SIGSTOPped for 11 s of a 12-sensor ring (L = 17, ~97 000 messages) misses
+    what overflows its socket; those samples come again only at the writers' heartbeats,
+    seconds apart, often after the run is over. The bag waits for every message the nodes
+    report to have sent (dsn_msgs_py.status) instead of for a 0.3 s pause: nothing is lost
+    and the bag verifies. (It lost up to 16 000 consensus values in about half such runs.)"""
+    ring = tmp_path / 'ring12.yaml'
+    assert cli(['generate', '--out', str(ring), '--sensors', '12', '--L', '17',
+                '--no-verify']) == 0
+    out = tmp_path / 'run'
+
+    def pause(_proc: object) -> None:
+        pid = node_pids(out)['recorder']
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            time.sleep(11.0)
+        finally:
+            os.kill(pid, signal.SIGCONT)
+    rc, log = launch_during(out, pause, '--scenario', str(ring), '--timeout', '300',
+                            '--domain-id', str(ros_domain_id), timeout=330)
+    assert rc == 0, log
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['mission_complete'] is True
+    assert summary['bag_lost'] == {}, summary['bag_lost']
+    assert 'none lost' in log, log
+    capsys.readouterr()
+    assert cli(['replay', 'verify', str(out / 'bag')]) == 0, capsys.readouterr().out
+
+
 #: Foxglove's TypeScript readers (tools/foxglove_check), installed by scripts/setup.sh.
 FOXGLOVE_CHECK = REPO / 'tools' / 'foxglove_check' / 'read_bag.mjs'
 FOXGLOVE_MODULES = REPO / '.venv' / 'foxglove_check' / 'node_modules'

@@ -186,6 +186,61 @@ def test_the_stall_watchdog_takes_a_recorder_behind_the_run_for_progress(ros_con
         node.destroy_node()
 
 
+def test_the_bag_knows_what_it_lacks_from_the_nodes_own_counts(ros_context, tmp_path,
+                                                              monkeypatch):
+    """After a mission end the bag waits for every message the nodes report to have sent
+    (their ``/diagnostics`` status: ``sent.<topic>`` and ``idle_s``), not for a pause in what
+    arrives: samples a stopped recorder missed come again only at the writers' heartbeats."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.serialization import serialize_message
+
+    import dsn_bag.recorder as rec
+    from dsn_msgs_py import status
+
+    def frame(name: str, idle: float, sent: dict[str, int]) -> bytes:
+        values = [KeyValue(key=k, value=v) for k, v in
+                  status.publishing_values({**sent, topics.DIAGNOSTICS: 9}, idle).items()]
+        return serialize_message(DiagnosticArray(status=[DiagnosticStatus(name=name,
+                                                                          values=values)]))
+
+    node = RecorderNode(context=ros_context, parameter_overrides=params(
+        bag_dir=str(tmp_path / 'bag')))
+    try:
+        bag = node.bag
+        assert bag is not None
+        clock = [100.0]
+        monkeypatch.setattr(rec.time, 'monotonic', lambda: clock[0])
+        c1, c3 = '/sensor_1/consensus', '/sensor_3/consensus'
+        assert {c1, c3, '/ready'} <= bag._recorded_topics
+        own = node.sent.get('/ready', 0)
+        bag.writer.counts.update({c1: 10, c3: 4, '/ready': own + 1})
+        bag._note_status(frame('/sensor_1', 0.5, {c1: 12, '/ready': 1, '/not_recorded': 3}))
+        bag._note_status(frame('/sensor_3', 0.05, {c3: 4}))
+        # Two consensus values of sensor 1 not in yet; sensor 3 may still be sending.
+        assert bag.unrecorded() == ({c1: 2}, ['/sensor_3'])
+        bag.writer.counts[c1] = 12
+        bag._note_status(frame('/sensor_3', 0.3, {c3: 5}))
+        assert bag.unrecorded() == ({c3: 1}, [])
+        bag.writer.counts['/ready'] = own          # a topic several nodes (this one too) send
+        bag.writer.counts[c3] = 5
+        assert bag.unrecorded() == ({'/ready': 1}, [])
+        bag.writer.counts['/ready'] = own + 1
+        assert bag.unrecorded() == ({}, [])
+        # A node not heard from for STATUS_STALE s (dead, hung) is not waited for.
+        bag._note_status(frame('/sensor_3', 0.0, {c3: 7}))
+        assert bag.unrecorded() == ({c3: 2}, ['/sensor_3'])
+        clock[0] += rec.STATUS_STALE + 0.1
+        assert bag.unrecorded() == ({}, [])
+        # A status that says nothing of its publishing (another tool's) is left alone.
+        bare = serialize_message(DiagnosticArray(status=[DiagnosticStatus(
+            name='/other', values=[KeyValue(key='idle_s', value='soon')])]))
+        bag._note_status(bare)
+        bag._note_status(b'not a status')
+        assert '/other' not in bag.published
+    finally:
+        node.destroy_node()
+
+
 @pytest.mark.parametrize('last', ['ground_truth', 'control'])
 def test_the_recording_ends_whichever_part_of_the_last_row_comes_last(ros_context, monkeypatch,
                                                                       last):

@@ -23,19 +23,31 @@ from pathlib import Path
 import time
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import HistoryPolicy, QoSProfile
+from rclpy.serialization import deserialize_message
 
 from dsn_bag import layout
 from dsn_bag.errors import BagError
 from dsn_bag.writer import run_metadata, RunBagWriter
 from dsn_core.scenario import Scenario
+from dsn_msgs_py import status as publishing
 from dsn_msgs_py import topics
 from dsn_runtime.runtime import LockStepNode
 
-#: After the run is complete, wait until no message has arrived for this long (s) ...
+#: After a run that was stopped, wait until no message has arrived for this long (s) ...
 DRAIN_QUIET = 0.3
 #: ... but at most this long (s), before the bag is finalized.
 DRAIN_MAX = 5.0
+#: After a mission end, wait at most this long (s) for every node's sent messages
+#: (:mod:`dsn_msgs_py.status`): a recorder that fell behind gets the samples it missed again
+#: only at the writers' heartbeats (3 s apart by default), a socket buffer at a time.
+DRAIN_SENT_MAX = 60.0
+#: A node whose status has not come for this long (s) while the recorder waits is taken for
+#: gone (dead, hung) and not waited for; its losses, if any, show in ``bag_lost``.
+STATUS_STALE = 3.5
+#: While waiting for sent messages, log what is still missing this often (s).
+DRAIN_LOG_EVERY = 5.0
 #: How often (s, wall clock) the messages received so far are put into the bag's file: the
 #: most a SIGKILLed recorder loses is what it received in this long.
 FLUSH_PERIOD = 0.2
@@ -81,6 +93,12 @@ class BagRecorder:
         self.last_receive_before = self.last_receive
         self._drain_timer: Any = None
         self._drain_start = 0.0
+        self._drain_logged = 0.0
+        #: Every other node's last report of what it published (:mod:`dsn_msgs_py.status`),
+        #: by node name: (monotonic time received, idle seconds, messages per topic).
+        self.published: dict[str, tuple[float, float, dict[str, int]]] = {}
+        self._own_name = node.get_fully_qualified_name()
+        self._recorded_topics = {layout.resolve(spec.name, ns) for spec in specs}
         self.flush_timer = node.create_timer(FLUSH_PERIOD, self._flush)
         ids = scenario.sensor_ids
         reporters = {t.network.reporting for t in scenario.tasks}
@@ -95,7 +113,8 @@ class BagRecorder:
             msg_type = topics.TYPES[spec.kind]
             sub = node.subscribe(msg_type, spec.name,
                                  self._writer_of(layout.resolve(spec.name, ns),
-                                                 spec.kind in STEP_KINDS),
+                                                 spec.kind in STEP_KINDS,
+                                                 spec.name == topics.DIAGNOSTICS),
                                  reader_qos(spec.qos))
             self.subs.append(sub)
             node.require(sub.get_publisher_count, need.get(spec.name, 1),
@@ -111,7 +130,7 @@ class BagRecorder:
         """Messages written per (absolute) topic."""
         return dict(self.writer.counts)
 
-    def _writer_of(self, topic: str, step: bool) -> Callable[[bytes], None]:
+    def _writer_of(self, topic: str, step: bool, status: bool) -> Callable[[bytes], None]:
         write = self.writer.write
 
         def cb(raw: bytes) -> None:
@@ -119,6 +138,8 @@ class BagRecorder:
             self.step_messages += step
             if self.writer.closed:
                 return
+            if status:
+                self._note_status(raw)
             try:
                 stamp = write(topic, raw)
                 if self._quiet_before_ns is not None and stamp < self._quiet_before_ns:
@@ -131,21 +152,73 @@ class BagRecorder:
     def _flush(self) -> None:
         self.writer.flush()
 
-    def drain(self, then: Callable[[], None], *, before: int | None = None) -> None:
-        """Call ``then`` once no message has arrived for :data:`DRAIN_QUIET` s (or after
-        :data:`DRAIN_MAX` s): messages of the last step may still be on their way to these
-        subscriptions when the collector's own have everything. ``before``: only messages of
-        steps before it count (a run stopped there whose nodes send on until stopped)."""
-        self._drain_start = time.monotonic()
+    def _note_status(self, raw: bytes) -> None:
+        try:
+            msg = deserialize_message(raw, DiagnosticArray)
+        except Exception:  # noqa: BLE001 - a malformed status is recorded, not read
+            return
+        now = time.monotonic()
+        for st in msg.status:
+            said = publishing.read_publishing(st.values)
+            if said is not None and st.name != self._own_name:
+                self.published[st.name] = (now, said[0], said[1])
+
+    def unrecorded(self, now: float | None = None) -> tuple[dict[str, int], list[str]]:
+        """What the bag still lacks by the nodes' own reports: per recorded topic, the
+        messages sent (every node's last report and this node's own count) minus those in
+        the bag, where positive; and the nodes whose last report is not idle for
+        :data:`dsn_msgs_py.status.IDLE_REPORT` s (they may send more), leaving out those not
+        heard from for :data:`STATUS_STALE` s."""
+        now = time.monotonic() if now is None else now
+        sent = dict(self.node.sent)
+        busy = []
+        for name, (received, idle, counts) in sorted(self.published.items()):
+            if now - received > STATUS_STALE:
+                continue
+            if idle < publishing.IDLE_REPORT:
+                busy.append(name)
+            for topic, n in counts.items():
+                sent[topic] = sent.get(topic, 0) + n
+        got = self.writer.counts
+        short = {topic: n - got.get(topic, 0) for topic, n in sorted(sent.items())
+                 if topic in self._recorded_topics and topic != topics.DIAGNOSTICS
+                 and n > got.get(topic, 0)}
+        return short, busy
+
+    def drain(self, then: Callable[[], None], *, before: int | None = None,
+              sent: bool = False) -> None:
+        """Call ``then`` once the bag has what it still waits for.
+
+        ``sent`` (a run that reached its mission end): every message the nodes report to have
+        sent (:meth:`unrecorded`), or after :data:`DRAIN_SENT_MAX` s, logging what is missing.
+        Otherwise (a run stopped early, whose nodes may send on until they are stopped): once
+        no message has arrived for :data:`DRAIN_QUIET` s (or after :data:`DRAIN_MAX` s);
+        ``before``: only messages of steps before it count (a run stopped there)."""
+        self._drain_start = self._drain_logged = time.monotonic()
         if before is not None:
             self._quiet_before_ns = layout.step_time_ns(before, self.scenario.dt)
             self.last_receive_before = self._drain_start
 
         def check() -> None:
             now = time.monotonic()
-            last = self.last_receive if before is None else self.last_receive_before
-            if now - last < DRAIN_QUIET and now - self._drain_start < DRAIN_MAX:
-                return
+            waited = now - self._drain_start
+            if sent:
+                short, busy = self.unrecorded(now)
+                if (short or busy) and waited < DRAIN_SENT_MAX:
+                    if now - self._drain_logged >= DRAIN_LOG_EVERY:
+                        self._drain_logged = now
+                        self.node.get_logger().info(
+                            f'bag: waiting {waited:.0f} s for {sum(short.values())} messages '
+                            f'the nodes sent ({_some(short)}){_busy(busy)}')
+                    return
+                if short or busy:
+                    self.node.get_logger().warning(
+                        f'bag: finalized after {waited:.0f} s without {sum(short.values())} '
+                        f'messages the nodes sent ({_some(short)}){_busy(busy)}')
+            else:
+                last = self.last_receive if before is None else self.last_receive_before
+                if now - last < DRAIN_QUIET and waited < DRAIN_MAX:
+                    return
             self._drain_timer.cancel()
             then()
         self._drain_timer = self.node.create_timer(0.05, check)
@@ -167,3 +240,14 @@ class BagRecorder:
             f'{w.flushes} flushes every {FLUSH_PERIOD} s ({w.flush_seconds * 1e3:.1f} ms in '
             f'all), the most held only in memory {w.max_unflushed_messages} messages '
             f'({w.max_unflushed_bytes} bytes)')
+
+
+def _some(short: dict[str, int], most: int = 4) -> str:
+    """``short`` (messages per topic) for a log line: the topics missing most first."""
+    top = sorted(short.items(), key=lambda kv: -kv[1])
+    text = ', '.join(f'{topic}: {n}' for topic, n in top[:most])
+    return text + (f', and {len(top) - most} more topics' if len(top) > most else '')
+
+
+def _busy(busy: list[str]) -> str:
+    return f'; still sending: {", ".join(busy)}' if busy else ''

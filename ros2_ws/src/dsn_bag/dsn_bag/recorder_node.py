@@ -427,8 +427,12 @@ class RecorderNode(LockStepNode):
         if all(got.row_complete(self.scenario, t) for t in range(1, last + 1)):
             self.recorded = True
             if self.bag is not None:
-                # The bag's last messages may still be in flight.
-                self.bag.drain(self._done, before=self.diverged_at)
+                # The bag's last messages may still be in flight (or, if the bag fell behind,
+                # waiting for the writers' next heartbeat): after a mission end it waits for
+                # what the nodes say they sent.
+                self.bag.drain(self._done, before=self.diverged_at,
+                               sent=(self.end is not None and self.stop_reason is None
+                                     and self.diverged_at is None))
             else:
                 self._done()
 

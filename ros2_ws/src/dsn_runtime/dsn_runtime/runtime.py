@@ -44,6 +44,7 @@ from rclpy.timer import Timer
 from dsn_core import faults
 from dsn_core.scenario import load_scenario, Scenario
 from dsn_msgs_py import messages, topics
+from dsn_msgs_py import status as publishing
 from dsn_msgs_py.errors import AuthError, DecodeError, REASONS
 from dsn_msgs_py.messages import Auth, AUTH_KEY_ENV, Ready, Start
 from dsn_runtime import realtime
@@ -66,6 +67,9 @@ MATCH_PERIOD = 0.01
 REJECTIONS_PERIOD = 0.5
 #: Period (s) of every node's health status on ``/diagnostics``.
 STATUS_PERIOD = 1.0
+#: How often (s) a node looks whether its status is due (the period, or an idle spell:
+#: :mod:`dsn_msgs_py.status`).
+IDLE_TICK = 0.1
 #: A lost liveliness is a suspicion, not a verdict (:meth:`LockStepNode.watch_alive`): the
 #: role is taken for dead only if it has not come back alive within this long (s) after the
 #: loss, seen on two consecutive checks :data:`CONFIRM_TICK` apart (so a watcher that was
@@ -393,6 +397,12 @@ class LockStepNode(Node):
         self._pub_status = self.publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                           topics.QOS[topics.DIAGNOSTICS])
         self._status_timer: Any = None
+        self._status_sent_at = 0.0
+        #: What the node had published (all but its status) when :meth:`_idle_since` last
+        #: looked, since when, and whether that idle spell has been reported.
+        self._published = -1
+        self._published_at = time.monotonic()
+        self._idle_reported = False
         self._endpoints: list[tuple[Callable[[], int], int, str]] = []
         self._gate: Timer | None = None
         self._matched = False
@@ -675,7 +685,8 @@ class LockStepNode(Node):
         self.get_logger().info(f'start of the run {time.monotonic() - self._created:.2f} s '
                                f'after the node was created (wall {time.time():.3f})')
         # Only now: a status sent before the bag's reader had matched would be lost.
-        self._status_timer = self.create_timer(STATUS_PERIOD, self.report_status)
+        self._status_sent_at = time.monotonic()   # the first one a period after the start
+        self._status_timer = self.create_timer(IDLE_TICK, self._status_tick)
         self.on_ready()
 
     def status(self) -> tuple[bytes, str, dict[str, str]]:
@@ -684,8 +695,32 @@ class LockStepNode(Node):
         values)."""
         return DiagnosticStatus.OK, 'running', {}
 
+    def _idle_since(self) -> float:
+        """Since when (monotonic) the node has published nothing but its status: the first
+        look that saw the count it has now (so never earlier than its last publish)."""
+        total = sum(n for topic, n in self.sent.items() if topic != topics.DIAGNOSTICS)
+        if total != self._published:
+            self._published, self._published_at = total, time.monotonic()
+            self._idle_reported = False
+        return self._published_at
+
+    def _status_tick(self) -> None:
+        """Send the status every :data:`STATUS_PERIOD`, and once an idle spell reaches
+        :data:`dsn_msgs_py.status.IDLE_REPORT` (the end of a run, for the recorder, without
+        waiting for the period). One timer for both: an EventsExecutor warns beyond 8 timers
+        a clock, and the recorder has that many."""
+        since = self._idle_since()
+        now = time.monotonic()
+        if (now - self._status_sent_at >= STATUS_PERIOD
+                or (not self._idle_reported and now - since >= publishing.IDLE_REPORT)):
+            self.report_status()
+
     def report_status(self) -> None:
-        """Publish :meth:`status` (with the rejection counts) on ``/diagnostics``."""
+        """Publish :meth:`status` (with the rejection counts, and what the node has published:
+        :mod:`dsn_msgs_py.status`) on ``/diagnostics``."""
+        self._status_sent_at = time.monotonic()
+        idle = self._status_sent_at - self._idle_since()
+        self._idle_reported = idle >= publishing.IDLE_REPORT
         level, text, values = self.status()
         if self.suspicions:
             values = {**values, 'liveliness_suspicions': str(len(self.suspicions))}
@@ -693,7 +728,8 @@ class LockStepNode(Node):
         if counts:
             level = max(level, DiagnosticStatus.WARN)
             text = f'{text}; {self.rejections.total} messages rejected'
-        values = {**values, **{f'rejected.{k}': str(v) for k, v in counts.items()}}
+        values = {**values, **{f'rejected.{k}': str(v) for k, v in counts.items()},
+                  **publishing.publishing_values(self.sent, idle)}
         self._pub_status.publish(status_message(self, level, text, values))
 
     def on_ready(self) -> None:
