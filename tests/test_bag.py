@@ -55,6 +55,8 @@ def run(tmp_path_factory: pytest.TempPathFactory, ros_domain_id: int) -> Path:
                               str(ros_domain_id)), timeout=200)
     assert rc == 0, log
     assert 'none lost' in log, log
+    # The bag was finalized because it held everything the nodes said they sent.
+    assert 'bag: finalized after' not in (out / 'logs' / 'recorder.log').read_text()
     return out
 
 
@@ -426,6 +428,7 @@ def test_a_recorder_stopped_mid_run_still_records_every_message(tmp_path, ros_do
     assert summary['mission_complete'] is True
     assert summary['bag_lost'] == {}, summary['bag_lost']
     assert 'none lost' in log, log
+    assert 'bag: finalized after' not in (out / 'logs' / 'recorder.log').read_text()
     capsys.readouterr()
     assert cli(['replay', 'verify', str(out / 'bag')]) == 0, capsys.readouterr().out
 

@@ -217,7 +217,7 @@ def test_the_bag_knows_what_it_lacks_from_the_nodes_own_counts(ros_context, tmp_
         bag._note_status(frame('/sensor_1', 0.5, {c1: 12, '/ready': 1, '/not_recorded': 3}))
         bag._note_status(frame('/sensor_3', 0.05, {c3: 4}))
         # Two consensus values of sensor 1 not in yet; sensor 3 may still be sending.
-        assert bag.unrecorded() == ({c1: 2}, ['/sensor_3'])
+        assert bag.unrecorded() == ({c1: 2}, ['/sensor_3 still sending'])
         bag.writer.counts[c1] = 12
         bag._note_status(frame('/sensor_3', 0.3, {c3: 5}))
         assert bag.unrecorded() == ({c3: 1}, [])
@@ -226,9 +226,16 @@ def test_the_bag_knows_what_it_lacks_from_the_nodes_own_counts(ros_context, tmp_
         assert bag.unrecorded() == ({'/ready': 1}, [])
         bag.writer.counts['/ready'] = own + 1
         assert bag.unrecorded() == ({}, [])
+        # A report from before the sender's last estimate (which the collector took) is not
+        # final, whatever the bag holds.
+        e3 = 'sensor_3/estimate'
+        bag.writer.counts['/sensor_3/estimate'] = 6
+        bag._note_status(frame('/sensor_3', 0.3, {c3: 5, '/sensor_3/estimate': 6}))
+        assert bag.unrecorded(accepted={e3: 7}) == ({}, ['reports behind on /sensor_3/estimate'])
+        assert bag.unrecorded(accepted={e3: 6}) == ({}, [])
         # A node not heard from for STATUS_STALE s (dead, hung) is not waited for.
         bag._note_status(frame('/sensor_3', 0.0, {c3: 7}))
-        assert bag.unrecorded() == ({c3: 2}, ['/sensor_3'])
+        assert bag.unrecorded() == ({c3: 2}, ['/sensor_3 still sending'])
         clock[0] += rec.STATUS_STALE + 0.1
         assert bag.unrecorded() == ({}, [])
         # A status that says nothing of its publishing (another tool's) is left alone.

@@ -18,7 +18,7 @@ then rebuilt with ``dsn-nav replay repair``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 import time
 from typing import Any
@@ -98,6 +98,7 @@ class BagRecorder:
         #: by node name: (monotonic time received, idle seconds, messages per topic).
         self.published: dict[str, tuple[float, float, dict[str, int]]] = {}
         self._own_name = node.get_fully_qualified_name()
+        self._ns = ns
         self._recorded_topics = {layout.resolve(spec.name, ns) for spec in specs}
         self.flush_timer = node.create_timer(FLUSH_PERIOD, self._flush)
         ids = scenario.sensor_ids
@@ -163,34 +164,47 @@ class BagRecorder:
             if said is not None and st.name != self._own_name:
                 self.published[st.name] = (now, said[0], said[1])
 
-    def unrecorded(self, now: float | None = None) -> tuple[dict[str, int], list[str]]:
-        """What the bag still lacks by the nodes' own reports: per recorded topic, the
-        messages sent (every node's last report and this node's own count) minus those in
-        the bag, where positive; and the nodes whose last report is not idle for
-        :data:`dsn_msgs_py.status.IDLE_REPORT` s (they may send more), leaving out those not
-        heard from for :data:`STATUS_STALE` s."""
+    def unrecorded(self, now: float | None = None, accepted: Mapping[str, int] | None = None
+                   ) -> tuple[dict[str, int], list[str]]:
+        """What the bag still lacks by the nodes' own reports (:mod:`dsn_msgs_py.status`).
+
+        Returns the messages missing per recorded topic (what every node's last report and
+        this node's own count say was sent, less what the bag holds, where positive) and what
+        else keeps the reports from being final: nodes whose last report is not idle for
+        :data:`dsn_msgs_py.status.IDLE_REPORT` s (they may send more), and topics of
+        ``accepted`` (distinct messages the collector took, per relative topic) on which the
+        reports count fewer than were taken (a report from before the sender's last messages:
+        the last a sensor sends is its estimate, the robot its decision and views, the plant
+        its mission end, so a report that counts those counts everything). Nodes not heard
+        from for :data:`STATUS_STALE` s are left out.
+        """
         now = time.monotonic() if now is None else now
         sent = dict(self.node.sent)
-        busy = []
+        waiting = []
         for name, (received, idle, counts) in sorted(self.published.items()):
             if now - received > STATUS_STALE:
                 continue
             if idle < publishing.IDLE_REPORT:
-                busy.append(name)
+                waiting.append(f'{name} still sending')
             for topic, n in counts.items():
                 sent[topic] = sent.get(topic, 0) + n
+        for name, n in sorted((accepted or {}).items()):
+            topic = layout.resolve(name, self._ns)
+            if sent.get(topic, 0) < n:
+                waiting.append(f'reports behind on {topic}')
         got = self.writer.counts
         short = {topic: n - got.get(topic, 0) for topic, n in sorted(sent.items())
                  if topic in self._recorded_topics and topic != topics.DIAGNOSTICS
                  and n > got.get(topic, 0)}
-        return short, busy
+        return short, waiting
 
     def drain(self, then: Callable[[], None], *, before: int | None = None,
-              sent: bool = False) -> None:
+              sent: Callable[[], Mapping[str, int]] | None = None) -> None:
         """Call ``then`` once the bag has what it still waits for.
 
-        ``sent`` (a run that reached its mission end): every message the nodes report to have
-        sent (:meth:`unrecorded`), or after :data:`DRAIN_SENT_MAX` s, logging what is missing.
+        ``sent`` (a run that reached its mission end; it gives the collector's ``accepted``
+        counts): every message the nodes report to have sent (:meth:`unrecorded`), or after
+        :data:`DRAIN_SENT_MAX` s, logging what is missing.
         Otherwise (a run stopped early, whose nodes may send on until they are stopped): once
         no message has arrived for :data:`DRAIN_QUIET` s (or after :data:`DRAIN_MAX` s);
         ``before``: only messages of steps before it count (a run stopped there)."""
@@ -202,19 +216,19 @@ class BagRecorder:
         def check() -> None:
             now = time.monotonic()
             waited = now - self._drain_start
-            if sent:
-                short, busy = self.unrecorded(now)
-                if (short or busy) and waited < DRAIN_SENT_MAX:
+            if sent is not None:
+                short, waiting = self.unrecorded(now, sent())
+                if (short or waiting) and waited < DRAIN_SENT_MAX:
                     if now - self._drain_logged >= DRAIN_LOG_EVERY:
                         self._drain_logged = now
                         self.node.get_logger().info(
                             f'bag: waiting {waited:.0f} s for {sum(short.values())} messages '
-                            f'the nodes sent ({_some(short)}){_busy(busy)}')
+                            f'the nodes sent ({_some(short)}){_also(waiting)}')
                     return
-                if short or busy:
+                if short or waiting:
                     self.node.get_logger().warning(
                         f'bag: finalized after {waited:.0f} s without {sum(short.values())} '
-                        f'messages the nodes sent ({_some(short)}){_busy(busy)}')
+                        f'messages the nodes sent ({_some(short)}){_also(waiting)}')
             else:
                 last = self.last_receive if before is None else self.last_receive_before
                 if now - last < DRAIN_QUIET and waited < DRAIN_MAX:
@@ -249,5 +263,6 @@ def _some(short: dict[str, int], most: int = 4) -> str:
     return text + (f', and {len(top) - most} more topics' if len(top) > most else '')
 
 
-def _busy(busy: list[str]) -> str:
-    return f'; still sending: {", ".join(busy)}' if busy else ''
+def _also(waiting: list[str]) -> str:
+    return f'; {", ".join(waiting[:4])}' + (', ...' if len(waiting) > 4 else '') \
+        if waiting else ''

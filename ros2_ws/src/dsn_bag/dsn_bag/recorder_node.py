@@ -430,11 +430,25 @@ class RecorderNode(LockStepNode):
                 # The bag's last messages may still be in flight (or, if the bag fell behind,
                 # waiting for the writers' next heartbeat): after a mission end it waits for
                 # what the nodes say they sent.
+                ended = (self.end is not None and self.stop_reason is None
+                         and self.diverged_at is None)
                 self.bag.drain(self._done, before=self.diverged_at,
-                               sent=(self.end is not None and self.stop_reason is None
-                                     and self.diverged_at is None))
+                               sent=self.accepted if ended else None)
             else:
                 self._done()
+
+    def accepted(self) -> dict[str, int]:
+        """Distinct messages the collector took, per (relative) topic: the estimates of every
+        sensor, the decisions, controls, ground truths and the mission end (what the bag's
+        wait for the nodes' sent counts checks their reports against)."""
+        taken = {topics.TRIGGER_STATUS: len(self.diags), topics.CONTROL: len(self.controls),
+                 topics.GROUND_TRUTH: len(self.truth),
+                 topics.MISSION_END: int(self.end is not None)}
+        for by_step in self.estimates.values():
+            for sender, by_gen in by_step.items():
+                topic = topics.estimate_topic(sender)
+                taken[topic] = taken.get(topic, 0) + len(by_gen)
+        return taken
 
     def _done(self) -> None:
         if self.bag is not None:
