@@ -307,6 +307,60 @@ def _copy_with_one_estimate_altered(src: Path, dst: Path, topic: str, t: int) ->
     assert altered == 1
 
 
+def _copy_with_reconfigurations(src: Path, dst: Path, frames: list[bytes], t: int) -> None:
+    """Copy bag ``src`` to ``dst`` with ``frames`` added on the reconfiguration topic at step
+    ``t``'s time (everything else unchanged)."""
+    meta = yaml.safe_load((src / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    sc = load_scenario(PAPER)
+    with Reader(src) as rd, Writer(dst, version=Writer.VERSION_LATEST,
+                                   storage_plugin=StoragePlugin.MCAP) as wr:
+        for k, v in meta['custom_data'].items():
+            wr.set_custom_data(k, v)
+        conns = {c.id: wr.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data,
+                                         rihs01=c.digest,
+                                         offered_qos_profiles=c.ext.offered_qos_profiles)
+                 for c in rd.connections}
+        reconf = next(c for c in rd.connections if c.topic == '/reconfiguration')
+        added = False
+        for conn, stamp, raw in rd.messages():
+            if not added and stamp >= layout.step_time_ns(t, sc.dt):
+                for frame in frames:
+                    wr.write(conns[reconf.id], stamp, frame)
+                added = True
+            wr.write(conns[conn.id], stamp, raw)
+    assert added
+
+
+@pytest.mark.timeout(240)
+def test_verify_takes_a_probe_that_found_every_member_alive_for_no_fault(run, tmp_path,
+                                                                         capsys):
+    """Under load the robot's round timeout halts the network and every member answers: the
+    run goes on unchanged (seen on the 25-ring as 28 processes). Its halt and go are not a
+    crash fault, and verify checks the run; a reconfiguration that names a dead sensor is."""
+    from dsn_msgs_py.messages import ReconfigMessage
+    members = (1, 2, 3, 4)
+
+    def rc(phase: str, dead: tuple[int, ...] = (), gen: int = 0) -> bytes:
+        go = phase == 'go'      # as the robot sends them: a go has every member's answer
+        return ReconfigMessage(t=300, eta=1, gen=gen, phase=phase, seq=1,
+                               reporting=members[0] if go else 0,
+                               members=members if phase != 'stop' else (), dead=dead,
+                               redo=299 if go else 0,
+                               progress=tuple((i, 300) for i in members) if go else ()
+                               ).encode()
+    probe = tmp_path / 'probe'
+    _copy_with_reconfigurations(run / 'bag', probe, [rc('halt'), rc('go')], 300)
+    assert cli(['replay', 'verify', str(probe)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith('verify: OK') and 'switches at [407, 626, 1033]' in out
+    assert '2 halt/go messages of round-timeout probes that found every member alive' in out
+    for frames in ([rc('halt', dead=(2,))], [rc('halt'), rc('go', gen=1)], [rc('stop')]):
+        fault = tmp_path / f'fault{len(list(tmp_path.iterdir()))}'
+        _copy_with_reconfigurations(run / 'bag', fault, frames, 300)
+        assert cli(['replay', 'verify', str(fault)]) == 1
+        assert 'fault-free runs only' in capsys.readouterr().err
+
+
 @pytest.mark.timeout(240)
 def test_verify_fails_on_a_bag_with_one_estimate_altered(run, tmp_path, capsys):
     bad = tmp_path / 'altered'

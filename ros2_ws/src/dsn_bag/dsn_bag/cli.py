@@ -100,6 +100,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
                   'what the core computes from the recorded measurements, bit for bit; '
                   f'switches at {v.switch_times}'
                   + ('; the bag ends mid-run' if v.truncated else '')
+                  + (f'; {v.probes} halt/go messages of round-timeout probes that found every '
+                     'member alive (no fault)' if v.probes else '')
                   + (f'; the run stopped where the core stops it ({v.stop_reason}), '
                      f'{v.after_stop} messages the nodes sent from that step on until they '
                      'were stopped are not checked' if v.stop_reason is not None else '')

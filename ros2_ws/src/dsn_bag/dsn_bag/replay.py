@@ -205,11 +205,25 @@ class VerifyReport:
     truncated: bool
     #: Frames whose authentication tag was checked (``verify(key=...)``; 0 without a key).
     tags_checked: int = 0
+    #: Halts and goes of round-timeout probes that found every member alive (no fault).
+    probes: int = 0
     #: A run the recorder stopped because a state stopped being finite: the reason, as the
     #: core states it at the step it recomputed, and how many messages of that step on (sent
     #: while the nodes were being stopped) were left unchecked.
     stop_reason: str | None = None
     after_stop: int = 0
+
+
+def _probe(raw: bytes, sensors: frozenset[int]) -> bool:
+    """Whether a frame on the reconfiguration topic is a halt or go of a probe in a run that
+    never lost a sensor: no sensor dead, the first configuration still in force. Every member
+    answered and went on where it was (none is behind the step the go names), so the run's
+    messages are those of a run without it; anything else is a crash fault."""
+    try:
+        rc = m.ReconfigMessage.decode(raw, sensors=sensors)
+    except DecodeError:
+        return False
+    return rc.phase in ('halt', 'go') and not rc.dead and rc.gen == 0
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -235,7 +249,10 @@ class _Recorded:
         #: Messages of the steps from ``diverged_at`` on that do not decode (a value that is
         #: not finite: the nodes computed on until they were stopped).
         self.after_stop = 0
+        #: Crash-fault announcements (the run is refused), and the halts and goes of the
+        #: robot's round-timeout probes that found every member alive (they change nothing).
         self.reconfigs = 0
+        self.probes = 0
         self.meas: dict[tuple[int, int], m.Measurement] = {}
         self.cons: dict[tuple[int, int, int], m.Consensus] = {}
         self.est: dict[tuple[int, int], m.Estimate] = {}
@@ -271,7 +288,10 @@ class _Recorded:
                         topics.START):
                 continue
             if kind == topics.RECONFIG:
-                self.reconfigs += 1
+                if _probe(raw, known):
+                    self.probes += 1
+                else:
+                    self.reconfigs += 1
                 continue
             msg = raw
             if kind == topics.REPORT and m.kind_of(msg) == 'progress':
@@ -523,7 +543,7 @@ def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
             raise VerifyError(f'recorded message(s) the core does not produce: {extra[0]}')
     return VerifyReport(steps=steps, switch_times=recorded_switches, checked=checked,
                         mission_complete=robot.done, truncated=truncated, tags_checked=rec.tags,
-                        stop_reason=stop_reason, after_stop=after_stop)
+                        stop_reason=stop_reason, after_stop=after_stop, probes=rec.probes)
 
 
 def _diverged(rec: _Recorded, t: int, members: Sequence[int],
