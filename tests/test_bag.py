@@ -6,6 +6,7 @@ and play tests; one more run is stopped with SIGTERM mid-mission.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import json
 import math
 import os
@@ -280,54 +281,59 @@ def test_verify_key_errors_are_one_line_exit_2(run, tmp_path, capsys):
     assert 'authentication tag (bad_signature)' in err and 't=1' in err
 
 
-def _copy_with_one_estimate_altered(src: Path, dst: Path, topic: str, t: int) -> None:
-    """Copy bag ``src`` to ``dst`` with the first state component of ``topic``'s estimate of
-    step ``t`` moved by one ulp (everything else, metadata and the frame's tag included,
-    unchanged)."""
+#: ``edit(topic, stamp, raw)`` -> the (topic, raw) frames to write at that stamp instead.
+_Edit = Callable[[str, int, bytes], list[tuple[str, bytes]]]
+
+
+def _copy_bag(src: Path, dst: Path, edit: _Edit) -> None:
+    """Copy bag ``src`` to ``dst`` (metadata, connections and every frame as they are) with
+    each message replaced by what ``edit`` returns for it."""
     meta = yaml.safe_load((src / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    altered = 0
     with Reader(src) as rd, Writer(dst, version=Writer.VERSION_LATEST,
                                    storage_plugin=StoragePlugin.MCAP) as wr:
         for k, v in meta['custom_data'].items():
             wr.set_custom_data(k, v)
-        conns = {c.id: wr.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data,
-                                         rihs01=c.digest,
-                                         offered_qos_profiles=c.ext.offered_qos_profiles)
+        conns = {c.topic: wr.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data,
+                                            rihs01=c.digest,
+                                            offered_qos_profiles=c.ext.offered_qos_profiles)
                  for c in rd.connections}
         for conn, stamp, raw in rd.messages():
-            if conn.topic == topic and step_of('estimate', raw) == t:
-                buf = bytearray(raw)
-                n = load_scenario(PAPER).n
-                off = codec.codec(TYPES['estimate'], (0, n, 0)).offsets['x_hat']
-                x0 = np.frombuffer(bytes(buf[off:off + 8]), '<f8')[0]
-                buf[off:off + 8] = np.nextafter(x0, np.inf).astype('<f8').tobytes()
-                raw = bytes(buf)
-                altered += 1
-            wr.write(conns[conn.id], stamp, raw)
-    assert altered == 1
+            for topic, frame in edit(conn.topic, stamp, raw):
+                wr.write(conns[topic], stamp, frame)
+
+
+def _copy_with_one_estimate_altered(src: Path, dst: Path, topic: str, t: int) -> None:
+    """Copy bag ``src`` to ``dst`` with the first state component of ``topic``'s estimate of
+    step ``t`` moved by one ulp (everything else, metadata and the frame's tag included,
+    unchanged)."""
+    altered = []
+
+    def edit(name: str, _stamp: int, raw: bytes) -> list[tuple[str, bytes]]:
+        if name == topic and step_of('estimate', raw) == t:
+            buf = bytearray(raw)
+            n = load_scenario(PAPER).n
+            off = codec.codec(TYPES['estimate'], (0, n, 0)).offsets['x_hat']
+            x0 = np.frombuffer(bytes(buf[off:off + 8]), '<f8')[0]
+            buf[off:off + 8] = np.nextafter(x0, np.inf).astype('<f8').tobytes()
+            raw = bytes(buf)
+            altered.append(name)
+        return [(name, raw)]
+    _copy_bag(src, dst, edit)
+    assert len(altered) == 1
 
 
 def _copy_with_reconfigurations(src: Path, dst: Path, frames: list[bytes], t: int) -> None:
     """Copy bag ``src`` to ``dst`` with ``frames`` added on the reconfiguration topic at step
     ``t``'s time (everything else unchanged)."""
-    meta = yaml.safe_load((src / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    sc = load_scenario(PAPER)
-    with Reader(src) as rd, Writer(dst, version=Writer.VERSION_LATEST,
-                                   storage_plugin=StoragePlugin.MCAP) as wr:
-        for k, v in meta['custom_data'].items():
-            wr.set_custom_data(k, v)
-        conns = {c.id: wr.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data,
-                                         rihs01=c.digest,
-                                         offered_qos_profiles=c.ext.offered_qos_profiles)
-                 for c in rd.connections}
-        reconf = next(c for c in rd.connections if c.topic == '/reconfiguration')
-        added = False
-        for conn, stamp, raw in rd.messages():
-            if not added and stamp >= layout.step_time_ns(t, sc.dt):
-                for frame in frames:
-                    wr.write(conns[reconf.id], stamp, frame)
-                added = True
-            wr.write(conns[conn.id], stamp, raw)
+    at = layout.step_time_ns(t, load_scenario(PAPER).dt)
+    added = []
+
+    def edit(name: str, stamp: int, raw: bytes) -> list[tuple[str, bytes]]:
+        if added or stamp < at:
+            return [(name, raw)]
+        added.append(stamp)
+        return [('/reconfiguration', f) for f in frames] + [(name, raw)]
+    _copy_bag(src, dst, edit)
     assert added
 
 
