@@ -115,9 +115,9 @@ AUTH=1
 FOXGLOVE_PORT=''
 FOXGLOVE_HOST=''
 REALTIME=0
-RATE=1
+RATE=''    # '' = the nodes' default (dsn_runtime.realtime.DEFAULT_RATE)
 LOSS=0
-WINDOW=100  # dsn_core.bounds.DEFAULT_WINDOW
+WINDOW=''  # '' = the robot's default (dsn_core.bounds.DEFAULT_WINDOW)
 SLOW=()
 HOSTS=''
 DISCOVERY='multicast'
@@ -195,19 +195,23 @@ if [[ -n "${FOXGLOVE_PORT}" ]]; then
 elif [[ -n "${FOXGLOVE_HOST}" ]]; then
   usage_error '--foxglove-host needs --foxglove'
 fi
-[[ "${RATE}" =~ ^[0-9]*\.?[0-9]+$ ]] && awk -v r="${RATE}" 'BEGIN { exit !(r >= 0.01 && r <= 1000) }' ||
-  usage_error "--rate must be a number in [0.01, 1000], got '${RATE}'"
-((REALTIME)) || [[ "${RATE}" == 1 ]] || usage_error '--rate needs --realtime'
+if [[ -n "${RATE}" ]]; then
+  [[ "${RATE}" =~ ^[0-9]*\.?[0-9]+$ ]] && awk -v r="${RATE}" 'BEGIN { exit !(r >= 0.01 && r <= 1000) }' ||
+    usage_error "--rate must be a number in [0.01, 1000], got '${RATE}'"
+  ((REALTIME)) || usage_error '--rate needs --realtime'
+fi
 if ((REALTIME)) && ((${#CRASH_AT[@]})); then
   usage_error '--crash-at cannot be combined with --realtime (the crash recovery is lock-step)'
 fi
 [[ "${LOSS}" =~ ^[0-9]*\.?[0-9]+$ ]] && awk -v p="${LOSS}" 'BEGIN { exit !(p >= 0 && p < 0.99) }' ||
   usage_error "--loss must be a probability in [0, 0.99), got '${LOSS}'"
-[[ "${WINDOW}" =~ ^[0-9]{1,6}$ ]] && ((10#${WINDOW} >= 1 && 10#${WINDOW} <= 100000)) ||
-  usage_error "--window must be an integer in [1, 100000] (steps), got '${WINDOW}'"
-WINDOW=$((10#${WINDOW}))
-if ((WINDOW != 100)) && ! ((REALTIME)) && awk -v p="${LOSS}" 'BEGIN { exit !(p == 0) }'; then
-  usage_error '--window needs --realtime or --loss (a lossless run has no realised-pattern bound)'
+if [[ -n "${WINDOW}" ]]; then
+  [[ "${WINDOW}" =~ ^[0-9]{1,6}$ ]] && ((10#${WINDOW} >= 1 && 10#${WINDOW} <= 100000)) ||
+    usage_error "--window must be an integer in [1, 100000] (steps), got '${WINDOW}'"
+  WINDOW=$((10#${WINDOW}))
+  if ! ((REALTIME)) && awk -v p="${LOSS}" 'BEGIN { exit !(p == 0) }'; then
+    usage_error '--window needs --realtime or --loss (a lossless run has no realised-pattern bound)'
+  fi
 fi
 if [[ -n "${HOSTS}" ]]; then
   [[ "${HOSTS}" =~ ^[0-9]+$ && "${HOSTS}" -ge 1 ]] || [[ -f "${HOSTS}" ]] ||
@@ -279,8 +283,8 @@ NODES_ARGS=(--nodes-out "${OUT}/.nodes" --seed "${SEED}" --bounds "${BOUNDS}" --
   --wall-clock-origin "${T0}" --prefix "${VENV}")
 ((RECORD)) || NODES_ARGS+=(--no-record)
 for i in "${!CRASH_AT[@]}"; do NODES_ARGS+=(--crash-at "${i}:${CRASH_AT[${i}]}"); done
-if ((REALTIME)); then NODES_ARGS+=(--realtime --rate "${RATE}"); fi
-NODES_ARGS+=(--loss "${LOSS}" --window "${WINDOW}")
+if ((REALTIME)); then NODES_ARGS+=(--realtime ${RATE:+--rate "${RATE}"}); fi
+NODES_ARGS+=(--loss "${LOSS}" ${WINDOW:+--window "${WINDOW}"})
 for s in "${SLOW[@]+"${SLOW[@]}"}"; do NODES_ARGS+=(--slow "${s}"); done
 [[ -z "${FOXGLOVE_PORT}" ]] || NODES_ARGS+=(--foxglove "${FOXGLOVE_PORT}" --foxglove-host "${FOXGLOVE_HOST}")
 # Emulated hosts (--hosts): network namespaces named after a run id unique on this machine;

@@ -35,6 +35,7 @@ import warnings
 from dsn_core.bounds import BOUND_MODES, DEFAULT_WINDOW
 from dsn_core.errors import DsnCoreError, DsnCoreWarning, one_line_warnings
 from dsn_core.scenario import Scenario
+from dsn_runtime import realtime
 from dsn_runtime.runtime import cached_scenario, write_scenario_cache
 from dsn_system.hosts import EmulatedHosts, HostsError, Placement, placement
 from dsn_system.run import DEFAULT_HOST, NodeSpec, run_nodes
@@ -342,7 +343,7 @@ def _parser() -> argparse.ArgumentParser:
                        'default: none)')
         q.add_argument('--realtime', action='store_true',
                        help='real time: wall-clock steps, consensus rounds with deadlines')
-        q.add_argument('--rate', type=float, default=1.0,
+        q.add_argument('--rate', type=float, default=realtime.DEFAULT_RATE,
                        help="real time: speed as a multiple of the scenario's rate "
                        '(default: %(default)s)')
         q.add_argument('--loss', type=float, default=0.0, metavar='P',
