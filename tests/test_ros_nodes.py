@@ -172,7 +172,7 @@ def test_the_stall_watchdog_takes_a_recorder_behind_the_run_for_progress(ros_con
             node.bag.step_messages += 40
             node._check_stall()
             assert node.stop_reason is None
-        clock[0] += 30.0             # the recorder did not run for 30 s (SIGSTOP): no verdict
+        clock[0] += 15.0             # the recorder did not run for 15 s (SIGSTOP): no verdict
         node._check_stall()
         assert node.stop_reason is None
         for _ in range(2):           # nothing at all for 0.75 s of running: not yet
@@ -182,6 +182,31 @@ def test_the_stall_watchdog_takes_a_recorder_behind_the_run_for_progress(ros_con
         clock[0] += 0.25             # 1.0 s
         node._check_stall()
         assert node.stop_reason == 'stalled: no step decided for 1 s after step 0'
+    finally:
+        node.destroy_node()
+
+
+def test_a_recorder_stopped_beyond_the_participant_lease_says_why_the_run_stalled(
+        ros_context, tmp_path, monkeypatch):
+    """Stopped for longer than the DDS participant lease, the recorder was dropped by every
+    writer: what they sent meanwhile never comes, and the stall it then sees says so."""
+    import dsn_bag.recorder_node as rn
+    node = RecorderNode(context=ros_context, parameter_overrides=params(
+        stall_timeout=1.0, bag_dir=str(tmp_path / 'bag')))
+    try:
+        clock = [100.0]
+        monkeypatch.setattr(rn.time, 'monotonic', lambda: clock[0])
+        node.on_ready()
+        clock[0] += rn.PARTICIPANT_LEASE + 5.0
+        node._check_stall()
+        assert node.stop_reason is None
+        for _ in range(4):
+            clock[0] += 0.25
+            node._check_stall()
+        assert node.stop_reason == (
+            'stalled: no step decided for 1 s after step 0 (the recorder itself did not run '
+            'for 25 s before, longer than the 20 s participant lease: what was sent meanwhile '
+            'never reached it)')
     finally:
         node.destroy_node()
 

@@ -67,6 +67,10 @@ STOP_GRACE = 2.0
 #: once, then a count every :data:`PROGRESS_LOG_EVERY` seconds).
 PROGRESS_PERIOD = 0.25
 PROGRESS_LOG_EVERY = 10.0
+#: The DDS participant lease (s; Fast DDS's default, which config/fastdds_profile.xml keeps): a
+#: recorder that does not run for longer is dropped by every writer, and what they send
+#: meanwhile never reaches it.
+PARTICIPANT_LEASE = 20.0
 #: The line the recorder logs once row 1 is complete (tests and tools wait for it).
 FIRST_ROW_LOG = 'first step recorded'
 
@@ -116,6 +120,8 @@ class RecorderNode(LockStepNode):
         self._last_progress = time.monotonic()
         #: What the stall watchdog last saw: (steps decided, step messages the bag took).
         self._last_mark = (0, 0)
+        #: The longest time the recorder itself did not run beyond the participant lease (s).
+        self._paused = 0.0
         #: The complete rows ``1..k`` found so far, in step order (:meth:`_check_finite`).
         self._rows_through = 0
         #: The row count and the time of the last progress line (:meth:`_log_progress`).
@@ -250,12 +256,21 @@ class RecorderNode(LockStepNode):
         self._last_check = now
         if late > self._stall_period:
             self._last_progress += late
+        if late > PARTICIPANT_LEASE:
+            self._paused = max(self._paused, late)
+            self.get_logger().warning(
+                f'the recorder did not run for {late:.0f} s, longer than the '
+                f'{PARTICIPANT_LEASE:g} s DDS participant lease: the writers dropped its '
+                'readers, and what they sent meanwhile is lost to the bag and the rows')
         if mark != self._last_mark:
             self._last_mark, self._last_progress = mark, now
         elif now - self._last_progress >= self.stall_timeout:
             self._stall_timer.cancel()
+            why = (f' (the recorder itself did not run for {self._paused:.0f} s before, longer '
+                   f'than the {PARTICIPANT_LEASE:g} s participant lease: what was sent '
+                   'meanwhile never reached it)' if self._paused else '')
             self._stop(None, f'stalled: no step decided for {self.stall_timeout:g} s after '
-                             f'step {max(self.diags, default=0)}')
+                             f'step {max(self.diags, default=0)}{why}')
 
     # -- callbacks --------------------------------------------------------------------
     def _counter(self, topic: str) -> Any:
