@@ -154,61 +154,60 @@ def test_sensor_id_not_in_the_scenario_is_rejected(ros_context):
         SensorNode(context=ros_context, parameter_overrides=params(sensor_id=99))
 
 
-def test_the_stall_watchdog_takes_a_recorder_behind_the_run_for_progress(ros_context, tmp_path,
-                                                                        monkeypatch):
+@pytest.fixture
+def watched(ros_context, tmp_path, monkeypatch):
+    """A recording collector with a 1 s stall timeout, its watchdog started, on a clock the
+    test moves: ``(node, clock)``."""
+    import dsn_bag.recorder_node as rn
+    node = RecorderNode(context=ros_context, parameter_overrides=params(
+        stall_timeout=1.0, bag_dir=str(tmp_path / 'bag')))
+    clock = [100.0]
+    monkeypatch.setattr(rn.time, 'monotonic', lambda: clock[0])
+    node.on_ready()
+    try:
+        yield node, clock
+    finally:
+        node.destroy_node()
+
+
+def test_the_stall_watchdog_takes_a_recorder_behind_the_run_for_progress(watched):
     """No step decided for ``stall_timeout`` ends the run, unless the bag took messages of the
     step protocol meanwhile (a recorder behind the run, its decisions queued behind thousands
     of consensus values) or the recorder itself did not run (a check far past its period)."""
-    import dsn_bag.recorder_node as rn
-    node = RecorderNode(context=ros_context, parameter_overrides=params(
-        stall_timeout=1.0, bag_dir=str(tmp_path / 'bag')))
-    try:
-        clock = [100.0]
-        monkeypatch.setattr(rn.time, 'monotonic', lambda: clock[0])
-        node.on_ready()
-        assert node.bag is not None
-        for _ in range(12):          # 3 s without a decision, step messages still coming
-            clock[0] += 0.25
-            node.bag.step_messages += 40
-            node._check_stall()
-            assert node.stop_reason is None
-        clock[0] += 15.0             # the recorder did not run for 15 s (SIGSTOP): no verdict
+    node, clock = watched
+    assert node.bag is not None
+    for _ in range(12):          # 3 s without a decision, step messages still coming
+        clock[0] += 0.25
+        node.bag.step_messages += 40
         node._check_stall()
         assert node.stop_reason is None
-        for _ in range(2):           # nothing at all for 0.75 s of running: not yet
-            clock[0] += 0.25
-            node._check_stall()
-        assert node.stop_reason is None
-        clock[0] += 0.25             # 1.0 s
+    clock[0] += 15.0             # the recorder did not run for 15 s (SIGSTOP): no verdict
+    node._check_stall()
+    assert node.stop_reason is None
+    for _ in range(2):           # nothing at all for 0.75 s of running: not yet
+        clock[0] += 0.25
         node._check_stall()
-        assert node.stop_reason == 'stalled: no step decided for 1 s after step 0'
-    finally:
-        node.destroy_node()
+    assert node.stop_reason is None
+    clock[0] += 0.25             # 1.0 s
+    node._check_stall()
+    assert node.stop_reason == 'stalled: no step decided for 1 s after step 0'
 
 
-def test_a_recorder_stopped_beyond_the_participant_lease_says_why_the_run_stalled(
-        ros_context, tmp_path, monkeypatch):
+def test_a_recorder_stopped_beyond_the_participant_lease_says_why_the_run_stalled(watched):
     """Stopped for longer than the DDS participant lease, the recorder was dropped by every
     writer: what they sent meanwhile never comes, and the stall it then sees says so."""
     import dsn_bag.recorder_node as rn
-    node = RecorderNode(context=ros_context, parameter_overrides=params(
-        stall_timeout=1.0, bag_dir=str(tmp_path / 'bag')))
-    try:
-        clock = [100.0]
-        monkeypatch.setattr(rn.time, 'monotonic', lambda: clock[0])
-        node.on_ready()
-        clock[0] += rn.PARTICIPANT_LEASE + 5.0
+    node, clock = watched
+    clock[0] += rn.PARTICIPANT_LEASE + 5.0
+    node._check_stall()
+    assert node.stop_reason is None
+    for _ in range(4):
+        clock[0] += 0.25
         node._check_stall()
-        assert node.stop_reason is None
-        for _ in range(4):
-            clock[0] += 0.25
-            node._check_stall()
-        assert node.stop_reason == (
-            'stalled: no step decided for 1 s after step 0 (the recorder itself did not run '
-            'for 25 s before, longer than the 20 s participant lease: what was sent meanwhile '
-            'never reached it)')
-    finally:
-        node.destroy_node()
+    assert node.stop_reason == (
+        'stalled: no step decided for 1 s after step 0 (the recorder itself did not run '
+        'for 25 s before, longer than the 20 s participant lease: what was sent meanwhile '
+        'never reached it)')
 
 
 def test_the_bag_knows_what_it_lacks_from_the_nodes_own_counts(ros_context, tmp_path,
