@@ -239,19 +239,30 @@ _TALK = textwrap.dedent("""
     while time.monotonic() - t0 < float(sys.argv[2]) and not count():
         rclpy.spin_once(node, timeout_sec=0.05)
     print('matched' if count() else 'alone', flush=True)
-    time.sleep(1.0)   # stay while the other one matches too
+    sys.stdin.read()   # stay until both have answered: the other one may match later
 """)
 
 
 def _matched(hosts: EmulatedHosts, env: dict[str, str], wait: float) -> list[str]:
     procs = [subprocess.Popen(['ip', 'netns', 'exec', hosts.namespace(h), sys.executable, '-c',
-                               _TALK, role, str(wait)], stdout=subprocess.PIPE, text=True,
-                              env=env)
+                               _TALK, role, str(wait)], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True, env=env)
              for h, role in (('a', 'pub'), ('b', 'sub'))]
-    outs = []
-    for p in procs:
-        out, _ = p.communicate(timeout=wait + 60)
-        outs.append(out.strip())
+    try:
+        # Each answers within its own `wait` (after its start-up), then stays until its stdin
+        # closes: neither leaves while the other may still be matching it (a fixed pause here
+        # assumed a quiet machine).
+        outs = [p.stdout.readline().strip() if p.stdout else '' for p in procs]
+    finally:
+        for p in procs:
+            if p.stdin:
+                p.stdin.close()
+        for p in procs:
+            try:
+                p.wait(timeout=wait + 60)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
     return outs
 
 
