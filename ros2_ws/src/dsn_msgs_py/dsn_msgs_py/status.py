@@ -35,11 +35,10 @@ class _KeyValue(Protocol):
 
 
 def publishing_values(sent: Mapping[str, int], idle: float) -> dict[str, str]:
-    """The status values for ``sent`` (messages per absolute topic) and ``idle`` seconds
-    (``inf``: nothing published yet)."""
+    """The status values for ``sent`` (messages per absolute topic) and ``idle`` seconds."""
     values = {f'{SENT_PREFIX}{topic}': str(n) for topic, n in sorted(sent.items())
               if topic != topics.DIAGNOSTICS}
-    values[IDLE_KEY] = 'inf' if math.isinf(idle) else f'{idle:.3f}'
+    values[IDLE_KEY] = f'{idle:.3f}'
     return values
 
 
