@@ -22,6 +22,8 @@ from pathlib import Path
 from typing import Any
 
 #: Wall-clock status topics (absolute names), sent until the nodes stop: not in ``bag_lost``.
+#: (``dsn_msgs_py.topics.DIAGNOSTICS``, spelled out: that module loads rclpy and every message
+#: type, and this one is read by ``launch.sh`` after the run, where nothing else needs them.)
 STATUS_TOPICS = ('/diagnostics',)
 
 
