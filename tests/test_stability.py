@@ -121,6 +121,31 @@ def test_search_says_none_up_to_L_max_honestly(ring12):
     assert f'none up to L_max = {L_s - 1}' in format_certify(rep)
 
 
+def test_the_screen_of_large_psi_skips_only_what_the_dense_eigenvalues_call_unstable(
+        monkeypatch):
+    """A 40-sensor ring (Psi of 164 rows, screened): the search over L finds the same L and
+    radius with the ARPACK screen as with the dense eigenvalues of every L, and the screen
+    did skip the unstable L before it; it never calls the stable L or a small Psi unstable."""
+    sc = _load_quietly(ring(40))
+    assert (sc.task(1).network.size + 1) * sc.n >= stability.SCREEN_MIN_DIM
+    screened = []
+    real = stability.clearly_unstable
+
+    def spy(scenario: Scenario, eta: int, L: int) -> bool:
+        screened.append(real(scenario, eta, L))
+        return screened[-1]
+
+    monkeypatch.setattr(stability, 'clearly_unstable', spy)
+    found = stability.smallest_stable_L(sc, 1, L_max=400)
+    assert found is not None and len(screened) == found[0]
+    assert sum(screened) >= found[0] // 2 and not screened[-1]
+    monkeypatch.setattr(stability, 'SCREEN_MIN_DIM', 10 ** 9)       # dense for every L
+    assert stability.smallest_stable_L(sc, 1, L_max=400) == found
+    assert _rho(sc, 1, found[0] - 1) >= 1 - design.STABILITY_MARGIN
+    monkeypatch.setattr(stability, 'SCREEN_MIN_DIM', 160)
+    assert not real(sc, 1, found[0])
+    assert not real(_load_quietly(ring(12)), 1, 1)                  # 52 rows: not screened
+
 def test_twelve_ring_diverges_without_violations_counted(ring12):
     res = simulate(ring12, 1, horizon=150)
     err = res.arrays['est_error']

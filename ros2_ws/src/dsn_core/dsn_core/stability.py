@@ -37,6 +37,16 @@ DEFAULT_L_MAX = 200
 #: threads on a loaded machine: docs/PERFORMANCE.md). Larger networks are searched by
 #: ``dsn-nav certify``.
 LOAD_SEARCH_MAX_DIM = 160
+#: :func:`clearly_unstable`: the smallest ``Psi`` (rows) it screens (below, the dense
+#: eigenvalues take a few milliseconds), the Ritz values it asks ARPACK for, ARPACK's
+#: tolerance and iteration limit, how far outside the unit circle a Ritz value must lie, and
+#: the largest residual, relative to ``||Psi||_F``, that it accepts.
+SCREEN_MIN_DIM = 160
+SCREEN_RITZ = 2
+SCREEN_TOL = 1e-12
+SCREEN_MAXITER = 2000
+SCREEN_GAP = 1e-3
+SCREEN_RESIDUAL = 1e-10
 
 
 def with_rounds(network: Network, L: int) -> Network:
@@ -58,14 +68,59 @@ def psi_spectral_radius(scenario: Scenario, eta: int, L: int | None = None) -> f
     return design.spectral_radius(Psi) if np.isfinite(Psi).all() else math.inf
 
 
+@np.errstate(over='ignore', invalid='ignore')  # an overflowing Psi is not screened, below
+def clearly_unstable(scenario: Scenario, eta: int, L: int) -> bool:
+    """Whether ``Psi(L)`` of task ``eta`` is shown unstable by a few of its largest eigenvalues
+    (ARPACK, from a fixed start vector), so that the dense eigenvalue problem of
+    :func:`psi_spectral_radius` can be skipped in a search: only for ``Psi`` of at least
+    :data:`SCREEN_MIN_DIM` rows, and only when a Ritz pair ``(theta, x)`` has
+    ``|theta| >= 1 + SCREEN_GAP`` with a residual ``||Psi x - theta x|| / ||x||`` at most
+    ``SCREEN_RESIDUAL * ||Psi||_F``.
+
+    Such a ``theta`` is an exact eigenvalue of ``Psi + E`` with ``||E||_2`` equal to that
+    residual: the same kind of guarantee as the dense eigenvalues, which are exact for a
+    perturbation of about ``1e-16 ||Psi||``. An eigenvalue that a perturbation of
+    ``1e-10 ||Psi||_F`` could move below ``1 - STABILITY_MARGIN`` from ``1 + SCREEN_GAP``
+    would be as uncertain in the dense answer. Anything else (no convergence, a small or
+    non-finite ``Psi``, a Ritz value near the unit circle) returns ``False``: the dense
+    problem decides, so a search with the screen finds what one without it finds.
+    """
+    net = scenario.task(eta).network
+    Psi = error_system(scenario, eta, with_rounds(net, L)).psi()
+    if Psi.shape[0] < SCREEN_MIN_DIM or not np.isfinite(Psi).all():
+        return False
+    from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, eigs  # ~0.2 s, once
+    v0 = np.random.default_rng(0).standard_normal(Psi.shape[0])
+    try:
+        vals, vecs = eigs(Psi, k=SCREEN_RITZ, which='LM', v0=v0, tol=SCREEN_TOL,
+                          maxiter=SCREEN_MAXITER)
+    except (ArpackError, ArpackNoConvergence):
+        return False
+    scale = SCREEN_RESIDUAL * float(np.linalg.norm(Psi))
+    for theta, x in zip(vals, vecs.T, strict=True):
+        if not abs(theta) >= 1.0 + SCREEN_GAP:
+            continue
+        res = float(np.linalg.norm(Psi @ x - theta * x) / np.linalg.norm(x))
+        if res <= scale:
+            return True
+    return False
+
+
 def smallest_stable_L(scenario: Scenario, eta: int, *,
                       L_max: int = DEFAULT_L_MAX) -> tuple[int, float] | None:
     """The smallest ``L`` in ``1..L_max`` with ``rho(Psi(L)) < 1`` and that radius (``None``:
-    none up to ``L_max``). A one-member network has no rounds: its ``Psi`` is that of ``L``."""
+    none up to ``L_max``). A one-member network has no rounds: its ``Psi`` is that of ``L``.
+
+    Each ``L`` is decided by the dense eigenvalues of ``Psi(L)`` unless
+    :func:`clearly_unstable` has shown it unstable first (large ``Psi`` only: at the
+    100-sensor ring, 404 rows, that takes about a fifth of the dense problem's time).
+    """
     if scenario.task(eta).network.size == 1:
         rho = psi_spectral_radius(scenario, eta)
         return (scenario.task(eta).network.L, rho) if is_stable(rho) else None
     for L in range(1, L_max + 1):
+        if clearly_unstable(scenario, eta, L):
+            continue
         rho = psi_spectral_radius(scenario, eta, L)
         if is_stable(rho):
             return L, rho
