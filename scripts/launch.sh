@@ -249,6 +249,11 @@ fi
 # The run's clock (--timeout, the wall times) starts once the venv is there: a fresh clone's
 # bootstrap (minutes) is not the run's start-up.
 T0="$(date +%s.%N)"
+# Byte-compile the workspace packages (only what changed; ~0.1 s when up to date). Where
+# PYTHONDONTWRITEBYTECODE is set, no process writes its .pyc, so each of the run's processes
+# would compile every dsn_nav module again at import (~0.05-0.1 s of CPU each, 15 of them at
+# once on 2 cores). Python reads them either way; __pycache__ is ignored by git.
+"${PY}" -m compileall -q "${REPO_ROOT}/ros2_ws/src" >/dev/null 2>&1 || true
 
 SCENARIO="$(realpath "${SCENARIO}")"
 mkdir -p "${OUT}/logs"
