@@ -350,12 +350,23 @@ def _power_chunks(Psi: Array, cap: int) -> Generator[Array, None, tuple[bool, bo
 
 def _power_norms(Psi: Array, count: int) -> list[float]:
     """``||Psi^m||_2`` (SVD) for ``m = 0 .. count - 1``, the powers formed as in
-    :func:`_power_chunks` (``||Psi^0|| = 1``); one ``(dim, dim)`` power in memory."""
-    P = np.eye(Psi.shape[0])
+    :func:`_power_chunks` (``||Psi^0|| = 1``); :data:`POWER_CHUNK` powers in memory.
+
+    The norms of a stack of powers are one :func:`numpy.linalg.norm` call: the SVD gufunc
+    runs LAPACK on each matrix of the stack as on that matrix alone (the same copy, the same
+    workspace for the same shape), so each norm is :func:`~dsn_core.design.norm2`'s.
+    """
+    dim = Psi.shape[0]
+    buf = np.empty((POWER_CHUNK, dim, dim))
+    P = np.eye(dim)
     out = [1.0]
-    for _ in range(1, count):
-        P = Psi @ P
-        out.append(norm2(P))
+    while len(out) < count:
+        k = min(POWER_CHUNK, count - len(out))
+        for q in range(k):
+            np.matmul(Psi, P, out=buf[q])
+            P = buf[q]
+        out.extend(np.linalg.norm(buf[:k], 2, axis=(-2, -1)).tolist())
+        P = P.copy()                            # buf is refilled next
     return out
 
 
@@ -473,14 +484,16 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
     b: dict[str, Array] = {}
     g: dict[str, Array] = {}
     sqN = math.sqrt(N)
+    if converged:                               # the same for every selector
+        n_E, n_c, n_w, n_v = (norm2(J) for J in (J_E, J_c, J_w, J_v))
     for name, s in sel.items():
         aa, bb, inc = (np.concatenate([t[i] for t in parts[name]]) for i in range(3))
         gg = np.concatenate([[0.0], np.cumsum(inc)[:-1]])   # sum over j < m
         if converged:
             nS = norm2(_apply(s, np.eye(sysm.dim)))
-            aa = np.append(aa, nS * tail_pow * norm2(J_E))
-            bb = np.append(bb, nS * tail_pow * norm2(J_c))
-            tail_inc = nS * (norm2(J_w) * sc.q_w + sqN * norm2(J_v) * sc.q_v)
+            aa = np.append(aa, nS * tail_pow * n_E)
+            bb = np.append(bb, nS * tail_pow * n_c)
+            tail_inc = nS * (n_w * sc.q_w + sqN * n_v * sc.q_v)
             gg = np.append(gg, gg[-1] + inc[-1] + tail_inc * tail_sum)
         if diverged:
             # An error system this unstable has no certificate from here on: the entry after
