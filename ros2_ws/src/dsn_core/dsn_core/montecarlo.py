@@ -261,7 +261,7 @@ def _member_dot(xt: Array, m: Array) -> Array:
 
 def _runs_last(x: Array) -> Array:
     """``x`` (Nm, R, k) laid out (Nm, k, R), C-contiguous."""
-    return np.ascontiguousarray(np.swapaxes(x, 1, 2))
+    return x.transpose(0, 2, 1).copy()           # the methods: no Python-level wrapper
 
 
 def _run_dot(x: Array, m_r: Array) -> Array:
@@ -270,8 +270,8 @@ def _run_dot(x: Array, m_r: Array) -> Array:
 
     As :func:`_member_dot`: the sums of :func:`_dot` with the runs as the innermost loop.
     """
-    xt = np.ascontiguousarray(np.swapaxes(x, -1, -2))
-    return np.ascontiguousarray(np.swapaxes(_einsum('...kr,kjr->...jr', xt, m_r), -1, -2))
+    xt = np.ascontiguousarray(x.swapaxes(-1, -2))
+    return np.ascontiguousarray(_einsum('...kr,kjr->...jr', xt, m_r).swapaxes(-1, -2))
 
 
 def _norm(x: Array, out: Array | None = None) -> Array:
@@ -448,11 +448,14 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
     alive = np.ones(R, dtype=bool)
     switch_times = np.full((R, d), -1, dtype=np.int64)
 
-    rec = np.full((len(_RECORDED), H, R), np.nan)
+    # The recorded rows: a step's row is written whole while every run is alive, NaN where a
+    # run has ended from the first step that is not (so no page is touched for the steps past
+    # the longest run, up to two thirds of the horizon on the shipped scenarios).
+    rec = np.empty((len(_RECORDED), H, R))
     rec_eta = np.zeros((H, R), dtype=np.int64)
-    rec_x = np.full((H, R, n), np.nan)
-    rec_u = np.full((H, R, p), np.nan)
-    rec_xhat = np.full((H, Nt, R, n), np.nan) if record_xhat else None
+    rec_x = np.empty((H, R, n))
+    rec_u = np.empty((H, R, p))
+    rec_xhat = np.empty((H, Nt, R, n)) if record_xhat else None
 
     # What depends only on the runs' tasks (eta, tstart): gathered again after a switch.
     tasks: _TaskRows | None = None
@@ -474,7 +477,7 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             tasks = _TaskRows(eta, tstart, rep_idx, DT_pad, c_pad, radius, dwell, member,
                               Tmax)
         e_idx = tasks.e_idx
-        ref = np.take(ref_tab, np.minimum(tasks.ref_row + t, tasks.ref_last), axis=0)
+        ref = ref_tab.take(np.minimum(tasks.ref_row + t, tasks.ref_last), axis=0)
         rr, ur = ref[:, :n], ref[:, n:n + p]
         xs = XH[tasks.rep, ar] if tasks.single is None else XH[rep_idx[tasks.single]].copy()
         sat_rows: Array | None = None
@@ -532,10 +535,13 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
             rec_eta[k] = eta
             rec_x[k] = X
         else:
+            rec[:, k] = np.nan
             rec[:, k, alive] = row[:, alive]
             rec_eta[k, alive] = eta[alive]
+            rec_x[k] = np.nan
             rec_x[k, alive] = X[alive]
         if rec_xhat is not None:
+            rec_xhat[k] = np.nan
             for q in range(Nt):
                 s_q = alive & member[e_idx, q]
                 rec_xhat[k, q, s_q] = XH[q, s_q]
@@ -610,17 +616,17 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                 u_full = u_hat[ta.rep]
             # Laid out (Nm, columns, runs) from here (_member_dot).
             XAC = _member_dot(_runs_last(Xm), ta.ACT)              # [A x_hat; C_i x_hat]
-            innov = np.subtract(np.swapaxes(y, 1, 2), XAC[:, n:],
+            innov = np.subtract(y.swapaxes(1, 2), XAC[:, n:],
                                 out=np.empty((y.shape[0], y.shape[2], y.shape[1])))
             # B u_hat: _dot sums the p terms with einsum's reduction loop over them (pairwise
             # for p > 2); up to 2 terms every order gives the same sum.
             BU = (_member_dot(_runs_last(u_hat), B_T) if p <= 2
                   else _runs_last(_dot(u_hat, B_T)))
             Xt = XAC[:, :n] + BU + _member_dot(innov, ta.GT)
-            Xm = np.swapaxes(Xt, 1, 2)                             # (Nm, Rq, n), a view
+            Xm = Xt.swapaxes(1, 2)                                 # (Nm, Rq, n), a view
             if ta.WL is not None and loss_seeds is None:
                 # sum_b W^L_ab x_b, b in order (element-wise in any layout)
-                Xm = np.swapaxes(_einsum('ab,b...->a...', ta.WL, Xt), 1, 2)
+                Xm = _einsum('ab,b...->a...', ta.WL, Xt).swapaxes(1, 2)
             elif net.size > 1 and loss is not None and loss_seeds is not None:
                 masks = emulated_masks(net, loss_seeds[runs_q], t, loss.probability)
                 Wr = round_matrices(net, masks)                     # (Rq, L, Nm, Nm)
@@ -641,6 +647,7 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         if every:
             rec_u[k] = u_full
         else:
+            rec_u[k] = np.nan
             rec_u[k, live] = u_full[live]
         # Plant.
         if n_alive == R:
