@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dsn_core import montecarlo
+from dsn_core.bounds import tight_coefficients
 from dsn_core.cli import main
 from dsn_core.errors import DsnCoreError
 from dsn_core.loss import LossModel
@@ -96,6 +98,23 @@ def test_bad_chunk_and_samples(paper):
         run_montecarlo_chunked(paper, 3, chunk=0)
     with pytest.raises(DsnCoreError, match='samples'):
         run_montecarlo_chunked(paper, 3, chunk=1, samples=0)
+
+
+def test_given_coefficients_are_the_ones_computed(paper, whole, monkeypatch):
+    coefs = [tight_coefficients(paper, k + 1, max_steps=H) for k in range(len(paper.tasks))]
+    given = run_montecarlo(paper, RUNS, seed=5, horizon=H, record_xhat=True,
+                           coefficients=coefs)
+    for name in PER_STEP + ('xhat', 'switch_times', 'steps'):
+        assert _same(getattr(given, name), getattr(whole, name)), name
+    with pytest.raises(DsnCoreError, match='one per task'):
+        run_montecarlo(paper, 2, seed=5, horizon=H, coefficients=coefs[:1])
+    # A chunked experiment computes them once, not per chunk.
+    calls = []
+    real = montecarlo.tight_coefficients
+    monkeypatch.setattr(montecarlo, 'tight_coefficients',
+                        lambda *a, **k: calls.append(a) or real(*a, **k))
+    run_montecarlo_chunked(paper, 5, chunk=2, seed=5, horizon=60)
+    assert len(calls) == len(paper.tasks)
 
 
 def test_default_chunk_bounds_memory(paper):

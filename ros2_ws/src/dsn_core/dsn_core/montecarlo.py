@@ -24,7 +24,7 @@ across batch compositions to rounding only (1e-12 in the tests; a switch decided
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 import math
 from pathlib import Path
@@ -46,6 +46,7 @@ from dsn_core.bounds import (
     paper_task_parameters,
     RealisedRecursion,
     tight_coefficients,
+    TightCoefficients,
 )
 from dsn_core.errors import DsnCoreError
 from dsn_core.loss import emulated_masks, LossModel, lost_any, round_matrices, step_product
@@ -321,7 +322,8 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
                    switching: bool = True,
                    progress: Callable[[int, int], None] | None = None,
                    loss: LossModel | None = None,
-                   window: int = DEFAULT_WINDOW) -> MonteCarloResult:
+                   window: int = DEFAULT_WINDOW,
+                   coefficients: Sequence[TightCoefficients] | None = None) -> MonteCarloResult:
     """Run ``runs`` realisations (seeds ``seed .. seed + runs - 1``) of the scenario.
 
     Every array of run ``j`` is the same, bit for bit, as run 0 of ``run_montecarlo(scenario,
@@ -343,6 +345,11 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         ``None``: lossless rounds with ``alpha`` (unchanged).
     window
         ``K`` of the realised-pattern recursion (steps, SPEC 5.6).
+    coefficients
+        The tasks' :func:`~dsn_core.bounds.tight_coefficients` ``(scenario, eta,
+        max_steps=horizon)``, in task order, if the caller has them (a chunked experiment
+        computes them once, :func:`run_montecarlo_chunked`); ``None``: computed here. Unused
+        with ``bounds='paper'``.
     """
     if bounds not in BOUND_MODES:
         raise DsnCoreError(f'bounds must be one of {list(BOUND_MODES)}, got {bounds!r}')
@@ -418,7 +425,9 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         acc = np.zeros(R)
         he_prev = np.zeros(R)
     else:
-        coefs = [tight_coefficients(sc, k + 1, max_steps=H) for k in range(d)]
+        coefs = (_coefficients(sc, H) if coefficients is None else list(coefficients))
+        if len(coefs) != d:
+            raise DsnCoreError(f'coefficients: one per task ({d}), got {len(coefs)}')
         Kmax = max(c.length for c in coefs)
         Nmax = max(t.network.size for t in sc.tasks)
 
@@ -669,6 +678,12 @@ def run_montecarlo(scenario: Scenario, runs: int, *, seed: int = 1, bounds: str 
         window_gain=None if rec_gain is None else rec_gain[:used], window=window)
 
 
+def _coefficients(scenario: Scenario, horizon: int) -> list[TightCoefficients]:
+    """Every task's tight coefficients for a run of ``horizon`` steps, in task order."""
+    return [tight_coefficients(scenario, k + 1, max_steps=horizon)
+            for k in range(len(scenario.tasks))]
+
+
 def error_over_bound(err: Array, bound: Array) -> float | None:
     """``max err / bound`` over the entries where both are numbers and ``bound > 0``
     (``None`` if there is none): how close the errors came to their certified bounds."""
@@ -854,6 +869,9 @@ def run_montecarlo_chunked(scenario: Scenario, runs: int, *, chunk: int, seed: i
     if runs < 1:
         raise DsnCoreError(f'runs must be >= 1, got {runs}')
     starts = list(range(0, runs, chunk))
+    # The tight coefficients depend on the scenario and horizon only: once, for every chunk.
+    coefs = (None if bounds not in BOUND_MODES or bounds == 'paper' else
+             _coefficients(scenario, scenario.horizon if horizon is None else horizon))
     with tempfile.TemporaryDirectory(prefix='dsn_mc_', dir=spool) as tmp:
         spools = {name: _Spool(Path(tmp), name) for name in ('track_error', 'f')}
         mu: Array = np.zeros(0)
@@ -872,7 +890,7 @@ def run_montecarlo_chunked(scenario: Scenario, runs: int, *, chunk: int, seed: i
             mc = run_montecarlo(scenario, size, seed=seed + j0, bounds=bounds, horizon=horizon,
                                 switching=switching, progress=report,
                                 loss=None if loss is None else loss.for_run(j0),
-                                window=window)
+                                window=window, coefficients=coefs)
             met = mc.metrics()
             mu, tau, f_max = (_fmax_grow(a, met[k]) for a, k in
                               ((mu, 'mu'), (tau, 'tau'), (f_max, 'f_max')))
