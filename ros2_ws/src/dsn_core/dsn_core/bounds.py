@@ -540,25 +540,30 @@ def check_window(window: object) -> int:
     return int(window)
 
 
-def _square(H: Array) -> Array:
-    """``H @ H`` for symmetric ``H`` laid out (c, c, ...) (entries first)."""
+def _square(H: Array, *, batch: int | None = None) -> Array:
+    """``H @ H`` for symmetric ``H`` laid out (c, c, ...) (entries first).
+
+    ``batch`` (default: the batch of ``H``) chooses between the two ways, which round
+    differently: a caller that joins several batches into one passes the size of each, so
+    that every matrix gets the bits it would get on its own."""
     c = H.shape[0]
-    if c > _ELEMENTWISE_MAX or H[0, 0].size < _ELEMENTWISE_MIN_BATCH:
+    b = H[0, 0].size if batch is None else batch
+    if c > _ELEMENTWISE_MAX or b < _ELEMENTWISE_MIN_BATCH:
         Hm = np.moveaxis(H, (0, 1), (-2, -1))
         return np.moveaxis(Hm @ Hm, (-2, -1), (0, 1))
-    out = np.empty_like(H)
-    for i in range(c):
-        for j in range(i, c):
-            acc = H[i, 0] * H[0, j]
-            for k in range(1, c):
-                acc = acc + H[i, k] * H[k, j]
-            out[i, j] = acc
-            if j != i:
-                out[j, i] = acc
+    # Entry (i, j) is sum_k H[i, k] H[k, j] in the order k = 0, 1, ..: all c^2 entries at once
+    # (c products and c - 1 sums of whole arrays). H is exactly symmetric (a Gram matrix, or
+    # a square of one computed so), so entry (j, i) is the same sum of the same products and
+    # the result is exactly symmetric again.
+    col = H[:, :, None]
+    out = col[:, 0] * H[None, 0]
+    for k in range(1, c):
+        out += col[:, k] * H[None, k]
     return out
 
 
-def psd_lambda_max_bound(G: Array, *, squarings: int = GRAM_SQUARINGS) -> Array:
+def psd_lambda_max_bound(G: Array, *, squarings: int = GRAM_SQUARINGS,
+                         batch: int | None = None) -> Array:
     """A rigorous upper bound on ``lambda_max`` of symmetric PSD matrices ``G`` (c, c, ...).
 
     ``c = 1``: the entry; ``c = 2``: the closed form ``(a + d)/2 + hypot((a - d)/2, b)``;
@@ -570,7 +575,7 @@ def psd_lambda_max_bound(G: Array, *, squarings: int = GRAM_SQUARINGS) -> Array:
     so ``lambda_max(G) <= f_0 prod_{i=1..k} f_i^(2^-i)``, which over-estimates by at most
     ``rank^(1/2^(k+1))`` (1.044 for rank 4, ``k = 4``) and is exact for rank one. Every
     result is enlarged by a relative ``1e-12`` for its own rounding; a non-finite input gives
-    ``inf`` (or NaN for ``c <= 2``), never a finite number.
+    ``inf`` (or NaN for ``c <= 2``), never a finite number. ``batch``: see :func:`_square`.
     """
     c = G.shape[0]
     if c == 1:
@@ -584,7 +589,7 @@ def psd_lambda_max_bound(G: Array, *, squarings: int = GRAM_SQUARINGS) -> Array:
         H = G * np.where(f0 > 0, 1.0 / f0, 0.0)
         bound = f0.copy()
         for i in range(1, squarings + 1):
-            H = _square(H)
+            H = _square(H, batch=batch)
             fi = np.sqrt(np.sum(H * H, axis=(0, 1)))
             H = H * np.where(fi > 0, 1.0 / fi, 0.0)
             bound = bound * fi ** (0.5 ** i)
@@ -851,6 +856,45 @@ class RealisedRecursion:
         nv = np.minimum(math.sqrt(N) * fv, sum(fvi))
         return np.sum(fw * self.q_w + nv * self.q_v, axis=-1)
 
+    def _norms(self, X: Array, parts: tuple[slice, ...]) -> list[list[Array]]:
+        """``norm_bound((S X)[:, cols])`` of every selector ``S`` (in ``selectors`` order) for
+        each column slice ``cols`` of ``parts``, ``X`` (dim, c, B): bit for bit one
+        :func:`norm_bound` per selector and part.
+
+        The ``N + 1`` selectors of one block of ``n`` rows (``e_k``, ``c``) form their Gram
+        matrices in one product and share one :func:`psd_lambda_max_bound` with ``batch=B``
+        (each matrix rounds as in its own call, the sums run along the same axes). With
+        ``B = 1`` numpy reduces along other axes and rounds differently: one call each.
+        """
+        sy = self.sys
+        n, N, B = sy.n, sy.N, X.shape[2]
+        blocks = X[:sy.dim].reshape(N + 1, n, X.shape[1], B)
+        D_full = {s.name: _apply(s, X) for s in self._sel if s.D is not None}
+        out: list[list[Array]] = []
+        for cols in parts:
+            Xb = blocks[:, :, cols]
+            c = Xb.shape[2]
+            root = None
+            if B > 1 and n > 1 and c > 1:
+                if n <= c:
+                    G = np.sum(Xb[:, :, None] * Xb[:, None, :], axis=3)   # (N+1, n, n, B)
+                else:
+                    G = np.sum(Xb[:, :, :, None] * Xb[:, :, None, :], axis=1)
+                G = np.ascontiguousarray(np.moveaxis(G, 0, 2))         # (o, o, N+1, B)
+                root = np.sqrt(psd_lambda_max_bound(G, batch=B))        # (N+1, B)
+            res: list[Array] = []
+            for k, sel in enumerate(self._sel):
+                if sel.D is not None:
+                    res.append(norm_bound(D_full[sel.name][:, cols]))
+                elif root is not None and k < N:
+                    res.append(root[k])
+                elif root is not None and sel.name == 'c':
+                    res.append(root[N])
+                else:
+                    res.append(norm_bound(X[sel.rows, cols]))
+            out.append(res)
+        return out
+
     def _evaluate(self, rows: NDArray[np.bool_], window: Array | None) -> BoundsBatch:
         """The bounds of ``rows`` at their current ``m`` (``window``: ``Phi(m, m-K)`` of the
         rows with ``m > K``, in row order); other rows are NaN."""
@@ -867,18 +911,19 @@ class RealisedRecursion:
             if early.any():
                 e_idx = idx[early]
                 head = np.ascontiguousarray(self._head[e_idx].transpose(1, 2, 0))
+                nb_E, nb_c = self._norms(head, (slice(0, self._nE), slice(self._nE, None)))
                 for k, sel in enumerate(self._sel):
-                    H = _apply(sel, head)
-                    out[sel.name][e_idx] = (norm_bound(H[:, :self._nE]) * self.eps0[e_idx]
-                                            + norm_bound(H[:, self._nE:]) * self.c0[e_idx]
+                    out[sel.name][e_idx] = (nb_E[k] * self.eps0[e_idx]
+                                            + nb_c[k] * self.c0[e_idx]
                                             + noise[k][early])
             if (~early).any():
                 assert window is not None
                 l_idx = idx[~early]
                 win = np.ascontiguousarray(window.transpose(1, 2, 0))
                 Z_old = self._z[l_idx, (self.m[l_idx] - K) % (K + 1)]
+                (gains,) = self._norms(win, (slice(None),))
                 for k, sel in enumerate(self._sel):
-                    gk = norm_bound(_apply(sel, win))
+                    gk = gains[k]
                     if sel.name == 'z':
                         gain[l_idx] = _uncertified(gk)
                     out[sel.name][l_idx] = gk * Z_old + noise[k][~early]
