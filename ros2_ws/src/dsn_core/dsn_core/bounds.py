@@ -597,6 +597,32 @@ def psd_lambda_max_bound(G: Array, *, squarings: int = GRAM_SQUARINGS,
     return np.where(np.isfinite(f0) & np.isfinite(out), out, np.inf)   # overflow, NaN: none
 
 
+#: Matrices per piece of :func:`_psd_in_pieces` (a piece's arrays stay in the caches).
+_PSD_PIECE = 2048
+
+
+def _psd_in_pieces(G: Array) -> Array:
+    """:func:`psd_lambda_max_bound` of ``G`` (c, c, ...), bit for bit, :data:`_PSD_PIECE`
+    matrices at a time.
+
+    Every matrix's arithmetic is its own (the squaring way follows the whole batch, passed as
+    ``batch``; every reduction runs over the entries with the batch innermost, as in one
+    call), so only the memory traffic changes: a whole batch of the noise terms' Gram
+    matrices is megabytes, each of the ~50 array operations of a call streamed it through
+    memory. No piece has a single matrix (one matrix reduces along other axes).
+    """
+    c = G.shape[0]
+    flat = G.reshape(c, c, -1)
+    B = flat.shape[2]
+    if B < 2 * _PSD_PIECE:
+        return psd_lambda_max_bound(G)
+    out = np.empty(B)
+    starts = list(range(0, B - _PSD_PIECE - 1, _PSD_PIECE)) + [B]   # last piece: >= 2
+    for a, b in zip(starts[:-1], starts[1:], strict=True):
+        out[a:b] = psd_lambda_max_bound(flat[:, :, a:b], batch=B)
+    return out.reshape(G.shape[2:])
+
+
 def norm_bound(X: Array) -> Array:
     """Rigorous upper bounds on ``||X||_2`` for matrices laid out (r, c, ...) (entries first).
 
@@ -796,7 +822,7 @@ class RealisedRecursion:
         self._back[rows] = np.eye(sy.dim)
 
     def _noise(self, ring: Array, m: NDArray[np.int64]) -> Array:
-        """``N_S(m, min(m, K))`` of every selector, (S, R), from the ring (dim, C, R, K).
+        """``N_S(m, min(m, K))`` of every selector, (S, R), from the ring (R, dim, K, C).
 
         Each term's norms are bounded by the Frobenius norm, and for the :data:`SHARP_TERMS`
         most recent terms (the large ones while the system contracts) also by
@@ -809,24 +835,28 @@ class RealisedRecursion:
         cols = sy.v_cols
         blocks = list(zip(cols[:-1], cols[1:], strict=True))       # within the J_v columns
         sel = self._sel
-        # Column sums of squares (S, C, R, K): the row blocks e_k, c at once, then D e_s, D c.
+        R, K, C = ring.shape[0], self.K, self._C
+        # Column sums of squares (S, C, R, K): the row blocks e_k, c at once, then D e_s, D c,
+        # each a sum over rows (an outer axis: in row order) in the ring's own layout, then
+        # laid out (S, C, R, K) in one copy per selector.
         sq2 = ring * ring
-        blk = sq2.reshape(N + 1, n, *sq2.shape[1:]).sum(axis=1)      # (N+1, C, R, K)
-        sq = {f'e{k}': blk[k] for k in range(N)}
-        sq['c'] = blk[N]
-        for s in sel:
+        blk = sq2.reshape(R, N + 1, n, K, C).sum(axis=2)              # (R, N+1, K, C)
+        Q = np.empty((len(sel), C, R, K))
+        for k, s in enumerate(sel):
             if s.D is not None:
-                X = _apply(s, ring)
-                sq[s.name] = np.sum(X * X, axis=0)
-        sq['z'] = blk.sum(axis=0)
-        Q = np.stack([sq[s.name] for s in sel])                       # (S, C, R, K)
+                X = np.tensordot(s.D, ring[:, s.rows], axes=(1, 1))    # (p, R, K, C)
+                Q[k] = np.sum(X * X, axis=0).transpose(2, 0, 1)
+            elif s.name == 'z':
+                Q[k] = blk.sum(axis=1).transpose(2, 0, 1)
+            else:
+                Q[k] = blk[:, N if s.name == 'c' else k].transpose(2, 0, 1)
         fw = np.sqrt(np.sum(Q[:, :n], axis=1))
         fv = np.sqrt(np.sum(Q[:, n:], axis=1))
         fvi = [np.sqrt(np.sum(Q[:, n + int(a):n + int(b)], axis=1)) for a, b in blocks]
         J = min(SHARP_TERMS, self.K)
         rr = np.arange(m.shape[0])[:, None]
         recent = (m[:, None] - 1 - np.arange(J)[None, :]) % self.K      # (R, J) slots
-        sharp = ring[:, :, rr, recent]                                   # (dim, C, R, J)
+        sharp = np.ascontiguousarray(ring[rr, :, recent].transpose(2, 3, 0, 1))  # (dim, C, R, J)
         gw: dict[str, Array] = {}
         gv: dict[str, Array] = {}
         for s in sel:
@@ -840,10 +870,10 @@ class RealisedRecursion:
         Gv = np.stack([gv[s.name] for s in sel], axis=2)          # (Mv, Mv, S, R, J)
         S = len(sel)
         if Gw.shape[0] == Gv.shape[0]:
-            lam = psd_lambda_max_bound(np.concatenate([Gw, Gv], axis=2))
+            lam = _psd_in_pieces(np.concatenate([Gw, Gv], axis=2))
             lam_w, lam_v = lam[:S], lam[S:]
         else:
-            lam_w, lam_v = psd_lambda_max_bound(Gw), psd_lambda_max_bound(Gv)
+            lam_w, lam_v = _psd_in_pieces(Gw), _psd_in_pieces(Gv)
 
         def sharpen(f: Array, lam: Array) -> None:
             f[:, rr, recent] = np.minimum(f[:, rr, recent], np.sqrt(lam))
@@ -905,7 +935,7 @@ class RealisedRecursion:
         gain = np.full(R, np.nan)
         if idx.size:
             m = self.m[idx]
-            ring = np.ascontiguousarray(self._ring[idx].transpose(1, 3, 0, 2))
+            ring = self._ring if idx.size == R else self._ring[idx]
             noise = self._noise(ring, m)                     # (S, R')
             early = m <= K
             if early.any():
