@@ -598,7 +598,7 @@ def psd_lambda_max_bound(G: Array, *, squarings: int = GRAM_SQUARINGS,
 
 
 #: Matrices per piece of :func:`_psd_in_pieces` (a piece's arrays stay in the caches).
-_PSD_PIECE = 2048
+_PSD_PIECE = 4096
 
 
 def _psd_in_pieces(G: Array) -> Array:
