@@ -849,7 +849,7 @@ class RealisedRecursion:
             elif s.name == 'z':
                 Q[k] = blk.sum(axis=1).transpose(2, 0, 1)
             else:
-                Q[k] = blk[:, N if s.name == 'c' else k].transpose(2, 0, 1)
+                Q[k] = blk[:, s.rows.start // n].transpose(2, 0, 1)        # e_k or c
         fw = np.sqrt(np.sum(Q[:, :n], axis=1))
         fv = np.sqrt(np.sum(Q[:, n:], axis=1))
         fvi = [np.sqrt(np.sum(Q[:, n + int(a):n + int(b)], axis=1)) for a, b in blocks]
