@@ -67,6 +67,12 @@
 #                       in the recorder machine's summary.json) [every node]
 #   --peers ADDRS       the other machines' addresses (comma- or ;-separated) for discovery
 #                       without multicast: sets ROS_STATIC_PEERS [unset: multicast]
+#   --params FILE       ROS 2 parameter overrides for the nodes: a parameters YAML (node
+#                       names such as robot or sensor_3, or /**, mapping to
+#                       {ros__parameters: {name: value}}), read after each node's shipped
+#                       config/*.yaml; checked first (a node or parameter the run does not
+#                       have, one that launch.sh sets from its own options, a value of the
+#                       wrong type: one error) and copied to DIR/params.yaml [none]
 #   --help              print this help and exit (also -h)
 #
 # Starts the recorder, one sensor_node per sensor used by the scenario's tasks, the robot_node
@@ -126,11 +132,12 @@ LINK_LOSS=()
 KEY_IN=''
 ONLY=''
 PEERS=''
+PARAMS=''
 declare -A CRASH_AT=()
 
 log() { printf '[launch] %s\n' "$*"; }
 usage_error() {
-  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--window K] [--slow SENSOR:SECONDS[:FROM_ROUND]] [--hosts N|FILE] [--discovery multicast|peers|server] [--link-loss HOST:P] [--key-file FILE] [--only NODES] [--peers ADDRS]; --help explains them)\n' \
+  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--window K] [--slow SENSOR:SECONDS[:FROM_ROUND]] [--hosts N|FILE] [--discovery multicast|peers|server] [--link-loss HOST:P] [--key-file FILE] [--only NODES] [--peers ADDRS] [--params FILE]; --help explains them)\n' \
     "${PROG}" "$1" "${PROG}" >&2
   exit 2
 }
@@ -165,6 +172,7 @@ while (($#)); do
     --key-file) need_value "$@"; KEY_IN="$2"; shift 2 ;;
     --only) need_value "$@"; ONLY="$2"; shift 2 ;;
     --peers) need_value "$@"; PEERS="$2"; shift 2 ;;
+    --params) need_value "$@"; PARAMS="$2"; shift 2 ;;
     --foxglove)
       FOXGLOVE_PORT=8765
       if [[ $# -ge 2 && "$2" != -* ]]; then FOXGLOVE_PORT="$2"; shift; fi
@@ -189,6 +197,10 @@ if [[ -n "${DOMAIN_ID}" ]]; then
     usage_error "--domain-id must be an integer in 0..232, got '${DOMAIN_ID}'"
 fi
 [[ -f "${SCENARIO}" ]] || usage_error "scenario file '${SCENARIO}' does not exist"
+if [[ -n "${PARAMS}" ]]; then
+  [[ -f "${PARAMS}" ]] || usage_error "--params: '${PARAMS}' does not exist"
+  PARAMS="$(realpath "${PARAMS}")"
+fi
 if [[ -n "${FOXGLOVE_PORT}" ]]; then
   [[ "${FOXGLOVE_PORT}" =~ ^[0-9]+$ && "${FOXGLOVE_PORT}" -le 65535 ]] ||
     usage_error "--foxglove PORT must be an integer in 0..65535, got '${FOXGLOVE_PORT}'"
@@ -292,6 +304,7 @@ if ((REALTIME)); then NODES_ARGS+=(--realtime ${RATE:+--rate "${RATE}"}); fi
 NODES_ARGS+=(--loss "${LOSS}" ${WINDOW:+--window "${WINDOW}"})
 for s in "${SLOW[@]+"${SLOW[@]}"}"; do NODES_ARGS+=(--slow "${s}"); done
 [[ -z "${FOXGLOVE_PORT}" ]] || NODES_ARGS+=(--foxglove "${FOXGLOVE_PORT}" --foxglove-host "${FOXGLOVE_HOST}")
+[[ -z "${PARAMS}" ]] || NODES_ARGS+=(--params "${PARAMS}")
 # Emulated hosts (--hosts): network namespaces named after a run id unique on this machine;
 # removed on every exit (teardown_hosts), after the nodes in them have stopped.
 RUN_ID=''
@@ -476,6 +489,7 @@ start() {
 read -r -a SENSOR_IDS <<<"${SENSORS}"
 log "scenario ${SCENARIO} (sensors: ${SENSORS}), seed ${SEED}, bounds ${BOUNDS}"
 log "ROS_DOMAIN_ID=${ROS_DOMAIN_ID}; executor ${DSN_EXECUTOR:-events}; output ${OUT}"
+[[ -z "${PARAMS}" ]] || log "parameter overrides: ${PARAMS} (checked; the nodes read ${OUT}/params.yaml)"
 if ((${#HOST_NAMES[@]})); then
   log "emulated hosts: ${HOST_NAMES[*]} (namespaces dsn-${RUN_ID}-HOST on 10.77.0.0/24; discovery ${DISCOVERY}${ROS_STATIC_PEERS:+, ROS_STATIC_PEERS=${ROS_STATIC_PEERS}}${DS_HOST:+, ROS_DISCOVERY_SERVER=${ROS_DISCOVERY_SERVER} served on ${DS_HOST}}; ${OUT}/hosts.json)"
   for l in "${LINK_LOSS[@]+"${LINK_LOSS[@]}"}"; do log "link loss: ${l%%:*} drops ${l##*:} of its packets"; done

@@ -6,7 +6,7 @@
                                                             # [and write `nodes` into FILE]
     python -m dsn_system.launch nodes --scenario FILE --seed N --bounds B --out DIR
         --wall-clock-origin T0 [--no-record] [--crash-at SENSOR:T:L[:hang]] --prefix VENV
-        [--foxglove PORT [--foxglove-host HOST]]
+        [--foxglove PORT [--foxglove-host HOST]] [--params FILE]
                                                             # each node of the run: its name,
                                                             # then its argv, NUL-terminated
                                                             # fields, an empty field after each
@@ -38,7 +38,11 @@ from dsn_core.scenario import Scenario
 from dsn_runtime import realtime
 from dsn_runtime.runtime import cached_scenario, write_scenario_cache
 from dsn_system.hosts import EmulatedHosts, HostsError, Placement, placement
+from dsn_system.params import load_overrides, ParamsError, with_overrides, write_overrides
 from dsn_system.run import DEFAULT_HOST, NodeSpec, run_nodes
+
+#: The checked copy of ``--params FILE`` in the run's output directory (what the nodes read).
+PARAMS_COPY = 'params.yaml'
 
 
 def prepare(args: argparse.Namespace) -> int:
@@ -59,7 +63,11 @@ def prepare(args: argparse.Namespace) -> int:
     if busy:
         print(f'--foxglove: {busy}')
         return 2
-    specs = _specs(args)
+    try:
+        specs = _specs(args)
+    except ParamsError as exc:
+        print(str(exc))
+        return 2
     placed = None
     if args.hosts:
         try:
@@ -172,14 +180,20 @@ def _crash(text: str) -> tuple[int, str]:
 
 
 def _specs(args: argparse.Namespace) -> list[NodeSpec]:
-    """The run's nodes from the command line."""
-    return run_nodes(args.scenario, cached_scenario(args.scenario), seed=args.seed,
+    """The run's nodes from the command line; with ``--params FILE``, every node also reads
+    its checked copy ``OUT/params.yaml`` (:mod:`dsn_system.params`; ParamsError if it does
+    not fit the run)."""
+    specs = run_nodes(args.scenario, cached_scenario(args.scenario), seed=args.seed,
                       bounds=args.bounds, record=args.record, out_dir=args.out,
                       bag_dir=str(Path(args.out) / 'bag'),
                       wall_clock_origin=args.wall_clock_origin, crash_at=dict(args.crash_at),
                       foxglove_port=args.foxglove, foxglove_host=args.foxglove_host,
                       realtime=args.realtime, rate=args.rate, loss=args.loss,
                       slow=dict(args.slow), window=args.window)
+    if not args.params:
+        return specs
+    overrides = load_overrides(args.params, specs, args.prefix)
+    return with_overrides(specs, write_overrides(overrides, Path(args.out) / PARAMS_COPY))
 
 
 def write_nodes(out: BinaryIO, args: argparse.Namespace, specs: list[NodeSpec] | None = None,
@@ -361,6 +375,9 @@ def _parser() -> argparse.ArgumentParser:
                        help='the address the live view binds to (default: 127.0.0.1)')
         q.add_argument('--prefix', default=sys.prefix,
                        help='install prefix (default: this venv)')
+        q.add_argument('--params', default='', metavar='FILE',
+                       help='ROS 2 parameter overrides for the nodes (checked against the '
+                       f'run, copied to OUT/{PARAMS_COPY})')
     p.add_argument('--hosts', default='', metavar='N|FILE',
                    help='spread the run over emulated hosts (writes OUT/hosts.json)')
     p.add_argument('--run-id', default='run', help='the run id of the emulated hosts')
@@ -400,7 +417,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _command(args: argparse.Namespace) -> int:
     if args.command == 'nodes':
-        write_nodes(sys.stdout.buffer, args)
+        try:
+            write_nodes(sys.stdout.buffer, args)
+        except ParamsError as exc:
+            print(str(exc), file=sys.stderr)
+            return 2
         return 0
     if args.command == 'merge-counts':
         from dsn_bag.counts import merge

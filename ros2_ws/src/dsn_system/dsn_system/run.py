@@ -36,7 +36,9 @@ class NodeSpec:
 
     ``name`` is the node name (``__node:=``); ``package`` and ``executable`` the console script
     and its ``share/<package>/config/<executable>.yaml``; ``params`` the parameters this run sets
-    (on top of that YAML); ``remaps`` topic remappings ``from -> to``.
+    (on top of that YAML); ``remaps`` topic remappings ``from -> to``; ``extra_params_files``
+    parameter files read after the shipped one and before ``params`` (``launch.sh --params``,
+    :mod:`dsn_system.params`).
     """
 
     name: str
@@ -44,6 +46,7 @@ class NodeSpec:
     executable: str
     params: dict[str, Any]
     remaps: dict[str, str] = field(default_factory=dict)
+    extra_params_files: tuple[str, ...] = ()
 
     def ros_args(self) -> list[str]:
         """``-r __node:=NAME``, then ``-p KEY:=VALUE`` per parameter, ``-r FROM:=TO`` per remap."""
@@ -60,8 +63,9 @@ class NodeSpec:
 
     def argv(self, prefix: Path) -> list[str]:
         """The command line starting this node from the install ``prefix`` (the venv)."""
-        return [str(prefix / 'bin' / self.executable), '--ros-args', '--params-file',
-                str(self.params_file(prefix)), *self.ros_args()]
+        files = [str(self.params_file(prefix)), *self.extra_params_files]
+        return [str(prefix / 'bin' / self.executable), '--ros-args',
+                *(a for f in files for a in ('--params-file', f)), *self.ros_args()]
 
     def cli_args(self) -> list[str]:
         """The remaps as rclpy ``Node(cli_args=...)`` (parameters go as overrides)."""
