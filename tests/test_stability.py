@@ -131,8 +131,8 @@ def test_the_screen_of_large_psi_skips_only_what_the_dense_eigenvalues_call_unst
     screened = []
     real = stability.clearly_unstable
 
-    def spy(scenario: Scenario, eta: int, L: int) -> bool:
-        screened.append(real(scenario, eta, L))
+    def spy(Psi: np.ndarray) -> bool:
+        screened.append(real(Psi))
         return screened[-1]
 
     monkeypatch.setattr(stability, 'clearly_unstable', spy)
@@ -143,8 +143,8 @@ def test_the_screen_of_large_psi_skips_only_what_the_dense_eigenvalues_call_unst
     assert stability.smallest_stable_L(sc, 1, L_max=400) == found
     assert _rho(sc, 1, found[0] - 1) >= 1 - design.STABILITY_MARGIN
     monkeypatch.setattr(stability, 'SCREEN_MIN_DIM', 160)
-    assert not real(sc, 1, found[0])
-    assert not real(_load_quietly(ring(12)), 1, 1)                  # 52 rows: not screened
+    assert not real(stability._psi(sc, 1, found[0]))
+    assert not real(stability._psi(_load_quietly(ring(12)), 1, 1))  # 52 rows: not screened
 
 def test_twelve_ring_diverges_without_violations_counted(ring12):
     res = simulate(ring12, 1, horizon=150)

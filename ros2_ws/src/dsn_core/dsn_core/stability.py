@@ -24,7 +24,7 @@ import warnings
 import numpy as np
 
 from dsn_core import design
-from dsn_core.bounds import error_system, tight_coefficients
+from dsn_core.bounds import Array, error_system, tight_coefficients
 from dsn_core.errors import UnstableErrorSystemWarning
 from dsn_core.scenario import Network, Scenario
 
@@ -60,18 +60,27 @@ def is_stable(rho: float) -> bool:
 
 
 @np.errstate(over='ignore', invalid='ignore')  # an overflowing Psi is +inf, below
-def psi_spectral_radius(scenario: Scenario, eta: int, L: int | None = None) -> float:
-    """``rho(Psi)`` of task ``eta`` with ``L`` rounds per step (default: the configured ``L``);
-    ``+inf`` when ``Psi`` itself overflows (gains of a valid but extreme scenario)."""
+def _psi(scenario: Scenario, eta: int, L: int | None) -> Array:
+    """``Psi`` of task ``eta`` with ``L`` rounds per step (``None``: the configured ``L``)."""
     net = scenario.task(eta).network
-    Psi = error_system(scenario, eta, net if L is None else with_rounds(net, L)).psi()
+    return error_system(scenario, eta, net if L is None else with_rounds(net, L)).psi()
+
+
+def _radius(Psi: Array) -> float:
+    """``rho(Psi)``; ``+inf`` when ``Psi`` itself overflowed."""
     return design.spectral_radius(Psi) if np.isfinite(Psi).all() else math.inf
 
 
+def psi_spectral_radius(scenario: Scenario, eta: int, L: int | None = None) -> float:
+    """``rho(Psi)`` of task ``eta`` with ``L`` rounds per step (default: the configured ``L``);
+    ``+inf`` when ``Psi`` itself overflows (gains of a valid but extreme scenario)."""
+    return _radius(_psi(scenario, eta, L))
+
+
 @np.errstate(over='ignore', invalid='ignore')  # an overflowing Psi is not screened, below
-def clearly_unstable(scenario: Scenario, eta: int, L: int) -> bool:
-    """Whether ``Psi(L)`` of task ``eta`` is shown unstable by a few of its largest eigenvalues
-    (ARPACK, from a fixed start vector), so that the dense eigenvalue problem of
+def clearly_unstable(Psi: Array) -> bool:
+    """Whether a task's ``Psi`` (at some ``L``) is shown unstable by a few of its largest
+    eigenvalues (ARPACK, from a fixed start vector), so that the dense eigenvalue problem of
     :func:`psi_spectral_radius` can be skipped in a search: only for ``Psi`` of at least
     :data:`SCREEN_MIN_DIM` rows, and only when a Ritz pair ``(theta, x)`` has
     ``|theta| >= 1 + SCREEN_GAP`` with a residual ``||Psi x - theta x|| / ||x||`` at most
@@ -85,8 +94,6 @@ def clearly_unstable(scenario: Scenario, eta: int, L: int) -> bool:
     non-finite ``Psi``, a Ritz value near the unit circle) returns ``False``: the dense
     problem decides, so a search with the screen finds what one without it finds.
     """
-    net = scenario.task(eta).network
-    Psi = error_system(scenario, eta, with_rounds(net, L)).psi()
     if Psi.shape[0] < SCREEN_MIN_DIM or not np.isfinite(Psi).all():
         return False
     from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, eigs  # ~0.2 s, once
@@ -119,9 +126,10 @@ def smallest_stable_L(scenario: Scenario, eta: int, *,
         rho = psi_spectral_radius(scenario, eta)
         return (scenario.task(eta).network.L, rho) if is_stable(rho) else None
     for L in range(1, L_max + 1):
-        if clearly_unstable(scenario, eta, L):
+        Psi = _psi(scenario, eta, L)
+        if clearly_unstable(Psi):
             continue
-        rho = psi_spectral_radius(scenario, eta, L)
+        rho = _radius(Psi)
         if is_stable(rho):
             return L, rho
     return None
