@@ -74,6 +74,7 @@ def load_overrides(path: Path | str, specs: Sequence[NodeSpec],
                           '{ros__parameters: {name: value}}')
     by_name = {s.name: s for s in specs}
     shipped: dict[str, dict[str, Any]] = {}
+    files: dict[Path, dict[str, Any]] = {}
     out: dict[str, dict[str, Any]] = {}
     for key, body in doc.items():
         name = key if key == ALL_NODES else str(key).lstrip('/')
@@ -87,7 +88,10 @@ def load_overrides(path: Path | str, specs: Sequence[NodeSpec],
         targets = list(by_name.values()) if name == ALL_NODES else [by_name[name]]
         for s in targets:
             if s.name not in shipped:
-                shipped[s.name] = _shipped(s, prefix)
+                f = s.params_file(prefix)       # one read per file (the sensors share one)
+                if f not in files:
+                    files[f] = _shipped(s, prefix)
+                shipped[s.name] = files[f]
         typed: dict[str, Any] = {}
         for param, value in body['ros__parameters'].items():
             where = f'--params {path}: {key}.{param}'
