@@ -378,6 +378,11 @@ if [[ -z "${DOMAIN_ID}" ]]; then
   [[ -n "${DOMAIN_ID}" ]] || { log 'could not reserve a ROS domain id'; exit 1; }
 fi
 export ROS_DOMAIN_ID="${DOMAIN_ID}"
+# One BLAS thread per node (an explicit setting wins): the nodes are the run's parallelism, and
+# an idle OpenBLAS thread spins on a core another node needs. From ~200-row matrices on (a
+# 50-sensor ring's error system) the count also sets the products' last bits: the recorder
+# writes it into the bag, and `replay verify` recomputes with it (docs/RELIABILITY.md).
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
 # A history limit that a reader of a killed process cannot exhaust (see the comment in the
 # file); an explicit setting wins. Fast DDS 2.14 reads FASTRTPS_DEFAULT_PROFILES_FILE.
 # Links that can lose packets (--link-loss, or real time across hosts or machines) use the

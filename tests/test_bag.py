@@ -256,6 +256,8 @@ def test_verify_passes_on_the_clean_bag(run, capsys):
     out = capsys.readouterr().out
     assert out.startswith('verify: OK') and 'switches at [407, 626, 1033]' in out
     assert 'tags not checked' in out
+    # launch.sh gives every node one BLAS thread; the bag says so, and verify used it.
+    assert 'recomputed with 1 BLAS thread(s), as the run' in out, out
     key = run / '.auth_key'
     assert key.stat().st_mode & 0o077 == 0
     assert cli(['replay', 'verify', str(run / 'bag'), '--key', str(key)]) == 0
@@ -335,6 +337,29 @@ def _copy_with_reconfigurations(src: Path, dst: Path, frames: list[bytes], t: in
         return [('/reconfiguration', f) for f in frames] + [(name, raw)]
     _copy_bag(src, dst, edit)
     assert added
+
+
+@pytest.mark.timeout(240)
+def test_verify_recomputes_with_the_blas_threads_the_bag_records(run, tmp_path, capsys):
+    """From ~200-row products on the BLAS thread count sets the last bits, so verify runs
+    with the run's count (here a bag that says 3 threads) and then restores its own."""
+    from dsn_bag.replay import verify
+    from dsn_core import blas
+    own = blas.threads()
+    assert own is not None                      # the numpy wheel's OpenBLAS
+    meta = yaml.safe_load((run / 'bag' / 'metadata.yaml').read_text())
+    assert meta['rosbag2_bagfile_information']['custom_data'][layout.META_BLAS_THREADS] == '1'
+
+    def three(src: Path, dst: Path) -> None:
+        _copy_bag(src, dst, lambda name, _stamp, raw: [(name, raw)])
+        f = dst / 'metadata.yaml'
+        doc = yaml.safe_load(f.read_text())
+        doc['rosbag2_bagfile_information']['custom_data'][layout.META_BLAS_THREADS] = '3'
+        f.write_text(yaml.safe_dump(doc))
+    three(run / 'bag', tmp_path / 'three')
+    rep = verify(tmp_path / 'three')
+    assert (rep.blas_threads, rep.run_blas_threads) == (3, 3)
+    assert blas.threads() == own
 
 
 @pytest.mark.timeout(240)

@@ -14,9 +14,12 @@ import argparse
 import json
 from pathlib import Path
 import sys
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 from dsn_core.cli import EXIT_MISMATCH, KNOWN_PLUGINS, out_dir, positive_float, UsageError
+
+if TYPE_CHECKING:
+    from dsn_bag.replay import VerifyReport
 
 #: Help of every ``replay`` subcommand's positional argument.
 _BAG_HELP = 'the bag directory (metadata.yaml + .mcap; launch.sh writes OUT/bag)'
@@ -105,6 +108,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
                   + (f'; the run stopped where the core stops it ({v.stop_reason}), '
                      f'{v.after_stop} messages the nodes sent from that step on until they '
                      'were stopped are not checked' if v.stop_reason is not None else '')
+                  + _blas_note(v)
                   + (f'; {v.tags_checked} authentication tags verify' if key is not None
                      else '; authentication tags not checked (no --key)'))
         else:
@@ -116,6 +120,17 @@ def cmd_replay(args: argparse.Namespace) -> int:
     except BagError as exc:
         raise UsageError(str(exc)) from None
     return 0
+
+
+def _blas_note(v: VerifyReport) -> str:
+    """Which BLAS thread count verify recomputed with, against the run's."""
+    own = 'unknown' if v.blas_threads is None else str(v.blas_threads)
+    if v.run_blas_threads is None:
+        return f"; recomputed with {own} BLAS thread(s) (the bag does not record the run's)"
+    if v.run_blas_threads == v.blas_threads:
+        return f'; recomputed with {own} BLAS thread(s), as the run'
+    return (f"; recomputed with {own} BLAS thread(s) against the run's {v.run_blas_threads} "
+            '(this BLAS cannot be set: a large network may differ in the last bits)')
 
 
 def _repair(args: argparse.Namespace) -> None:

@@ -82,6 +82,10 @@ META_RATE = 'dsn_nav.realtime_rate'
 #: A run with receipts (real time, emulated loss): the window K of the robot's realised-pattern
 #: bound (SPEC 5.6; absent: dsn_core.bounds.DEFAULT_WINDOW, as bags before it was recorded).
 META_WINDOW = 'dsn_nav.window'
+#: The recorder's BLAS thread count (:mod:`dsn_core.blas`; every node of ``scripts/launch.sh``
+#: has the same environment): large networks' products round by it, and ``replay verify``
+#: recomputes with it (absent: not recorded, verify uses its own).
+META_BLAS_THREADS = 'dsn_nav.blas_threads'
 #: A run stopped because a state stopped being finite (SPEC 8; ``simulate``'s rule): the step
 #: whose states were not (absent: the run did not diverge). Messages of that step on were
 #: sent while the nodes were being stopped; ``replay verify`` checks the stop, not them.

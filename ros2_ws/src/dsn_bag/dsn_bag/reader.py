@@ -70,6 +70,9 @@ class RunBag:
         #: The window K of the robot's realised-pattern bound (runs with receipts; bags that
         #: do not say were recorded with the default).
         self.window = int(self.custom.get(layout.META_WINDOW, DEFAULT_WINDOW))
+        #: The BLAS thread count the run was recorded with (None: not recorded).
+        threads = self.custom.get(layout.META_BLAS_THREADS)
+        self.blas_threads = int(threads) if threads is not None else None
         #: The step whose states stopped being finite, where the recorder stopped the run
         #: (None: it did not diverge).
         diverged = self.custom.get(layout.META_DIVERGED_AT)

@@ -16,7 +16,8 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from contextlib import ExitStack
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +28,9 @@ from dsn_bag import rows as collect
 from dsn_bag.errors import VerifyError
 from dsn_bag.reader import RunBag
 from dsn_bag.timing import RealTimeLog
-from dsn_core import rng
+from dsn_core import blas, rng
 from dsn_core.controller import TaskSwitchController
+from dsn_core.errors import DsnCoreError
 from dsn_core.estimator import network_round, SensorEstimator
 from dsn_core.loss import round_slots
 from dsn_core.simulate import diverged_reason, non_finite, RunResult, write_run
@@ -212,6 +214,10 @@ class VerifyReport:
     #: while the nodes were being stopped) were left unchecked.
     stop_reason: str | None = None
     after_stop: int = 0
+    #: The BLAS thread count the recomputation ran with (the run's, where the bag records it
+    #: and it can be set: :mod:`dsn_core.blas`), and the run's (None: not recorded).
+    blas_threads: int | None = None
+    run_blas_threads: int | None = None
 
 
 def _probe(raw: bytes, sensors: frozenset[int]) -> bool:
@@ -369,6 +375,24 @@ def _fail(topic: str, t: int, what: str, recorded: Any, computed: Any) -> Verify
 
 
 def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
+    """:func:`_verify` with the run's BLAS thread count (the bag's
+    ``dsn_nav.blas_threads``): the products of a large network's error system round by it.
+    A bag that does not record it, or a process whose BLAS cannot be set, recomputes with the
+    count it has (the report says which)."""
+    with RunBag(path) as rb:
+        recorded = rb.blas_threads
+    with ExitStack() as stack:
+        if recorded is not None and recorded != blas.threads():
+            try:
+                stack.enter_context(blas.using(recorded))
+            except DsnCoreError:
+                pass                            # no settable OpenBLAS: our own count
+        used = blas.threads()
+        report = _verify(path, key=key)
+    return replace(report, blas_threads=used, run_blas_threads=recorded)
+
+
+def _verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
     """Recompute the run from the bag's measurements; raise :class:`VerifyError` at the first
     recorded message the core does not reproduce bit for bit.
 

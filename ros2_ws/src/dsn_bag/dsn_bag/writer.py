@@ -27,6 +27,7 @@ from rosbags.typesys import get_typestore, Stores
 
 from dsn_bag import layout
 from dsn_bag.errors import BagError
+from dsn_core import blas
 from dsn_core.scenario import Scenario
 from dsn_msgs_py import messages, schemas, topics
 
@@ -39,7 +40,9 @@ def run_metadata(sc: Scenario, *, seed: int, bounds: str, namespace: str = '',
                  finished: bool = False, rate: float | None = None,
                  window: int | None = None) -> dict[str, str]:
     """``custom_data`` describing the run (every value a string, as rosbag2 requires;
-    ``rate``: a real-time run's; ``window``: a run with receipts, its bound's window K)."""
+    ``rate``: a real-time run's; ``window``: a run with receipts, its bound's window K; and
+    this process's BLAS thread count, :func:`dsn_core.blas.threads`, where it is known)."""
+    threads = blas.threads()
     src = Path(sc.source) if sc.source else None
     text = src.read_text(encoding='utf-8') if src is not None and src.is_file() else ''
     return {layout.META_FORMAT: layout.FORMAT, layout.META_SCENARIO_NAME: sc.name,
@@ -47,7 +50,8 @@ def run_metadata(sc: Scenario, *, seed: int, bounds: str, namespace: str = '',
             layout.META_SEED: str(seed), layout.META_BOUNDS: bounds, layout.META_DT: repr(sc.dt),
             layout.META_NAMESPACE: namespace, layout.META_FINISHED: str(finished).lower(),
             **({} if rate is None else {layout.META_RATE: repr(float(rate))}),
-            **({} if window is None else {layout.META_WINDOW: str(int(window))})}
+            **({} if window is None else {layout.META_WINDOW: str(int(window))}),
+            **({} if threads is None else {layout.META_BLAS_THREADS: str(threads)})}
 
 
 class RunBagWriter:
