@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from dsn_core import design, stability
-from dsn_core.bounds import error_system, running_time_bounds
+from dsn_core.bounds import error_system, running_time_bounds, tight_coefficients
 from dsn_core.certify import certify, format_certify
 from dsn_core.cli import EXIT_DIVERGED, main
 from dsn_core.errors import UnstableErrorSystemWarning
@@ -223,3 +223,29 @@ def test_a_stable_task_that_cannot_finish_is_searched_only_when_asked():
     assert es['stable'] and not es['trigger_can_fire'] and es['L_search'] is None
     assert t['tight_h_c_steady'] > 0.01 and t['running_time_bound']['tight'] is None
     assert '--search-L' in format_certify(certify(sc))
+
+
+@pytest.mark.parametrize('radius', [5.0, 1e4], ids=['never-fires', 'fires-in-the-transient'])
+def test_certify_stops_an_unstable_tasks_powers_where_no_bound_can_decide_any_more(radius):
+    """``tight_coefficients(stop_above=R)`` (what certify asks for) keeps the entries up to
+    where the noise sums of ``h_e`` and ``h_c`` pass ``R`` bit for bit and none after; at a
+    radius the transient bound meets (1e4: Theorem 2 finds a running time) and at one it does
+    not, the running times are those of the full sequence."""
+    d = ring(12, L=2)
+    for task in d['tasks']:
+        task['radius'] = radius
+    sc = _load_quietly(d)
+    assert not stability.is_stable(_rho(sc, 1, 2))
+    full = tight_coefficients(sc, 1)
+    cut = tight_coefficients(sc, 1, stop_above=radius)
+    k = cut.length - 1                          # the first entry without a certificate
+    assert 0 < k < full.length - 1              # it stopped, and well before 1e100
+    for name in ('c', 'De_s', 'Dc', 'e_s', 'e'):
+        for got, want in ((cut.a, full.a), (cut.b, full.b), (cut.g, full.g)):
+            assert got[name][..., :k].tobytes() == want[name][..., :k].tobytes(), name
+        assert np.all(cut.g[name][..., k] == np.inf)
+    assert full.g['De_s'][k - 1] > radius and full.g['Dc'][k - 1] > radius
+    chained = running_time_bounds(sc, 'tight', coefficients=[
+        tight_coefficients(sc, t.index, stop_above=radius) for t in sc.tasks])
+    assert chained == running_time_bounds(sc, 'tight')
+    assert (chained[0].delta_t is not None) == (radius == 1e4)

@@ -433,7 +433,8 @@ def _selector_terms(sysm: ErrorSystem, sel: dict[str, Selector], Pw: Array, *, J
 @np.errstate(over='ignore', invalid='ignore')  # overflow: +inf, no certificate (below)
 def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = None,
                        network: Network | None = None,
-                       independent: bool | None = None) -> TightCoefficients:
+                       independent: bool | None = None,
+                       stop_above: float | None = None) -> TightCoefficients:
     """Compute the coefficient sequences of task ``eta`` (offline, once per task).
 
     For task 1 the initial errors are independent (``J_E`` = E columns, ``eps0 = sqrt(N) q_x``);
@@ -449,6 +450,15 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
     SVD norms, recomputed in a second pass (:func:`_power_norms`). Cost: ``K0`` products of
     ``(dim, dim)`` matrices (twice if converged) and, per power, ``N + 3`` selectors' products
     with ``J_w``, ``J_v`` and its ``N`` blocks.
+
+    ``stop_above`` (``certify``: the task's radius): for an unstable ``Psi`` only, stop the
+    powers at the end of the first stack after which the noise sums ``g`` of both ``h_e`` and
+    ``h_c`` exceed it; every later entry is no certificate (``inf``), as after ``BLOWUP``.
+    Nothing that decides is lost: ``g`` is a sum of non-negative terms, so from there on
+    ``h_e, h_c >= g > stop_above`` for every ``eps0, c0 >= 0``, and neither the trigger's
+    ``f = min(h_e + g_e, h_c + g_c)`` nor Theorem 2's ``phi = h_c + ||D r - c||`` can come
+    down to a radius ``<= stop_above``; the steady bounds of an unstable ``Psi`` are ``inf``
+    anyway. The controller does not stop early: its bounds also seed a reconfiguration.
     """
     sc = scenario
     sysm = error_system(sc, eta, network)
@@ -460,6 +470,9 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
     sel = {s.name: s for s in selectors(sysm, sc.task(eta).D) if s.name != 'z'}
     cap = (sc.horizon if max_steps is None else max_steps) + 1
     parts: dict[str, list[tuple[Array, ...]]] = {name: [] for name in sel}
+    rho = design.spectral_radius(Psi)
+    watch = stop_above is not None and not rho < 1.0
+    cut = False
     chunks = _power_chunks(Psi, cap)
     while True:
         try:
@@ -471,6 +484,10 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
                                 q_w=sc.q_w, q_v=sc.q_v)
         for name, t in terms.items():
             parts[name].append(t)
+        if watch and all(_last_noise_sum(parts[name]) > stop_above for name in ('De_s', 'Dc')):
+            converged = diverged = False
+            cut = True
+            break
     K0 = sum(t[0].shape[0] for t in parts['c'])
     if converged:
         pnorms = _power_norms(Psi, K0)
@@ -495,15 +512,16 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
             bb = np.append(bb, nS * tail_pow * n_c)
             tail_inc = nS * (n_w * sc.q_w + sqN * n_v * sc.q_v)
             gg = np.append(gg, gg[-1] + inc[-1] + tail_inc * tail_sum)
-        if diverged:
-            # An error system this unstable has no certificate from here on: the entry after
-            # the last finite power is +inf (every later m reads it; set below).
+        if diverged or cut:
+            # An error system this unstable has no certificate from here on (or none that
+            # could decide, ``stop_above``): the entry after the last power is +inf (every
+            # later m reads it; set below).
             aa, bb, gg = np.append(aa, 0.0), np.append(bb, 0.0), np.append(gg, 0.0)
         # No certificate where a coefficient overflowed (+inf or NaN) or the powers diverged:
         # the entry is 0 eps0 + 0 c0 + inf, so the bound is +inf for every eps0, c0 (an inf
         # coefficient times a zero initial bound would be NaN).
         bad = ~(np.isfinite(aa) & np.isfinite(bb) & np.isfinite(gg))
-        if diverged:
+        if diverged or cut:
             bad[-1] = True
         if bad.any():
             aa, bb = np.where(bad, 0.0, aa), np.where(bad, 0.0, bb)
@@ -513,7 +531,15 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
         dct['e_s'] = dct[f'e{sysm.s}'].copy()
         dct['e'] = np.vstack([dct.pop(f'e{k}') for k in range(N)])
     return TightCoefficients(a=a, b=b, g=g, exact_steps=K0, converged=converged,
-                             spectral_radius=design.spectral_radius(Psi))
+                             spectral_radius=rho)
+
+
+def _last_noise_sum(parts: list[tuple[Array, ...]]) -> float:
+    """The noise sum ``g`` of the last power computed so far (``parts``: a selector's
+    ``_selector_terms`` stacks): the same ``cumsum`` that :func:`tight_coefficients` builds
+    its entries with, so the stop of ``stop_above`` is decided on those very entries."""
+    inc = np.concatenate([t[2] for t in parts])
+    return float(np.concatenate([[0.0], np.cumsum(inc)[:-1]])[-1])
 
 
 # --- SPEC 5.6: the realised receipt pattern ------------------------------------------------

@@ -73,8 +73,9 @@ def certify(scenario: Scenario, *, search_L: bool | None = None,
     sc = scenario
     ctrl = paper_controller_parameters(sc)
     # The tight coefficients are the costly part at scale: computed once per task, for the
-    # steady bounds below and for Theorem 2's chain.
-    coefs = [tight_coefficients(sc, task.index) for task in sc.tasks]
+    # steady bounds below and for Theorem 2's chain; an unstable task's only as far as they
+    # can decide (stop_above: from there on no bound comes down to its radius).
+    coefs = [tight_coefficients(sc, task.index, stop_above=task.radius) for task in sc.tasks]
     rt = {'tight': running_time_bounds(sc, 'tight', coefficients=coefs),
           'paper': running_time_bounds(sc, 'paper')}
     tasks: list[dict[str, Any]] = []
