@@ -36,6 +36,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from dsn_core import blas
 from dsn_core.bounds import BOUND_MODES, DEFAULT_WINDOW
 from dsn_core.errors import DsnCoreError, one_line_warnings
 from dsn_core.faults import Fault
@@ -606,8 +607,22 @@ COMMANDS = {'certify': cmd_certify, 'simulate': cmd_simulate, 'montecarlo': cmd_
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
+    _one_blas_thread()
     with one_line_warnings('dsn-nav: '):
         return _main(argv)
+
+
+def _one_blas_thread() -> None:
+    """One BLAS thread unless ``OPENBLAS_NUM_THREADS`` says otherwise, as ``launch.sh`` gives
+    every node: from ~200-row products on the count sets the last bits (:mod:`dsn_core.blas`),
+    so ``simulate`` then reproduces a launched run of any size; and at the 100-ring's 404 rows
+    a second thread made ``certify`` slower on two cores (5.3 s wall, 9.4 s CPU against
+    3.2 s)."""
+    if 'OPENBLAS_NUM_THREADS' not in os.environ:
+        try:
+            blas.set_threads(1)
+        except DsnCoreError:
+            pass                                # another BLAS: its own count
 
 
 def _main(argv: Sequence[str] | None) -> int:
