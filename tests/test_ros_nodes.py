@@ -136,6 +136,25 @@ def test_parameter_overrides_and_descriptors(ros_context):
         node.destroy_node()
 
 
+def test_the_round_timeout_grows_with_the_steps_of_the_network_in_force(ros_context):
+    """A network whose steps take seconds as processes (the 50-ring: 15 050 consensus values
+    and ~9 s a step) would be halted at every step by the 2 s round timeout, and a member
+    that answers after 1 s taken for dead: both grow with the network's work and the longest
+    step seen, and stay the parameters for the seed's short steps."""
+    from robot_controller_node.robot_node import round_timeouts
+    assert round_timeouts(2.0, 1.0, 0.03, 12) == (2.0, 1.0)
+    assert round_timeouts(2.0, 1.0, 0.0, 15050) == pytest.approx((30.1, 15.05))
+    assert round_timeouts(2.0, 1.0, 9.0, 15050) == pytest.approx((36.0, 18.0))
+    assert round_timeouts(0.0, 1.0, 9.0, 15050) == (0.0, 1.0)       # never probes
+    node = RobotNode(context=ros_context, parameter_overrides=params(scenario=str(PAPER)))
+    try:
+        assert node.timeouts() == (2.0, 1.0)
+        node.longest_step = 1.5                 # a step that took 1.5 s, no recovery in it
+        assert node.timeouts() == (6.0, 3.0)
+    finally:
+        node.destroy_node()
+
+
 @pytest.mark.parametrize(('cls', 'overrides'), [
     (SensorNode, {'sensor_id': -3}),
     (SensorNode, {'seed': -2}),

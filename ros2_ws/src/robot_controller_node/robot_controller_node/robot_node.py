@@ -65,6 +65,29 @@ from dsn_runtime.runtime import (
     scenario_path,
 )
 
+#: The round timeout grows with the steps: at least this many times the longest step decided
+#: without a recovery so far, and :data:`SEND_BUDGET` seconds per consensus value the network
+#: in force sends in a step (:func:`round_timeouts`).
+PROBE_STEPS = 4.0
+#: Seconds of a step per consensus value sent, before the first step is timed: ~0.6 ms a value
+#: was measured as processes at 26 per core (the 50-ring, 9 s a step), so ~3x that margin.
+SEND_BUDGET = 0.002
+
+
+def round_timeouts(probe_after: float, answer_timeout: float, longest_step: float,
+                   sends: int) -> tuple[float, float]:
+    """The round timeout and the answer timeout in force: ``probe_after`` and
+    ``answer_timeout`` (the parameters) for a network whose steps are short; for one whose
+    steps take seconds (a large network as processes) the round timeout is at least
+    :data:`PROBE_STEPS` times the longest step seen and :data:`SEND_BUDGET` per consensus value
+    of a step (``sends``), and the answer timeout grows by the same factor (a member answers a
+    halt after what it has queued, about a step's messages). ``probe_after = 0``: never."""
+    if probe_after <= 0:
+        return 0.0, answer_timeout
+    probe = max(probe_after, PROBE_STEPS * longest_step, SEND_BUDGET * sends)
+    return probe, answer_timeout * (probe / probe_after)
+
+
 #: Parameter defaults (see config/robot_node.yaml).
 DEFAULTS: dict[str, Any] = {'scenario': '', 'bounds': 'tight', 'probe_after': 2.0,
                             'answer_timeout': 1.0, 'receipts': False, 'realtime': False,
@@ -126,6 +149,11 @@ class RobotNode(LockStepNode):
         #: The answer timeout has passed once (taken for dead on the next watchdog tick).
         self.answer_overdue = False
         self.last_decision = time.monotonic()
+        #: The longest step decided without a recovery in it, and whether the step being
+        #: waited for has had none so far (round_timeouts).
+        self.longest_step = 0.0
+        self.step_clean = True
+        self.logged_probe = self.probe_after
         self.truth: dict[int, GroundTruth] = {}
 
         self.pub_task = self.publisher(topics.TYPES[topics.TASK], topics.TASK,
@@ -325,8 +353,9 @@ class RobotNode(LockStepNode):
             self._watchdog_timer.cancel()
             return
         now = time.monotonic()
+        probe_after, answer_timeout = self.timeouts()
         if self.asked is not None:
-            if now - self.asked_at >= self.answer_timeout:
+            if now - self.asked_at >= answer_timeout:
                 if not self.answer_overdue:
                     # A second look on the next tick, after the answers queued meanwhile
                     # (a robot starved by a loaded machine sees its own timer first).
@@ -334,12 +363,26 @@ class RobotNode(LockStepNode):
                     return
                 silent = sorted(set(self.asked) - set(self.answers))
                 self.get_logger().warning(f'no answer from {silent} within '
-                                          f'{self.answer_timeout:g} s: taken for dead')
+                                          f'{answer_timeout:g} s: taken for dead')
                 self._lost(silent)
-        elif now - self.last_decision >= self.probe_after:
-            self.get_logger().warning(f'no step decided for {self.probe_after:g} s (waiting '
+        elif now - self.last_decision >= probe_after:
+            self.get_logger().warning(f'no step decided for {probe_after:g} s (waiting '
                                       f'for x_hat({self.t})): asking the network')
             self._lost([])
+
+    def timeouts(self) -> tuple[float, float]:
+        """:func:`round_timeouts` for the network in force and the steps seen so far; logs
+        the round timeout each time it has doubled."""
+        net = self.controller.network
+        sends = sum(net.L for i in net.members if net.neighbours(i))
+        probe, answer = round_timeouts(self.probe_after, self.answer_timeout,
+                                       self.longest_step, sends)
+        if probe >= 2 * self.logged_probe:
+            self.logged_probe = probe
+            self.get_logger().info(
+                f'round timeout {probe:.3g} s, answer timeout {answer:.3g} s (longest step so '
+                f'far {self.longest_step:.3g} s, {sends} consensus values a step)')
+        return probe, answer
 
     def _on_sensor_lost(self, role: str) -> None:
         """Sensor ``role`` died while the robot waits for ``x_hat_s(self.t)``: halt and ask."""
@@ -361,6 +404,7 @@ class RobotNode(LockStepNode):
             self._decide()
             return
         self.seq += 1
+        self.step_clean = False
         self.asked, self.answers = asked, {}
         self.asked_at = time.monotonic()
         self.answer_overdue = False
@@ -488,7 +532,11 @@ class RobotNode(LockStepNode):
             masks_through=masks_through).encode(dt))
         self._publish_views(dec, rep.xhat)
         self.t += 1
-        self.last_decision = time.monotonic()
+        now = time.monotonic()
+        if self.step_clean:
+            self.longest_step = max(self.longest_step, now - self.last_decision)
+        self.step_clean = True
+        self.last_decision = now
         if dec.mission_complete:
             self.get_logger().info(f'mission complete at step {t}')
 
