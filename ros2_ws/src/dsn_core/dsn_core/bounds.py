@@ -471,7 +471,7 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
     cap = (sc.horizon if max_steps is None else max_steps) + 1
     parts: dict[str, list[tuple[Array, ...]]] = {name: [] for name in sel}
     rho = design.spectral_radius(Psi)
-    watch = stop_above is not None and not rho < 1.0
+    limit = stop_above if stop_above is not None and not rho < 1.0 else None
     cut = False
     chunks = _power_chunks(Psi, cap)
     while True:
@@ -484,7 +484,8 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
                                 q_w=sc.q_w, q_v=sc.q_v)
         for name, t in terms.items():
             parts[name].append(t)
-        if watch and all(_last_noise_sum(parts[name]) > stop_above for name in ('De_s', 'Dc')):
+        if limit is not None and all(_last_noise_sum(parts[name]) > limit
+                                     for name in ('De_s', 'Dc')):
             converged = diverged = False
             cut = True
             break
