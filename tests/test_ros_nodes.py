@@ -139,8 +139,8 @@ def test_parameter_overrides_and_descriptors(ros_context):
 def test_the_round_timeout_grows_with_the_steps_of_the_network_in_force(ros_context):
     """A network whose steps take seconds as processes (the 50-ring: 15 050 consensus values
     and ~9 s a step) would be halted at every step by the 2 s round timeout, and a member
-    that answers after 1 s taken for dead: both grow with the network's work and the longest
-    step seen, and stay the parameters for the seed's short steps."""
+    that answers after 1 s taken for dead: both grow with the network's work and its typical
+    step, and stay the parameters for the seed's short steps."""
     from robot_controller_node.robot_node import round_timeouts
     assert round_timeouts(2.0, 1.0, 0.03, 12) == (2.0, 1.0)
     assert round_timeouts(2.0, 1.0, 0.0, 15050) == pytest.approx((30.1, 15.05))
@@ -149,7 +149,11 @@ def test_the_round_timeout_grows_with_the_steps_of_the_network_in_force(ros_cont
     node = RobotNode(context=ros_context, parameter_overrides=params(scenario=str(PAPER)))
     try:
         assert node.timeouts() == (2.0, 1.0)
-        node.longest_step = 1.5                 # a step that took 1.5 s, no recovery in it
+        # One stall of a loaded machine among short steps does not slow hang detection...
+        node.recent_steps.extend([0.02] * 10 + [5.0])
+        assert node.timeouts() == (2.0, 1.0)
+        # ... steps that are long (the median of the last 16) do.
+        node.recent_steps.extend([1.5] * 16)
         assert node.timeouts() == (6.0, 3.0)
     finally:
         node.destroy_node()

@@ -18,8 +18,9 @@
     # probe_after: round timeout, the back-up of DDS liveliness for crash faults
     # (docs/RELIABILITY.md): when no step has been decided for this long, the robot halts
     # the network in force and asks every member how far it got. 0 = never. A network
-    # whose steps take longer gets more: at least 4x the longest step seen and 2 ms per
-    # consensus value it sends in a step (answer_timeout grows by the same factor).
+    # whose steps take longer gets more: at least 4x its typical step (the median of the
+    # last 16) and 2 ms per consensus value it sends in a step (answer_timeout grows by the
+    # same factor).
     # Unit: s. Range: 0..1e6. Default: 2.0.
     probe_after: 2.0
 

@@ -31,7 +31,9 @@ masks were known at each decision, so a replay reproduces every bound.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Mapping
+from statistics import median
 import time
 from typing import Any
 
@@ -65,26 +67,29 @@ from dsn_runtime.runtime import (
     scenario_path,
 )
 
-#: The round timeout grows with the steps: at least this many times the longest step decided
-#: without a recovery so far, and :data:`SEND_BUDGET` seconds per consensus value the network
-#: in force sends in a step (:func:`round_timeouts`).
+#: The round timeout grows with the steps: at least this many times the typical step (the
+#: median of the last :data:`RECENT_STEPS` decided without a recovery in them), and
+#: :data:`SEND_BUDGET` seconds per consensus value the network in force sends in a step
+#: (:func:`round_timeouts`). A median, not the longest: one stall of a loaded machine must not
+#: slow the detection of a hang for the rest of the run.
 PROBE_STEPS = 4.0
+RECENT_STEPS = 16
 #: Seconds of a step per consensus value sent, before the first step is timed: ~0.6 ms a value
 #: was measured as processes at 26 per core (the 50-ring, 9 s a step), so ~3x that margin.
 SEND_BUDGET = 0.002
 
 
-def round_timeouts(probe_after: float, answer_timeout: float, longest_step: float,
+def round_timeouts(probe_after: float, answer_timeout: float, typical_step: float,
                    sends: int) -> tuple[float, float]:
     """The round timeout and the answer timeout in force: ``probe_after`` and
     ``answer_timeout`` (the parameters) for a network whose steps are short; for one whose
     steps take seconds (a large network as processes) the round timeout is at least
-    :data:`PROBE_STEPS` times the longest step seen and :data:`SEND_BUDGET` per consensus value
+    :data:`PROBE_STEPS` times the typical step and :data:`SEND_BUDGET` per consensus value
     of a step (``sends``), and the answer timeout grows by the same factor (a member answers a
     halt after what it has queued, about a step's messages). ``probe_after = 0``: never."""
     if probe_after <= 0:
         return 0.0, answer_timeout
-    probe = max(probe_after, PROBE_STEPS * longest_step, SEND_BUDGET * sends)
+    probe = max(probe_after, PROBE_STEPS * typical_step, SEND_BUDGET * sends)
     return probe, answer_timeout * (probe / probe_after)
 
 
@@ -149,9 +154,9 @@ class RobotNode(LockStepNode):
         #: The answer timeout has passed once (taken for dead on the next watchdog tick).
         self.answer_overdue = False
         self.last_decision = time.monotonic()
-        #: The longest step decided without a recovery in it, and whether the step being
-        #: waited for has had none so far (round_timeouts).
-        self.longest_step = 0.0
+        #: The last steps decided without a recovery in them (seconds), and whether the
+        #: step being waited for has had none so far (round_timeouts).
+        self.recent_steps: deque[float] = deque(maxlen=RECENT_STEPS)
         self.step_clean = True
         self.logged_probe = self.probe_after
         self.truth: dict[int, GroundTruth] = {}
@@ -376,13 +381,17 @@ class RobotNode(LockStepNode):
         net = self.controller.network
         sends = sum(net.L for i in net.members if net.neighbours(i))
         probe, answer = round_timeouts(self.probe_after, self.answer_timeout,
-                                       self.longest_step, sends)
+                                       self.typical_step(), sends)
         if probe >= 2 * self.logged_probe:
             self.logged_probe = probe
             self.get_logger().info(
-                f'round timeout {probe:.3g} s, answer timeout {answer:.3g} s (longest step so '
-                f'far {self.longest_step:.3g} s, {sends} consensus values a step)')
+                f'round timeout {probe:.3g} s, answer timeout {answer:.3g} s (typical step '
+                f'{self.typical_step():.3g} s, {sends} consensus values a step)')
         return probe, answer
+
+    def typical_step(self) -> float:
+        """The median of the recent steps decided without a recovery (0 before the first)."""
+        return float(median(self.recent_steps)) if self.recent_steps else 0.0
 
     def _on_sensor_lost(self, role: str) -> None:
         """Sensor ``role`` died while the robot waits for ``x_hat_s(self.t)``: halt and ask."""
@@ -534,7 +543,7 @@ class RobotNode(LockStepNode):
         self.t += 1
         now = time.monotonic()
         if self.step_clean:
-            self.longest_step = max(self.longest_step, now - self.last_decision)
+            self.recent_steps.append(now - self.last_decision)
         self.step_clean = True
         self.last_decision = now
         if dec.mission_complete:
