@@ -59,13 +59,14 @@ def is_stable(rho: float) -> bool:
     return rho < 1.0 - design.STABILITY_MARGIN
 
 
-@np.errstate(over='ignore', invalid='ignore')  # an overflowing Psi is +inf, below
+@np.errstate(over='ignore', invalid='ignore')  # an overflowing Psi: +inf entries, _radius
 def _psi(scenario: Scenario, eta: int, L: int | None) -> Array:
     """``Psi`` of task ``eta`` with ``L`` rounds per step (``None``: the configured ``L``)."""
     net = scenario.task(eta).network
     return error_system(scenario, eta, net if L is None else with_rounds(net, L)).psi()
 
 
+@np.errstate(over='ignore', invalid='ignore')  # an overflowing Psi is +inf, below
 def _radius(Psi: Array) -> float:
     """``rho(Psi)``; ``+inf`` when ``Psi`` itself overflowed."""
     return design.spectral_radius(Psi) if np.isfinite(Psi).all() else math.inf
