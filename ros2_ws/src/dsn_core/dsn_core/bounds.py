@@ -484,8 +484,9 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
                                 q_w=sc.q_w, q_v=sc.q_v)
         for name, t in terms.items():
             parts[name].append(t)
-        if limit is not None and all(_last_noise_sum(parts[name]) > limit
-                                     for name in ('De_s', 'Dc')):
+        if limit is not None and all(
+                _noise_sums(np.concatenate([t[2] for t in parts[name]]))[-1] > limit
+                for name in ('De_s', 'Dc')):
             converged = diverged = False
             cut = True
             break
@@ -506,7 +507,7 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
         n_E, n_c, n_w, n_v = (norm2(J) for J in (J_E, J_c, J_w, J_v))
     for name, s in sel.items():
         aa, bb, inc = (np.concatenate([t[i] for t in parts[name]]) for i in range(3))
-        gg = np.concatenate([[0.0], np.cumsum(inc)[:-1]])   # sum over j < m
+        gg = _noise_sums(inc)
         if converged:
             nS = norm2(_apply(s, np.eye(sysm.dim)))
             aa = np.append(aa, nS * tail_pow * n_E)
@@ -535,12 +536,11 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
                              spectral_radius=rho)
 
 
-def _last_noise_sum(parts: list[tuple[Array, ...]]) -> float:
-    """The noise sum ``g`` of the last power computed so far (``parts``: a selector's
-    ``_selector_terms`` stacks): the same ``cumsum`` that :func:`tight_coefficients` builds
-    its entries with, so the stop of ``stop_above`` is decided on those very entries."""
-    inc = np.concatenate([t[2] for t in parts])
-    return float(np.concatenate([[0.0], np.cumsum(inc)[:-1]])[-1])
+def _noise_sums(inc: Array) -> Array:
+    """SPEC 5.2's noise sums ``g(m) = sum_{j < m} inc_j`` for every ``m`` of the increments
+    ``inc`` (:func:`_selector_terms`): the entries of :func:`tight_coefficients`, and what its
+    ``stop_above`` is decided on."""
+    return np.concatenate([[0.0], np.cumsum(inc)[:-1]])
 
 
 # --- SPEC 5.6: the realised receipt pattern ------------------------------------------------
