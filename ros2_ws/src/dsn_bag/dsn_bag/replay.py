@@ -33,6 +33,7 @@ from dsn_core.controller import TaskSwitchController
 from dsn_core.errors import DsnCoreError
 from dsn_core.estimator import network_round, SensorEstimator
 from dsn_core.loss import round_slots
+from dsn_core.scenario import Scenario
 from dsn_core.simulate import diverged_reason, non_finite, RunResult, write_run
 from dsn_msgs_py import messages as m
 from dsn_msgs_py import topics
@@ -375,24 +376,6 @@ def _fail(topic: str, t: int, what: str, recorded: Any, computed: Any) -> Verify
 
 
 def verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
-    """:func:`_verify` with the run's BLAS thread count (the bag's
-    ``dsn_nav.blas_threads``): the products of a large network's error system round by it.
-    A bag that does not record it, or a process whose BLAS cannot be set, recomputes with the
-    count it has (the report says which)."""
-    with RunBag(path) as rb:
-        recorded = rb.blas_threads
-    with ExitStack() as stack:
-        if recorded is not None and recorded != blas.threads():
-            try:
-                stack.enter_context(blas.using(recorded))
-            except DsnCoreError:
-                pass                            # no settable OpenBLAS: our own count
-        used = blas.threads()
-        report = _verify(path, key=key)
-    return replace(report, blas_threads=used, run_blas_threads=recorded)
-
-
-def _verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
     """Recompute the run from the bag's measurements; raise :class:`VerifyError` at the first
     recorded message the core does not reproduce bit for bit.
 
@@ -412,13 +395,31 @@ def _verify(path: Path | str, *, key: bytes | None = None) -> VerifyReport:
     recomputed from the values its mask says arrived, and the robot's bound from the masks it
     had, so every estimate, bound, control and switch is checked bit for bit; only the timing
     is not reproducible.
+
+    The recomputation runs with the run's BLAS thread count (the bag's
+    ``dsn_nav.blas_threads``): the products of a large network's error system round by it. A
+    bag that does not record it, or a process whose BLAS cannot be set, recomputes with the
+    count it has (the report says which).
     """
     with RunBag(path) as rb:
-        sc = rb.scenario
-        seed = rb.seed
-        bounds = rb.bounds
-        window = rb.window
-        rec = _Recorded(rb, m.Auth(key) if key is not None else None)
+        recorded = rb.blas_threads
+        run = (rb.scenario, rb.seed, rb.bounds, rb.window,
+               _Recorded(rb, m.Auth(key) if key is not None else None))
+    with ExitStack() as stack:
+        if recorded is not None and recorded != blas.threads():
+            try:
+                stack.enter_context(blas.using(recorded))
+            except DsnCoreError:
+                pass                            # no settable OpenBLAS: our own count
+        used = blas.threads()
+        report = _verify(path, *run)
+    return replace(report, blas_threads=used, run_blas_threads=recorded)
+
+
+def _verify(path: Path | str, sc: Scenario, seed: int, bounds: str, window: int,
+            rec: _Recorded) -> VerifyReport:
+    """:func:`verify`'s recomputation of the run ``path`` (its scenario, seed, bound mode and
+    window, and its recorded messages ``rec``, tags already checked)."""
     if rec.reconfigs:
         raise VerifyError(f'{path}: the run has {rec.reconfigs} crash-fault announcement(s) on '
                           f'{topics.RECONFIG!r}; verify recomputes fault-free runs only (use '
