@@ -73,11 +73,20 @@
 #                       config/*.yaml; checked first (a node or parameter the run does not
 #                       have, one that launch.sh sets from its own options, a value of the
 #                       wrong type: one error) and copied to DIR/params.yaml [none]
+#   --group node|network|N
+#                       the sensors' processes: each sensor node alone (node), the sensors
+#                       of each network in one process (network; a node container,
+#                       dsn_system.container: each sensor stays its own rclpy node, only the
+#                       process is shared) or N per process within a network; per host with
+#                       --hosts; a sensor with --crash-at or --slow always runs alone; a
+#                       process of several is named sensors_K (DIR/logs/sensors_K.log), and
+#                       killing it kills all its sensors [node]
 #   --help              print this help and exit (also -h)
 #
-# Starts the recorder, one sensor_node per sensor used by the scenario's tasks, the robot_node
-# and the plant_node (venv console scripts, each with its package's config/*.yaml plus -p
-# overrides), writes DIR/nodes.json (node name -> {pid, host}) once they are up, waits for the mission
+# Starts the recorder, one sensor_node per sensor used by the scenario's tasks (or per group,
+# --group), the robot_node and the plant_node (venv console scripts, each with its package's
+# config/*.yaml plus -p overrides), writes DIR/nodes.json (node name -> {pid, host, process})
+# once they are up, waits for the mission
 # to end, prints a summary, and leaves DIR/summary.json, DIR/trajectory.npz (the simulator's
 # format), DIR/cpu.json (CPU seconds per node process, except the recorder, which has exited),
 # DIR/logs/<node>.log, DIR/counts/<node>.json (messages each node sent, per topic; merged into
@@ -133,11 +142,12 @@ KEY_IN=''
 ONLY=''
 PEERS=''
 PARAMS=''
+GROUP='node'
 declare -A CRASH_AT=()
 
 log() { printf '[launch] %s\n' "$*"; }
 usage_error() {
-  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--window K] [--slow SENSOR:SECONDS[:FROM_ROUND]] [--hosts N|FILE] [--discovery multicast|peers|server] [--link-loss HOST:P] [--key-file FILE] [--only NODES] [--peers ADDRS] [--params FILE]; --help explains them)\n' \
+  printf '%s: error: %s (usage: %s [--scenario FILE] [--seed N] [--bounds tight|paper|oracle] [--out DIR] [--timeout S] [--domain-id N] [--no-record] [--no-auth] [--crash-at SENSOR:T:L[:hang]] [--foxglove [PORT]] [--foxglove-host HOST] [--realtime] [--rate RATE] [--loss P] [--window K] [--slow SENSOR:SECONDS[:FROM_ROUND]] [--hosts N|FILE] [--discovery multicast|peers|server] [--link-loss HOST:P] [--key-file FILE] [--only NODES] [--peers ADDRS] [--params FILE] [--group node|network|N]; --help explains them)\n' \
     "${PROG}" "$1" "${PROG}" >&2
   exit 2
 }
@@ -173,6 +183,7 @@ while (($#)); do
     --only) need_value "$@"; ONLY="$2"; shift 2 ;;
     --peers) need_value "$@"; PEERS="$2"; shift 2 ;;
     --params) need_value "$@"; PARAMS="$2"; shift 2 ;;
+    --group) need_value "$@"; GROUP="$2"; shift 2 ;;
     --foxglove)
       FOXGLOVE_PORT=8765
       if [[ $# -ge 2 && "$2" != -* ]]; then FOXGLOVE_PORT="$2"; shift; fi
@@ -197,6 +208,8 @@ if [[ -n "${DOMAIN_ID}" ]]; then
     usage_error "--domain-id must be an integer in 0..232, got '${DOMAIN_ID}'"
 fi
 [[ -f "${SCENARIO}" ]] || usage_error "scenario file '${SCENARIO}' does not exist"
+[[ "${GROUP}" =~ ^(node|network|[1-9][0-9]*)$ ]] ||
+  usage_error "--group must be node, network or a number of sensors per process >= 1, got '${GROUP}'"
 if [[ -n "${PARAMS}" ]]; then
   [[ -f "${PARAMS}" ]] || usage_error "--params: '${PARAMS}' does not exist"
   PARAMS="$(realpath "${PARAMS}")"
@@ -305,6 +318,7 @@ NODES_ARGS+=(--loss "${LOSS}" ${WINDOW:+--window "${WINDOW}"})
 for s in "${SLOW[@]+"${SLOW[@]}"}"; do NODES_ARGS+=(--slow "${s}"); done
 [[ -z "${FOXGLOVE_PORT}" ]] || NODES_ARGS+=(--foxglove "${FOXGLOVE_PORT}" --foxglove-host "${FOXGLOVE_HOST}")
 [[ -z "${PARAMS}" ]] || NODES_ARGS+=(--params "${PARAMS}")
+NODES_ARGS+=(--group "${GROUP}")
 # Emulated hosts (--hosts): network namespaces named after a run id unique on this machine;
 # removed on every exit (teardown_hosts), after the nodes in them have stopped.
 RUN_ID=''
@@ -338,19 +352,35 @@ SENSORS="$(sed -n 1p <<<"${PREPARED}")"
 mapfile -d '' -t FIELDS <"${OUT}/.nodes"
 rm -f "${OUT}/.nodes"
 # --only: the names must be nodes of this run.
+# Per process (a field each, then an empty one): its name, host, nodes (comma-separated),
+# argv (dsn_system.launch write_nodes; --group puts several sensors in one process).
 declare -A ONLY_SET=()
+declare -A MEMBERS=()  # process name -> its nodes, comma-separated
+proc_fields=()
+for f in "${FIELDS[@]}"; do
+  if [[ -n "${f}" ]]; then proc_fields+=("${f}"); continue; fi
+  MEMBERS[${proc_fields[0]}]="${proc_fields[2]}"
+  proc_fields=()
+done
 if [[ -n "${ONLY}" ]]; then
   declare -A ALL_NAMES=()
-  first=1
-  for f in "${FIELDS[@]}"; do
-    if ((first)); then ALL_NAMES[${f}]=1; first=0; fi
-    [[ -n "${f}" ]] || first=1
+  for p in "${!MEMBERS[@]}"; do
+    IFS=',' read -r -a nodes_of <<<"${MEMBERS[${p}]}"
+    for name in "${nodes_of[@]}"; do ALL_NAMES[${name}]=1; done
   done
   IFS=',' read -r -a only_list <<<"${ONLY}"
   for name in "${only_list[@]}"; do
     [[ -n "${ALL_NAMES[${name}]:-}" ]] ||
       usage_error "--only: ${name} is not a node of this run ($(printf '%s\n' "${!ALL_NAMES[@]}" | sort -V | paste -sd' '))"
     ONLY_SET[${name}]=1
+  done
+  for p in "${!MEMBERS[@]}"; do
+    IFS=',' read -r -a nodes_of <<<"${MEMBERS[${p}]}"
+    inside=0
+    for name in "${nodes_of[@]}"; do [[ -z "${ONLY_SET[${name}]:-}" ]] || inside=$((inside + 1)); done
+    ((inside == 0 || inside == ${#nodes_of[@]})) ||
+      usage_error "--only: ${MEMBERS[${p}]//,/, } share one process (--group ${GROUP}): name all of them or none"
+    ((inside == 0)) || ONLY_SET[${p}]=1
   done
 fi
 read -r -a HOST_NAMES <<<"$(sed -n 2p <<<"${PREPARED}")"
@@ -506,7 +536,15 @@ if [[ -n "${FOXGLOVE_PORT}" ]]; then
   [[ "${FOXGLOVE_HOST:-127.0.0.1}" == 127.0.0.1 ]] ||
     log "live view bound to ${FOXGLOVE_HOST}: other machines can watch the run (no authentication)"
 fi
-log "starting $([[ -n "${ONLY}" ]] && echo "${#ONLY_SET[@]} (--only) of the")$((${#SENSOR_IDS[@]} + 3)) node processes$([[ -z "${FOXGLOVE_PORT}" ]] || echo ' and the live view') (logs in ${OUT}/logs/)"
+n_here=0
+for p in "${!MEMBERS[@]}"; do
+  [[ "${p}" != foxglove ]] && { [[ -z "${ONLY}" || -n "${ONLY_SET[${p}]:-}" ]]; } && n_here=$((n_here + 1))
+done
+n_nodes="$((${#SENSOR_IDS[@]} + 3))"
+if [[ -n "${ONLY}" ]]; then what="${n_here} (--only) of the run's processes"
+elif ((n_here == n_nodes)); then what="${n_nodes} node processes"
+else what="${n_here} processes for the ${n_nodes} nodes (--group ${GROUP})"; fi
+log "starting ${what}$([[ -z "${FOXGLOVE_PORT}" ]] || echo ' and the live view') (logs in ${OUT}/logs/)"
 if [[ -n "${DS_HOST}" ]]; then
   # Server 0 of ROS_DISCOVERY_SERVER (its GUID prefix follows from the id), listening on its
   # host's eth0 only; a process of the run like the nodes (nodes.json, stopped with them).
@@ -520,8 +558,11 @@ for f in "${FIELDS[@]}"; do
   if [[ "${name}" == sensor_* && -n "${CRASH_AT[${name#sensor_}]:-}" ]]; then
     log "fault injection: ${name} crash_at ${CRASH_AT[${name#sensor_}]} (step:round[:hang])"
   fi
+  if [[ "${name}" != "${MEMBERS[${name}]}" ]]; then
+    log "process ${name}: ${MEMBERS[${name}]//,/, } (--group ${GROUP}; logs/${name}.log)"
+  fi
   if [[ -n "${ONLY}" && -z "${ONLY_SET[${name}]:-}" ]]; then argv=(); continue; fi
-  start "${argv[@]}"
+  start "${argv[0]}" "${argv[1]}" "${argv[@]:3}"
   argv=()
 done
 rm -f "${OUT}/only.json"
@@ -542,8 +583,12 @@ fi
   for name in "${ORDER[@]}"; do
     host="${HOST_OF[${name}]}"
     [[ "${host}" != - ]] || host='local'
-    printf '%s"%s": {"pid": %s, "host": "%s"}' "${sep}" "${name}" "${PIDS[${name}]}" "${host}"
-    sep=', '
+    IFS=',' read -r -a nodes_of <<<"${MEMBERS[${name}]:-${name}}"
+    for node in "${nodes_of[@]}"; do
+      printf '%s"%s": {"pid": %s, "host": "%s", "process": "%s"}' "${sep}" "${node}" \
+        "${PIDS[${name}]}" "${host}" "${name}"
+      sep=', '
+    done
   done
   printf '}\n'
 } >"${OUT}/nodes.json.tmp"
@@ -596,8 +641,12 @@ while :; do
         log "the live view died (exit status ${node_rc}; see ${OUT}/logs/foxglove.log): the run goes on"
         continue
       fi
-      if ((STARTED)) && [[ "${name}" == sensor_* ]]; then
-        log "node ${name} died (exit status ${node_rc}) during the run: the robot reconfigures"
+      if ((STARTED)) && [[ "${name}" == sensor_* || "${name}" == sensors_* ]]; then
+        if [[ "${name}" == sensors_* ]]; then
+          log "process ${name} (${MEMBERS[${name}]//,/, }) died (exit status ${node_rc}) during the run: the robot reconfigures"
+        else
+          log "node ${name} died (exit status ${node_rc}) during the run: the robot reconfigures"
+        fi
         continue
       fi
       if ((STARTED)); then

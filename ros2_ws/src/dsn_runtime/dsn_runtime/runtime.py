@@ -9,7 +9,7 @@ and never runs a callback, so every spin here is ``spin_once(timeout_sec=...)`` 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Collection, Iterable
+from collections.abc import Callable, Collection, Iterable, Sequence
 from dataclasses import dataclass
 import functools
 import hashlib
@@ -160,29 +160,55 @@ def run(node_factory: Callable[[], AnyNode], args: list[str] | None = None, *,
     finished its job), clean up (``node.close()`` first; a :class:`LockStepNode` also writes
     its sent counts). ``serve(executor, node)`` spins it (default: until
     ``node.finished_future``, a :class:`LockStepNode`'s)."""
+    def serve_one(executor: Any, nodes: list[AnyNode]) -> object:
+        return serve(executor, nodes[0]) if serve is not None else None
+    run_nodes([node_factory], args, serve=serve_one if serve is not None else None)
+
+
+def all_finished(nodes: Iterable[LockStepNode]) -> Future:
+    """A future done once every one of ``nodes`` has finished its job."""
+    done = Future()
+    futures = [n.finished_future for n in nodes]
+
+    def check(_f: Future | None = None) -> None:
+        if all(f.done() for f in futures) and not done.done():
+            done.set_result(True)
+    for f in futures:
+        f.add_done_callback(check)
+    check()
+    return done
+
+
+def run_nodes(factories: Sequence[Callable[[], AnyNode]], args: list[str] | None = None, *,
+              serve: Callable[[Any, list[AnyNode]], object] | None = None) -> None:
+    """:func:`run` for several nodes in one process (one Context, one executor): init, create
+    the nodes in order, spin until every one has finished its job (or shutdown), then clean up
+    each as :func:`run` does, in reverse order. ``serve(executor, nodes)`` spins them instead."""
     rclpy.init(args=args)  # installs rclpy's SIGINT/SIGTERM handlers (shutdown the context)
-    node = None
+    nodes: list[AnyNode] = []
     executor = None
     try:
-        node = node_factory()
+        for factory in factories:
+            nodes.append(factory())
         executor = make_executor()
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         if serve is not None:
-            serve(executor, node)
+            serve(executor, nodes)
         else:
-            spin_until(executor, node.finished_future)  # type: ignore[attr-defined]
+            spin_until(executor, all_finished(nodes))  # type: ignore[arg-type]
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:
         if rclpy.ok():
             raise
-        # SIGINT/SIGTERM shut the context down while the node was being built (creating the
+        # SIGINT/SIGTERM shut the context down while a node was being built (creating the
         # next endpoint fails) or in the middle of a callback (its next publish fails: a run
         # stopped mid-step): an interruption, not a crash.
-        if node is None:
+        if len(nodes) < len(factories):
             print('interrupted while the node was starting up', file=sys.stderr)
     finally:
-        if node is not None:
+        for node in reversed(nodes):
             close = getattr(node, 'close', None)
             if close is not None:
                 close()
@@ -190,7 +216,7 @@ def run(node_factory: Callable[[], AnyNode], args: list[str] | None = None, *,
                 write_sent_counts(node)
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
-        if node is not None:
+        for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -6,10 +6,11 @@
                                                             # [and write `nodes` into FILE]
     python -m dsn_system.launch nodes --scenario FILE --seed N --bounds B --out DIR
         --wall-clock-origin T0 [--no-record] [--crash-at SENSOR:T:L[:hang]] --prefix VENV
-        [--foxglove PORT [--foxglove-host HOST]] [--params FILE]
-                                                            # each node of the run: its name,
-                                                            # then its argv, NUL-terminated
-                                                            # fields, an empty field after each
+        [--foxglove PORT [--foxglove-host HOST]] [--params FILE] [--group node|network|N]
+                                                            # each process of the run: its
+                                                            # name, host, nodes, then its argv,
+                                                            # NUL-terminated fields, an empty
+                                                            # field after each
     python -m dsn_system.launch merge-counts DIR            # sent counts into DIR/summary.json
     python -m dsn_system.launch stop-reason DIR             # the summary's stop_reason
     python -m dsn_system.launch summary DIR                 # merge, print the run, draw figures
@@ -39,7 +40,14 @@ from dsn_runtime import realtime
 from dsn_runtime.runtime import cached_scenario, write_scenario_cache
 from dsn_system.hosts import EmulatedHosts, HostsError, Placement, placement
 from dsn_system.params import load_overrides, ParamsError, with_overrides, write_overrides
-from dsn_system.run import DEFAULT_HOST, NodeSpec, run_nodes
+from dsn_system.run import (
+    DEFAULT_HOST,
+    GROUP_NODE,
+    group_size,
+    NodeSpec,
+    processes,
+    run_nodes,
+)
 
 #: The checked copy of ``--params FILE`` in the run's output directory (what the nodes read).
 PARAMS_COPY = 'params.yaml'
@@ -179,6 +187,14 @@ def _crash(text: str) -> tuple[int, str]:
     return int(sensor), rest
 
 
+def _group(text: str) -> str:
+    try:
+        group_size(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def _specs(args: argparse.Namespace) -> list[NodeSpec]:
     """The run's nodes from the command line; with ``--params FILE``, every node also reads
     its checked copy ``OUT/params.yaml`` (:mod:`dsn_system.params`; ParamsError if it does
@@ -198,11 +214,16 @@ def _specs(args: argparse.Namespace) -> list[NodeSpec]:
 
 def write_nodes(out: BinaryIO, args: argparse.Namespace, specs: list[NodeSpec] | None = None,
                 placed: Placement | None = None) -> None:
-    """Write every node of the run: name, host (``-``: this one), argv..., each field
+    """Write every process of the run (:func:`dsn_system.run.processes`, ``--group``): its
+    name, host (``-``: this one), its nodes' names (comma-separated), argv..., each field
     NUL-terminated, then an empty one."""
-    for spec in specs if specs is not None else _specs(args):
-        host = placed.of[spec.name] if placed is not None else '-'
-        for f in [spec.name, host, *spec.argv(Path(args.prefix))]:
+    specs = specs if specs is not None else _specs(args)
+    sc = cached_scenario(args.scenario)
+    procs = processes(specs, sc, group_size(args.group),
+                      placed.of if placed is not None else None)
+    for proc in procs:
+        members = ','.join(n.name for n in proc.nodes)
+        for f in [proc.name, proc.host, members, *proc.argv(Path(args.prefix))]:
             out.write(f.encode() + b'\0')
         out.write(b'\0')
     out.flush()
@@ -375,6 +396,9 @@ def _parser() -> argparse.ArgumentParser:
                        help='the address the live view binds to (default: 127.0.0.1)')
         q.add_argument('--prefix', default=sys.prefix,
                        help='install prefix (default: this venv)')
+        q.add_argument('--group', type=_group, default=GROUP_NODE, metavar='node|network|N',
+                       help='processes of the sensors: one each (node), one per network, or '
+                       'N per process within a network (default: %(default)s)')
         q.add_argument('--params', default='', metavar='FILE',
                        help='ROS 2 parameter overrides for the nodes (checked against the '
                        f'run, copied to OUT/{PARAMS_COPY})')

@@ -170,3 +170,83 @@ def run_nodes(scenario: Path | str, sc: Scenario, *, seed: int = -1, bounds: str
             live['host'] = foxglove_host
         nodes.append(NodeSpec(*FOXGLOVE, live))
     return nodes
+
+
+#: ``launch.sh --group``: one process per node (each sensor alone, the default), or the
+#: sensors of each network in one process.
+GROUP_NODE = 'node'
+GROUP_NETWORK = 'network'
+
+
+@dataclass(frozen=True)
+class Process:
+    """One OS process of a run: ``name`` (its log is ``logs/<name>.log``), the host it runs
+    on (``-``: this one) and its nodes. One node: that node's own executable; several: a
+    :mod:`dsn_system.container` of them."""
+
+    name: str
+    host: str
+    nodes: tuple[NodeSpec, ...]
+
+    def argv(self, prefix: Path) -> list[str]:
+        """The command line of the process, from the install ``prefix`` (the venv)."""
+        if len(self.nodes) == 1:
+            return self.nodes[0].argv(prefix)
+        out = [str(prefix / 'bin' / 'python'), '-m', 'dsn_system.container']
+        for k, spec in enumerate(self.nodes):
+            out += (['--node'] if k else []) + spec.argv(prefix)
+        return out
+
+
+def group_size(text: str) -> int | None:
+    """``--group`` as sensors per process (``None``: a whole network), or ValueError."""
+    if text == GROUP_NODE:
+        return 1
+    if text == GROUP_NETWORK:
+        return None
+    if text.isdigit() and int(text) >= 1:
+        return int(text)
+    msg = (f'--group must be {GROUP_NODE}, {GROUP_NETWORK} or a number of sensors per '
+           f'process >= 1, got {text!r}')
+    raise ValueError(msg)
+
+
+def processes(specs: list[NodeSpec], sc: Scenario, size: int | None,
+              host_of: Mapping[str, str] | None = None) -> list[Process]:
+    """The run's processes: every node alone, except the sensors, which share processes of
+    ``size`` (``None``: all of a network) per network, in the order of the scenario's
+    networks and their members (a sensor of several networks goes with its first), and per
+    host (``host_of``: node name -> host; none: all on this one). A sensor with fault
+    injection (``crash_at``, ``publish_delay``) runs alone: its fault is its process's.
+    A group takes the place of its first sensor in the start order."""
+    host_of = host_of or {}
+    by_name = {s.name: s for s in specs}
+    alone = {s.name for s in specs
+             if not s.name.startswith('sensor_') or size == 1
+             or 'crash_at' in s.params or 'publish_delay' in s.params}
+    groups: list[list[NodeSpec]] = []
+    placed: set[str] = set()
+    nets = {t.network.name: t.network for t in sc.tasks}
+    for net in nets.values():
+        chunks: dict[str, list[list[NodeSpec]]] = {}
+        for i in net.members:
+            name = f'sensor_{i}'
+            if name not in by_name or name in alone or name in placed:
+                continue
+            placed.add(name)
+            per_host = chunks.setdefault(host_of.get(name, '-'), [[]])
+            if size is not None and len(per_host[-1]) == size:
+                per_host.append([])
+            per_host[-1].append(by_name[name])
+        groups += [c for per_host in chunks.values() for c in per_host if c]
+    first = {g[0].name: g for g in groups if len(g) > 1}
+    later = {s.name for g in first.values() for s in g[1:]}
+    out: list[Process] = []
+    for spec in specs:
+        if spec.name in first:
+            k = sum(len(p.nodes) > 1 for p in out) + 1
+            out.append(Process(f'sensors_{k}', host_of.get(spec.name, '-'),
+                               tuple(first[spec.name])))
+        elif spec.name not in later:
+            out.append(Process(spec.name, host_of.get(spec.name, '-'), (spec,)))
+    return out
