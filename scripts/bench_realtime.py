@@ -1,15 +1,16 @@
 """Real-time benchmark (driven by scripts/bench_realtime.sh; issue 15).
 
-Runs the mission with ``scripts/launch.sh --realtime --rate R`` (one process per node, the bag
-recorded, authentication on: launch.sh's defaults) for rising rates R, multiples of the
-scenario's own rate, and reports per rate the share of steps that met every deadline (the
-summary's ``realtime.on_time_fraction``: all consensus values in time, the robot had the masks,
-the control reached the plant before its tick), the step latency and the achieved rate. The
+Runs the mission with ``scripts/launch.sh --realtime --rate R`` (one process per node, or the
+sensors grouped with ``--group``; the bag recorded, authentication on: launch.sh's defaults)
+for rising rates R, multiples of the scenario's own rate, and reports per rate the share of
+steps that met every deadline (the summary's ``realtime.on_time_fraction``: all consensus
+values in time, the robot had the masks, the control reached the plant before its tick), the
+step latency and the achieved rate. The
 result is the highest rate at which at least ``--target`` of the steps were on time; between
 the last rate that met it and the first that did not, ``--refine`` more runs bisect.
 
 Prints one line per run, then one JSON line:
-``{"max_rate": ..., "target": ..., "runs": [...], "load": [...]}``.
+``{"max_rate": ..., "target": ..., "group": ..., "runs": [...], "load": [...]}``.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from pathlib import Path
 import subprocess
 import sys
 from typing import Any
+
+from dsn_system.run import group_size
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -36,10 +39,20 @@ def _rates(text: str) -> list[float]:
     return rates
 
 
-def run_at(rate: float, scenario: str, out: Path, timeout: float) -> dict[str, Any]:
+def _group(text: str) -> str:
+    try:
+        group_size(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def run_at(rate: float, scenario: str, out: Path, timeout: float,
+           group: str = 'node') -> dict[str, Any]:
     """One recorded real-time mission at ``rate``: its realtime summary (or why it failed)."""
     cmd = ['bash', str(REPO / 'scripts' / 'launch.sh'), '--scenario', scenario, '--realtime',
-           '--rate', f'{rate:g}', '--out', str(out), '--timeout', f'{timeout:g}']
+           '--rate', f'{rate:g}', '--out', str(out), '--timeout', f'{timeout:g}',
+           '--group', group]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=False)
     row: dict[str, Any] = {'rate': rate, 'exit': proc.returncode}
     try:
@@ -80,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
                     '(default: 2)')
     ap.add_argument('--out', type=Path, default=Path('out/bench_realtime'),
                     help='output directory (default: out/bench_realtime)')
+    ap.add_argument('--group', type=_group, default='node',
+                    help="launch.sh --group: the sensors' processes (default: %(default)s)")
     ap.add_argument('--timeout', type=float, default=240.0,
                     help='launch.sh --timeout per run (s, default: 240)')
     args = ap.parse_args(argv)
@@ -88,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     runs: list[dict[str, Any]] = []
 
     def one(rate: float) -> bool:
-        row = run_at(rate, args.scenario, args.out / f'rate_{rate:g}', args.timeout)
+        row = run_at(rate, args.scenario, args.out / f'rate_{rate:g}', args.timeout,
+                     args.group)
         runs.append(row)
         ok = met(row, args.target)
         print(f'[bench] rate {rate:g}: on time {row.get("on_time_fraction")}, latency ms '
@@ -115,7 +131,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             missed = mid
     print(json.dumps({'max_rate': best, 'target': args.target, 'first_missed_rate': missed,
-                      'runs': runs, 'load': list(os.getloadavg()), 'cores': os.cpu_count()}))
+                      'group': args.group, 'runs': runs, 'load': list(os.getloadavg()),
+                      'cores': os.cpu_count()}))
     return 0
 
 

@@ -2,8 +2,9 @@
 # Benchmark the distributed system on the seed scenario (or --scenario FILE):
 #   1. in-process: every node in one process (one Context, one EventsExecutor) -> steps/s,
 #      the best of 3 runs (all three are printed)
-#   2. multi-process: scripts/launch.sh (one OS process per node) -> steps/s during the
-#      mission, and the wall time including process start-up and discovery
+#   2. multi-process: scripts/launch.sh (one OS process per node; --group network|N: the
+#      sensors grouped, as launch.sh --group) -> steps/s during the mission, and the wall time
+#      including process start-up and discovery
 #   3. one-way latency between two node processes (ping-pong, the contract's QoS)
 #   4. floor ratio = achieved multi-process step time / ((L + 3) sequential hops x latency)
 # Ends with one JSON line:
@@ -19,13 +20,17 @@ cd "${REPO_ROOT}"
 
 SCENARIO='scenarios/paper.yaml'
 OUT='out/bench_ros'
+GROUP='node'
 while (($#)); do
   case "$1" in
     --scenario) SCENARIO="$2"; shift 2 ;;
     --out) OUT="$2"; shift 2 ;;
-    *) printf 'bench_ros.sh: error: unknown argument %s (usage: bench_ros.sh [--scenario FILE] [--out DIR])\n' "$1" >&2; exit 2 ;;
+    --group) GROUP="${2:-}"; shift 2 || shift ;;
+    *) printf 'bench_ros.sh: error: unknown argument %s (usage: bench_ros.sh [--scenario FILE] [--out DIR] [--group node|network|N])\n' "$1" >&2; exit 2 ;;
   esac
 done
+[[ "${GROUP}" =~ ^(node|network|[1-9][0-9]*)$ ]] ||
+  { printf 'bench_ros.sh: error: --group must be node, network or a number >= 1, got %s\n' "'${GROUP}'" >&2; exit 2; }
 log() { printf '[bench] %s\n' "$*"; }
 if [[ ! -x "${PY}" || ! -x "${VENV}/bin/recorder_node" ]]; then bash scripts/setup.sh; fi
 mkdir -p "${OUT}"
@@ -61,9 +66,10 @@ print(json.dumps(best))' "${INPROC_ALL[@]}")"
 
 # --no-record: the benchmark measures the protocol; recording the bag (launch.sh's default)
 # adds one more delivery of every message (see README, Recording and replay).
-log "multi-process run: scripts/launch.sh --scenario ${SCENARIO} --out ${OUT}/launch --no-record"
+log "multi-process run: scripts/launch.sh --scenario ${SCENARIO} --out ${OUT}/launch --no-record --group ${GROUP}"
 t0="$(date +%s.%N)"
-bash scripts/launch.sh --scenario "${SCENARIO}" --out "${OUT}/launch" --timeout 300 --no-record |
+bash scripts/launch.sh --scenario "${SCENARIO}" --out "${OUT}/launch" --timeout 300 --no-record \
+  --group "${GROUP}" |
   sed 's/^/[bench]   /'
 t1="$(date +%s.%N)"
 LAUNCH_TOTAL="$(awk -v a="${t0}" -v b="${t1}" 'BEGIN { printf "%.2f", b - a }')"

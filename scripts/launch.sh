@@ -559,7 +559,13 @@ for f in "${FIELDS[@]}"; do
     log "fault injection: ${name} crash_at ${CRASH_AT[${name#sensor_}]} (step:round[:hang])"
   fi
   if [[ "${name}" != "${MEMBERS[${name}]}" ]]; then
-    log "process ${name}: ${MEMBERS[${name}]//,/, } (--group ${GROUP}; logs/${name}.log)"
+    IFS=',' read -r -a nodes_of <<<"${MEMBERS[${name}]}"
+    if ((${#nodes_of[@]} > 6)); then
+      shown="${nodes_of[0]}, ${nodes_of[1]}, ..., ${nodes_of[-1]} (${#nodes_of[@]} nodes)"
+    else
+      shown="${MEMBERS[${name}]//,/, }"
+    fi
+    log "process ${name}: ${shown} (--group ${GROUP}; logs/${name}.log)"
   fi
   if [[ -n "${ONLY}" && -z "${ONLY_SET[${name}]:-}" ]]; then argv=(); continue; fi
   start "${argv[0]}" "${argv[1]}" "${argv[@]:3}"
