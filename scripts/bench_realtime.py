@@ -23,7 +23,7 @@ import subprocess
 import sys
 from typing import Any
 
-from dsn_system.run import group_size
+from dsn_system.run import group_option
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -37,14 +37,6 @@ def _rates(text: str) -> list[float]:
     if not rates or rates[0] < 0.01 or rates[-1] > 1000:
         raise argparse.ArgumentTypeError(f'rates must lie in [0.01, 1000], got {text!r}')
     return rates
-
-
-def _group(text: str) -> str:
-    try:
-        group_size(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
 
 
 def run_at(rate: float, scenario: str, out: Path, timeout: float,
@@ -93,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
                     '(default: 2)')
     ap.add_argument('--out', type=Path, default=Path('out/bench_realtime'),
                     help='output directory (default: out/bench_realtime)')
-    ap.add_argument('--group', type=_group, default='node',
+    ap.add_argument('--group', type=group_option, default='node',
                     help="launch.sh --group: the sensors' processes (default: %(default)s)")
     ap.add_argument('--timeout', type=float, default=240.0,
                     help='launch.sh --timeout per run (s, default: 240)')

@@ -113,16 +113,6 @@ def test_the_container_refuses_a_command_line_that_does_not_name_its_nodes(argv,
     assert what in lines[0]
 
 
-@pytest.mark.parametrize('args', [['--group', '0'], ['--group', 'nets'], ['--group']])
-def test_launch_refuses_a_bad_group(args):
-    res = subprocess.run(['bash', str(LAUNCH), *args], capture_output=True, text=True,
-                         timeout=30)
-    assert res.returncode == 2
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith('launch.sh: error:'), res.stderr
-    assert '--group' in lines[0]
-
-
 def test_launch_only_must_name_a_whole_group(tmp_path):
     res = subprocess.run(['bash', str(LAUNCH), '--group', 'network', '--only',
                           'sensor_1,sensor_2', '--out', str(tmp_path / 'run')],

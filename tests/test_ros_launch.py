@@ -97,7 +97,8 @@ def test_launch_sigterm_stops_every_node_and_writes_what_it_has(tmp_path, ros_do
                                   ['--realtime', '--crash-at', '2:5:1'], ['--window', '0'],
                                   ['--loss', '0.1', '--window', 'x'], ['--window', '50'],
                                   ['--loss', '0.1', '--window', '1000000'],
-                                  ['--params', '/nonexistent.yaml'], ['--params']])
+                                  ['--params', '/nonexistent.yaml'], ['--params'],
+                                  ['--group', '0'], ['--group', 'nets'], ['--group']])
 def test_launch_bad_arguments_give_one_line_and_exit_2(args):
     res = subprocess.run(['bash', str(LAUNCH), *args], capture_output=True, text=True,
                          timeout=30)

@@ -43,6 +43,7 @@ from dsn_system.params import load_overrides, ParamsError, with_overrides, write
 from dsn_system.run import (
     DEFAULT_HOST,
     GROUP_NODE,
+    group_option,
     group_size,
     NodeSpec,
     processes,
@@ -185,14 +186,6 @@ def _crash(text: str) -> tuple[int, str]:
         msg = f'expected SENSOR:T:L[:hang], got {text!r}'
         raise argparse.ArgumentTypeError(msg)
     return int(sensor), rest
-
-
-def _group(text: str) -> str:
-    try:
-        group_size(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
 
 
 def _specs(args: argparse.Namespace) -> list[NodeSpec]:
@@ -396,7 +389,7 @@ def _parser() -> argparse.ArgumentParser:
                        help='the address the live view binds to (default: 127.0.0.1)')
         q.add_argument('--prefix', default=sys.prefix,
                        help='install prefix (default: this venv)')
-        q.add_argument('--group', type=_group, default=GROUP_NODE, metavar='node|network|N',
+        q.add_argument('--group', type=group_option, default=GROUP_NODE, metavar='node|network|N',
                        help='processes of the sensors: one each (node), one per network, or '
                        'N per process within a network (default: %(default)s)')
         q.add_argument('--params', default='', metavar='FILE',

@@ -10,6 +10,7 @@ only what this run sets.
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -209,6 +210,15 @@ def group_size(text: str) -> int | None:
     msg = (f'--group must be {GROUP_NODE}, {GROUP_NETWORK} or a number of sensors per '
            f'process >= 1, got {text!r}')
     raise ValueError(msg)
+
+
+def group_option(text: str) -> str:
+    """``--group`` as an argparse ``type``: the text, once :func:`group_size` accepts it."""
+    try:
+        group_size(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def processes(specs: list[NodeSpec], sc: Scenario, size: int | None,
