@@ -39,8 +39,9 @@ process (:func:`dsn_system.inprocess.system`, as ``scripts/bench_ros.py inproces
 is skipped once one run took longer than ``--ros-budget`` seconds.
 
 As processes (``--process-sizes``, default 4, 12, 25): the generated mission with
-``scripts/launch.sh`` (every node its own OS process, recorded, as a user runs it): steps/s
-during the mission, start-up, processes per core, each node's peak memory, CPU seconds, and
+``scripts/launch.sh`` (every node its own OS process, recorded, as a user runs it; ``--group
+network`` or ``N``: the sensors share processes, as ``launch.sh --group``): steps/s during the
+mission, start-up, processes per core, each process's peak memory, CPU seconds, and
 whether the recorded trajectory is ``simulate``'s bit for bit; a size is skipped once one
 launch took longer than ``--process-budget`` seconds.
 
@@ -68,6 +69,7 @@ from dsn_core.generate import degree, generate, Generated, GenerateOptions, scen
 from dsn_core.montecarlo import run_montecarlo
 from dsn_core.scenario import Scenario, scenario_from_dict
 from dsn_core.simulate import simulate
+from dsn_system.run import group_option
 
 
 def _ints(text: str) -> list[int]:
@@ -273,11 +275,12 @@ def _peak_rss_kb(pid: int) -> int | None:
     return None
 
 
-def process_rate(g: Generated, workdir: Path, timeout: float) -> dict[str, Any]:
-    """The mission of ``g`` as processes (``scripts/launch.sh``, one per node, recorded):
-    steps/s during the mission, start-up (wall less mission), each node's peak memory
-    (sampled from ``/proc`` while the run lasts), CPU seconds, and whether the recorded run
-    is ``simulate``'s bit for bit."""
+def process_rate(g: Generated, workdir: Path, timeout: float,
+                 group: str = 'node') -> dict[str, Any]:
+    """The mission of ``g`` as processes (``scripts/launch.sh --group GROUP``: one per node,
+    or the sensors grouped; recorded): steps/s during the mission, start-up (wall less
+    mission), each process's peak memory (sampled from ``/proc`` while the run lasts), CPU
+    seconds, and whether the recorded run is ``simulate``'s bit for bit."""
     import subprocess
 
     from dsn_core.simulate import load_trajectory, trajectory_difference
@@ -289,17 +292,18 @@ def process_rate(g: Generated, workdir: Path, timeout: float) -> dict[str, Any]:
     nodes: dict[str, Any] = {}
     with open(workdir / f'launch{N}.log', 'w', encoding='utf-8') as log:
         proc = subprocess.Popen(['bash', str(root / 'scripts' / 'launch.sh'), '--scenario',
-                                 str(path), '--out', str(out), '--timeout', str(timeout)],
+                                 str(path), '--out', str(out), '--timeout', str(timeout),
+                                 '--group', group],
                                 stdout=log, stderr=subprocess.STDOUT, cwd=root)
         while proc.poll() is None:
             try:
                 nodes = json.loads((out / 'nodes.json').read_text(encoding='utf-8'))
             except (OSError, ValueError):
                 pass
-            for name, d in nodes.items():
+            for d in nodes.values():    # node -> its process (several share one, --group)
                 kb = _peak_rss_kb(int(d['pid']))
                 if kb is not None:
-                    peak[name] = max(peak.get(name, 0), kb)
+                    peak[d['process']] = max(peak.get(d['process'], 0), kb)
             time.sleep(0.5)
     try:
         s = json.loads((out / 'summary.json').read_text(encoding='utf-8'))
@@ -312,8 +316,9 @@ def process_rate(g: Generated, workdir: Path, timeout: float) -> dict[str, Any]:
     mb = sorted(v / 1024 for v in peak.values())
     mission = s['mission_wall_seconds']
     L = g.scenario.task(1).network.L
-    return {'N': N, 'L': L, 'processes': len(nodes), 'processes_per_core':
-            round(len(nodes) / (os.cpu_count() or 1), 1), 'exit_status': proc.returncode,
+    procs = len({d['pid'] for d in nodes.values()})
+    return {'N': N, 'L': L, 'group': group, 'processes': procs, 'processes_per_core':
+            round(procs / (os.cpu_count() or 1), 1), 'exit_status': proc.returncode,
             'steps': s['steps'], 'mission_complete': s['mission_complete'],
             'bit_for_bit': diff is None, **({} if diff is None else {'difference': diff}),
             'stop_reason': s.get('stop_reason'),
@@ -323,8 +328,9 @@ def process_rate(g: Generated, workdir: Path, timeout: float) -> dict[str, Any]:
             'startup_s': round(s['wall_seconds'] - mission, 2),
             'steps_per_s': round(s['steps'] / mission, 2) if mission > 0 else None,
             's_per_delivery': mission / s['steps'] / (N * 2 * L) if s['steps'] else None,
-            'node_peak_rss_MB': {'median': round(mb[len(mb) // 2], 1), 'max': round(mb[-1], 1),
-                                 'total': round(sum(mb), 1)} if mb else None,
+            'process_peak_rss_MB': {'median': round(mb[len(mb) // 2], 1),
+                                    'max': round(mb[-1], 1), 'total': round(sum(mb), 1)}
+            if mb else None,
             # The nodes still running at the end (the plant may have exited).
             'cpu_s_total': round(sum(cpu.values()), 1)}
 
@@ -397,6 +403,8 @@ def main() -> int:
                    help="sizes run as processes with scripts/launch.sh ('': none)")
     p.add_argument('--process-budget', type=float, default=300.0, dest='process_budget',
                    help='skip the larger process sizes once a launch took longer (s)')
+    p.add_argument('--group', type=group_option, default='node',
+                   help="the process runs' launch.sh --group (default: %(default)s)")
     p.add_argument('--no-ros', action='store_true', dest='no_ros',
                    help='no in-process ROS and no process runs')
     args = p.parse_args()
@@ -452,21 +460,22 @@ def main() -> int:
                           f"{'complete' if row['mission_complete'] else 'NOT complete'}",
                           flush=True)
         if args.process_sizes and not args.no_ros:
-            print('as processes: scripts/launch.sh, one process per node, recorded', flush=True)
+            print(f'as processes: scripts/launch.sh --group {args.group}, recorded', flush=True)
             with tempfile.TemporaryDirectory(prefix='bench_scale_') as tmp:
                 for N in args.process_sizes:
                     if _skipped(out, 'process', 'wall_s', args.process_budget, N, made):
                         continue
-                    row = process_rate(made[N], Path(tmp), 4 * args.process_budget)
+                    row = process_rate(made[N], Path(tmp), 4 * args.process_budget,
+                                       args.group)
                     out['process_by_N'].append(row)
                     if 'error' in row:
                         print(f"  N = {N}: {row['error']}", flush=True)
                         continue
-                    mem = row['node_peak_rss_MB'] or {}
+                    mem = row['process_peak_rss_MB'] or {}
                     print(f"  N = {N}: L = {row['L']}, {row['processes']} processes "
                           f"({row['processes_per_core']} per core), {row['steps']} steps in "
                           f"{row['mission_s']} s ({row['steps_per_s']} steps/s), start-up "
-                          f"{row['startup_s']} s, peak memory per node {mem.get('median')} MB "
+                          f"{row['startup_s']} s, peak memory per process {mem.get('median')} MB "
                           f"(max {mem.get('max')}, all {mem.get('total')}), bit for bit: "
                           f"{row['bit_for_bit']}, bag lost {row['bag_lost']}, mission "
                           f"{'complete' if row['mission_complete'] else 'NOT complete'}",
