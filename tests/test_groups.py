@@ -7,6 +7,7 @@ kills every sensor in it, each one found dead by the robot.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 from pathlib import Path
@@ -24,6 +25,8 @@ from dsn_core.simulate import load_trajectory, simulate
 from dsn_msgs_py.messages import Auth
 from dsn_runtime.runtime import cached_scenario
 from dsn_system import container
+from dsn_system.hosts import HostsError
+from dsn_system.launch import place
 from dsn_system.run import group_size, processes, run_nodes
 
 from helpers import assert_no_node_left, finish, LAUNCH, launch, launch_during, node_pids, PAPER
@@ -171,3 +174,21 @@ def test_killing_a_group_process_kills_each_of_its_sensors(tmp_path, ros_domain_
     assert sorted(f['sensor'] for f in summary['faults']) == [5, 6, 7, 8]
     assert not summary['mission_complete']
     assert summary['stop_reason'].startswith('step 407: network dsn2'), summary['stop_reason']
+
+
+def test_static_peers_count_the_processes_of_a_host_not_its_nodes(tmp_path):
+    """ROS_STATIC_PEERS reaches 4 participants per address: two hosts of 7 and 8 nodes are
+    refused one node per process, and pass with each network's sensors in one process."""
+    sc = cached_scenario(str(PAPER))
+    specs = run_nodes(PAPER, sc)
+
+    def args(group: str) -> argparse.Namespace:
+        return argparse.Namespace(hosts='2', discovery='peers', group=group, link_loss=[],
+                                  foxglove=None, run_id='t', out=str(tmp_path))
+    with pytest.raises(HostsError, match='each run more than 4 node processes'):
+        place(args('node'), specs, sc)
+    placed = place(args('network'), specs, sc)
+    per_host = {h: {p.name for p in processes(specs, sc, None, placed.of) if p.host == h}
+                for h in placed.hosts}
+    assert all(1 <= len(v) <= 4 for v in per_host.values()), per_host
+    assert json.loads((tmp_path / 'hosts.json').read_text())['discovery'] == 'peers'

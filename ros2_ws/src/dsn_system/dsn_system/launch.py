@@ -25,6 +25,7 @@ harness uses.
 from __future__ import annotations
 
 import argparse
+from collections import Counter
 from collections.abc import Sequence
 import json
 from pathlib import Path
@@ -80,7 +81,7 @@ def prepare(args: argparse.Namespace) -> int:
     placed = None
     if args.hosts:
         try:
-            placed = place(args, [s.name for s in specs], sc)
+            placed = place(args, specs, sc)
         except HostsError as exc:
             print(str(exc))
             return 2
@@ -100,10 +101,11 @@ def prepare(args: argparse.Namespace) -> int:
 STATIC_PEER_IDS = 4
 
 
-def place(args: argparse.Namespace, names: list[str], sc: Scenario) -> Placement:
+def place(args: argparse.Namespace, specs: list[NodeSpec], sc: Scenario) -> Placement:
     """The run's placement on hosts (``--hosts``), written with the emulated hosts' names,
     addresses and link losses to ``OUT/hosts.json`` (``python -m dsn_system.hosts up --from``
     builds them from it)."""
+    names = [s.name for s in specs]
     if args.foxglove is not None:
         raise HostsError('--foxglove cannot be combined with --hosts (the live view would '
                          'serve inside an emulated host, unreachable from this one)')
@@ -112,14 +114,17 @@ def place(args: argparse.Namespace, names: list[str], sc: Scenario) -> Placement
         if host not in placed.hosts:
             raise HostsError(f"--link-loss: {host!r} is not a host of the run "
                              f"({', '.join(placed.hosts)})")
-    crowded = [h for h in placed.hosts if len(placed.nodes_on(h)) > STATIC_PEER_IDS]
+    # One DDS participant per process (several nodes share one with --group).
+    per_host = Counter(p.host for p in processes(specs, sc, group_size(args.group),
+                                                 placed.of))
+    crowded = [h for h in placed.hosts if per_host[h] > STATIC_PEER_IDS]
     if args.discovery == 'peers' and len(crowded) > 1:
         raise HostsError(
             f"--discovery peers: hosts {', '.join(crowded)} each run more than "
-            f'{STATIC_PEER_IDS} nodes; ROS_STATIC_PEERS reaches participant ids 0-'
+            f'{STATIC_PEER_IDS} node processes; ROS_STATIC_PEERS reaches participant ids 0-'
             f"{STATIC_PEER_IDS - 1} of an address only (Fast DDS), so two such hosts' later "
             'nodes would never find each other: at most one host may run more (or use '
-            '--discovery multicast or server)')
+            '--discovery multicast or server, or fewer processes: --group network)')
     hosts = EmulatedHosts(args.run_id, placed.hosts, multicast=args.discovery == 'multicast')
     described = {**hosts.describe(placed), 'discovery': args.discovery,
                  'link_loss': dict(args.link_loss)}
