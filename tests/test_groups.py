@@ -11,6 +11,7 @@ import argparse
 import json
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -158,7 +159,10 @@ def test_a_run_with_the_sensors_grouped_by_network_is_the_same_run(tmp_path, ros
 @pytest.mark.timeout(240)
 def test_killing_a_group_process_kills_each_of_its_sensors(tmp_path, ros_domain_id):
     """The process of the next network's four sensors, SIGKILLed during task 1: the robot
-    finds all four dead, and at the switch the next network has no survivors."""
+    finds all four dead, and the next network has no survivors. Where the mission stops
+    depends on when the deaths are confirmed (the kill comes 1 s after the recorder's first
+    row, and a loaded recorder lags the run): before the switch, the switch at step 407 finds
+    no survivor; after it, the robot, waiting for DSN 2's first estimate x_hat(408), does."""
     out = tmp_path / 'run'
     killed: list[float] = []
 
@@ -173,7 +177,11 @@ def test_killing_a_group_process_kills_each_of_its_sensors(tmp_path, ros_domain_
     summary = json.loads((out / 'summary.json').read_text())
     assert sorted(f['sensor'] for f in summary['faults']) == [5, 6, 7, 8]
     assert not summary['mission_complete']
-    assert summary['stop_reason'].startswith('step 407: network dsn2'), summary['stop_reason']
+    reason = summary['stop_reason']
+    stop = re.match(r'step (407|408): network dsn2: every member is dead \(\[5, 6, 7, 8\]\)$',
+                    reason)
+    assert stop is not None, reason
+    assert summary['steps'] == int(stop.group(1)) - 1   # every row before the stop
 
 
 def test_static_peers_count_the_processes_of_a_host_not_its_nodes(tmp_path):
