@@ -23,7 +23,7 @@ import subprocess
 import sys
 from typing import Any
 
-from dsn_system.run import group_option
+from dsn_system.run import GROUP_NODE, group_option
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -40,7 +40,7 @@ def _rates(text: str) -> list[float]:
 
 
 def run_at(rate: float, scenario: str, out: Path, timeout: float,
-           group: str = 'node') -> dict[str, Any]:
+           group: str = GROUP_NODE) -> dict[str, Any]:
     """One recorded real-time mission at ``rate``: its realtime summary (or why it failed)."""
     cmd = ['bash', str(REPO / 'scripts' / 'launch.sh'), '--scenario', scenario, '--realtime',
            '--rate', f'{rate:g}', '--out', str(out), '--timeout', f'{timeout:g}',
@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
                     '(default: 2)')
     ap.add_argument('--out', type=Path, default=Path('out/bench_realtime'),
                     help='output directory (default: out/bench_realtime)')
-    ap.add_argument('--group', type=group_option, default='node',
+    ap.add_argument('--group', type=group_option, default=GROUP_NODE,
                     help="launch.sh --group: the sensors' processes (default: %(default)s)")
     ap.add_argument('--timeout', type=float, default=240.0,
                     help='launch.sh --timeout per run (s, default: 240)')

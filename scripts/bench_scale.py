@@ -69,7 +69,7 @@ from dsn_core.generate import degree, generate, Generated, GenerateOptions, scen
 from dsn_core.montecarlo import run_montecarlo
 from dsn_core.scenario import Scenario, scenario_from_dict
 from dsn_core.simulate import simulate
-from dsn_system.run import group_option
+from dsn_system.run import GROUP_NODE, group_option
 
 
 def _ints(text: str) -> list[int]:
@@ -276,7 +276,7 @@ def _peak_rss_kb(pid: int) -> int | None:
 
 
 def process_rate(g: Generated, workdir: Path, timeout: float,
-                 group: str = 'node') -> dict[str, Any]:
+                 group: str = GROUP_NODE) -> dict[str, Any]:
     """The mission of ``g`` as processes (``scripts/launch.sh --group GROUP``: one per node,
     or the sensors grouped; recorded): steps/s during the mission, start-up (wall less
     mission), each process's peak memory (sampled from ``/proc`` while the run lasts), CPU
@@ -403,7 +403,7 @@ def main() -> int:
                    help="sizes run as processes with scripts/launch.sh ('': none)")
     p.add_argument('--process-budget', type=float, default=300.0, dest='process_budget',
                    help='skip the larger process sizes once a launch took longer (s)')
-    p.add_argument('--group', type=group_option, default='node',
+    p.add_argument('--group', type=group_option, default=GROUP_NODE,
                    help="the process runs' launch.sh --group (default: %(default)s)")
     p.add_argument('--no-ros', action='store_true', dest='no_ros',
                    help='no in-process ROS and no process runs')

@@ -351,7 +351,6 @@ rm -f "${PREPARE_ERR}"
 SENSORS="$(sed -n 1p <<<"${PREPARED}")"
 mapfile -d '' -t FIELDS <"${OUT}/.nodes"
 rm -f "${OUT}/.nodes"
-# --only: the names must be nodes of this run.
 # Per process (a field each, then an empty one): its name, host, nodes (comma-separated),
 # argv (dsn_system.launch write_nodes; --group puts several sensors in one process).
 declare -A ONLY_SET=()
@@ -362,6 +361,7 @@ for f in "${FIELDS[@]}"; do
   MEMBERS[${proc_fields[0]}]="${proc_fields[2]}"
   proc_fields=()
 done
+# --only: the names must be nodes of this run, and name all of a process's nodes or none.
 if [[ -n "${ONLY}" ]]; then
   declare -A ALL_NAMES=()
   for p in "${!MEMBERS[@]}"; do
@@ -648,11 +648,9 @@ while :; do
         continue
       fi
       if ((STARTED)) && [[ "${name}" == sensor_* || "${name}" == sensors_* ]]; then
-        if [[ "${name}" == sensors_* ]]; then
-          log "process ${name} (${MEMBERS[${name}]//,/, }) died (exit status ${node_rc}) during the run: the robot reconfigures"
-        else
-          log "node ${name} died (exit status ${node_rc}) during the run: the robot reconfigures"
-        fi
+        who="node ${name}"
+        [[ "${name}" != sensors_* ]] || who="process ${name} (${MEMBERS[${name}]//,/, })"
+        log "${who} died (exit status ${node_rc}) during the run: the robot reconfigures"
         continue
       fi
       if ((STARTED)); then

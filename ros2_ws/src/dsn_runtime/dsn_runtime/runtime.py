@@ -160,9 +160,8 @@ def run(node_factory: Callable[[], AnyNode], args: list[str] | None = None, *,
     finished its job), clean up (``node.close()`` first; a :class:`LockStepNode` also writes
     its sent counts). ``serve(executor, node)`` spins it (default: until
     ``node.finished_future``, a :class:`LockStepNode`'s)."""
-    def serve_one(executor: Any, nodes: list[AnyNode]) -> object:
-        return serve(executor, nodes[0]) if serve is not None else None
-    run_nodes([node_factory], args, serve=serve_one if serve is not None else None)
+    run_nodes([node_factory], args,
+              serve=None if serve is None else lambda executor, nodes: serve(executor, nodes[0]))
 
 
 def all_finished(nodes: Iterable[LockStepNode]) -> Future:

@@ -252,9 +252,10 @@ def processes(specs: list[NodeSpec], sc: Scenario, size: int | None,
     first = {g[0].name: g for g in groups if len(g) > 1}
     later = {s.name for g in first.values() for s in g[1:]}
     out: list[Process] = []
+    k = 0
     for spec in specs:
         if spec.name in first:
-            k = sum(len(p.nodes) > 1 for p in out) + 1
+            k += 1
             out.append(Process(f'sensors_{k}', host_of.get(spec.name, '-'),
                                tuple(first[spec.name])))
         elif spec.name not in later:

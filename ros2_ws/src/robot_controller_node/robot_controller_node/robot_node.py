@@ -380,13 +380,13 @@ class RobotNode(LockStepNode):
         the round timeout each time it has doubled."""
         net = self.controller.network
         sends = sum(net.L for i in net.members if net.neighbours(i))
-        probe, answer = round_timeouts(self.probe_after, self.answer_timeout,
-                                       self.typical_step(), sends)
+        typical = self.typical_step()
+        probe, answer = round_timeouts(self.probe_after, self.answer_timeout, typical, sends)
         if probe >= 2 * self.logged_probe:
             self.logged_probe = probe
             self.get_logger().info(
                 f'round timeout {probe:.3g} s, answer timeout {answer:.3g} s (typical step '
-                f'{self.typical_step():.3g} s, {sends} consensus values a step)')
+                f'{typical:.3g} s, {sends} consensus values a step)')
         return probe, answer
 
     def typical_step(self) -> float:
