@@ -162,3 +162,60 @@ def test_a_redo_step_outside_the_task_before_the_fault_is_refused(paper):
     ctl = TaskSwitchController(paper)
     with pytest.raises(DsnCoreError, match=r'outside \[1, 9\]'):
         ctl.reconfigure(10, [2], redo=10)
+
+
+def test_the_network_in_force_leaves_out_the_sensors_dead_by_its_redo_step(paper):
+    """What a receipt mask of step t is over: the task's network without the sensors whose
+    fault's redo step is t or earlier (a future network's dead member too, after its
+    switch); a summary's fault record is the same Fault."""
+    from dsn_core.faults import network_in_force
+    faults = [Fault.from_record({'t': 150, 'sensor': 2, 'recovery': 1, 'redo': 147}),
+              Fault.from_record({'t': 150, 'sensor': 6, 'recovery': 1, 'redo': 147})]
+    assert faults[0] == Fault(150, 2, redo=147, recovery=1)
+    assert network_in_force(paper, 1, faults, 146) is paper.task(1).network
+    assert network_in_force(paper, 1, faults, 147).members == (1, 3, 4)
+    assert network_in_force(paper, 2, faults, 500).members == (5, 7, 8)
+    assert network_in_force(paper, 3, faults, 700) is paper.task(3).network
+    with pytest.raises(ReconfigurationError):       # DSN 1 without 1 and 3: disconnected
+        network_in_force(paper, 1, [Fault(150, 1), Fault(150, 3)], 149)
+
+
+def test_a_fault_under_loss_with_late_masks_is_reproduced_from_the_masks_it_used(paper):
+    """Emulated loss, masks the robot had late around a fault, and a redo from the first step
+    whose masks were late (what a real-time robot does): the survivors' masks of the redone
+    steps are over the survivor network, the certificate holds, and feeding the masks used
+    (and when they were known) back reproduces the run bit for bit."""
+    from dsn_core.loss import LossModel, RecordedReceipts
+    T, dead, late_from = 150, 2, 145
+    faults = [Fault(T, dead, redo=late_from)]
+    model = simulate(paper, 3, receipts=LossModel(0.2, 3), faults=faults)
+    pattern = RecordedReceipts.from_arrays(model.receipts.to_arrays())   # a receipts.npz
+    for t in range(late_from + 2, T):
+        pattern.note_known(t, late_from - 1)
+    first = simulate(paper, 3, receipts=pattern, faults=faults)
+    assert first.mission_complete and first.violations() == {'estimation': 0, 'tracking': 0}
+    assert np.isfinite(first.arrays['h_c'][T:T + 50]).all()   # certified again after the redo
+    used = first.receipts
+    assert dict(iter(used))[late_from].shape == (5, 3)          # the redo's, over (1, 3, 4)
+    assert used.masks(paper.task(1).network, late_from).shape == (5, 4)   # the first attempt
+    again = simulate(paper, 3, receipts=used, faults=faults)
+    for key, arr in first.arrays.items():
+        assert np.array_equal(again.arrays[key], arr, equal_nan=True), key
+
+
+def test_a_reconfiguration_whose_bounds_at_the_redo_step_are_uncertified_is_refused(paper):
+    """A lossy robot that lacks the masks of a step before the redo step (in real time: those
+    a dead sensor never sent) cannot restart the survivors' chain from a bound: it refuses the
+    reconfiguration (the mission stops with the reason) instead of going on uncertified."""
+    from dsn_core.loss import full_masks
+
+    def robot(masks_of: list[int]) -> TaskSwitchController:
+        ctl = TaskSwitchController(paper, lossy=True)
+        for t in range(1, 6):
+            ctl.step(t, paper.x1)
+            if t in masks_of:
+                ctl.receive_masks(t, full_masks(paper.task(1).network))
+        return ctl
+    with pytest.raises(ReconfigurationError, match=r'not certified .* \(redo step 5\)'):
+        robot([1, 2, 3]).reconfigure(6, [2], redo=5)
+    assert robot([1, 2, 3, 4]).reconfigure(6, [2], redo=5).members == (1, 3, 4)

@@ -24,7 +24,7 @@ from dsn_core.bounds import (
     SwitchInfo,
     TightBounds,
 )
-from dsn_core.errors import DsnCoreError
+from dsn_core.errors import DsnCoreError, ReconfigurationError
 from dsn_core.estimator import feedback_control, HandOver, Reconfiguration
 from dsn_core.faults import survivor_network
 from dsn_core.loss import check_masks, lost_any, MaskArray, step_matrices
@@ -86,6 +86,12 @@ class Decision:
     members: tuple[int, ...] = ()
 
 
+#: Why a reconfiguration under loss is refused when the bounds at its redo step are not
+#: certified (:meth:`TaskSwitchController.reconfigure`; the mission stops with it).
+UNCERTIFIED_RESTART = ('the bounds at the redo step are not certified (the receipt masks of an '
+                       'earlier step are missing): the survivors could never be certified')
+
+
 class TaskSwitchController:
     """Algorithm 1 with a bound mode (``tight``, ``paper`` or ``oracle``).
 
@@ -145,7 +151,13 @@ class TaskSwitchController:
             return None
         net = survivor_network(self.scenario, self.scenario.task(self.eta).network, self.dead)
         m = max(k - self.t_start, 0)
-        self.tracker.reconfigure(net, m, self.tracker.at(m))
+        now = self.tracker.at(m)
+        if not math.isfinite(now.hbar_e) or not math.isfinite(now.hbar_c):
+            # The chain would restart from no bound and stay uncertified (the trigger could
+            # never fire again in this task): the masks of a step before the redo are missing,
+            # in real time those a dead sensor never sent.
+            raise ReconfigurationError(f'{UNCERTIFIED_RESTART} (redo step {k})')
+        self.tracker.reconfigure(net, m, now)
         self.network = net
         return Reconfiguration(eta=self.eta, t=t, members=net.members, reporting=net.reporting,
                                redo=k)

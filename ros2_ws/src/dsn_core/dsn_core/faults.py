@@ -25,8 +25,9 @@ does it with the scenario cache) and :func:`install` hands the results to a node
 
 from __future__ import annotations
 
-from collections.abc import Collection
+from collections.abc import Collection, Iterable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -61,6 +62,14 @@ class Fault:
         """The first step the survivors redo (``t`` itself at ``t = 1``: nothing to redo)."""
         return self.redo if self.redo is not None else max(self.t - 1, 1)
 
+    @classmethod
+    def from_record(cls, record: Mapping[str, Any]) -> Fault:
+        """The fault of one entry of a run's ``summary.json`` ``faults`` (``t``, ``sensor``,
+        ``recovery``, and ``redo`` once the robot decided it)."""
+        return cls(t=int(record['t']), sensor=int(record['sensor']),
+                   redo=None if record.get('redo') is None else int(record['redo']),
+                   recovery=int(record.get('recovery', 0)))
+
 
 #: (id of the scenario, network name, dead members) -> the survivor network or the refusal.
 _MEMO: dict[tuple[int, str, tuple[int, ...]], Network | str] = {}
@@ -90,6 +99,21 @@ def survivor_network(scenario: Scenario, network: Network, dead: Collection[int]
     if isinstance(hit, str):
         raise ReconfigurationError(hit)
     return hit
+
+
+def network_in_force(scenario: Scenario, eta: int, faults: Iterable[Fault], t: int) -> Network:
+    """The network whose consensus ran in step ``t`` of task ``eta`` (what its receipt masks
+    are over): the task's network re-designed for the sensors found dead whose redo step is
+    ``t`` or earlier (the survivors computed step ``t`` again without them).
+
+    Raises
+    ------
+    ReconfigurationError
+        When those survivors could not go on (the mission stopped: no step ``t`` was computed
+        over them).
+    """
+    dead = {f.sensor for f in faults if f.redo_step <= t}
+    return survivor_network(scenario, scenario.task(eta).network, dead)
 
 
 def predesign(scenario: Scenario) -> dict[tuple[str, tuple[int, ...]], Network | str]:

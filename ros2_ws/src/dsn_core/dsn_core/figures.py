@@ -3,7 +3,7 @@ run with message loss (matplotlib, Agg, PNG)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 import io
 import json
@@ -18,7 +18,8 @@ import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from dsn_core.errors import LossModelError, RunFilesError  # noqa: E402
+from dsn_core.errors import LossModelError, ReconfigurationError, RunFilesError  # noqa: E402
+from dsn_core.faults import Fault, network_in_force  # noqa: E402
 from dsn_core.loss import RecordedReceipts  # noqa: E402
 from dsn_core.montecarlo import MonteCarloResult, MonteCarloStats  # noqa: E402
 from dsn_core.scenario import load_scenario, Network, Scenario  # noqa: E402
@@ -272,27 +273,36 @@ def switch_steps(arrays: Mapping[str, Array]) -> list[int]:
 
 
 def networks_in_force(scenario: Scenario, arrays: Mapping[str, Array],
-                      receipts: RecordedReceipts | None = None) -> dict[int, Network]:
+                      receipts: RecordedReceipts | None = None,
+                      faults: Sequence[Fault] = ()) -> dict[int, Network]:
     """The network whose consensus ran at each recorded step ``t`` (``trajectory.npz`` rows).
 
     That is the task in force *after* the robot's decision at ``t``: the ``eta`` of step
-    ``t + 1``. For the last row, whose successor is not recorded, it is the row's own task, or
-    the next one if only that fits the shape of the recorded masks (a switch at the last step).
-    Crash-fault reconfigurations are not known to ``trajectory.npz``: their masks will not fit.
+    ``t + 1``, re-designed for the sensors dead by then (``faults``, the summary's:
+    :func:`~dsn_core.faults.network_in_force`). For the last row, whose successor is not
+    recorded, it is the row's own task, or the next one if only that fits the shape of the
+    recorded masks (a switch at the last step). A step whose survivors could not go on has
+    none.
     """
     t = np.asarray(arrays['t'])
     eta = np.asarray(arrays['eta'])
     out: dict[int, Network] = {}
+
+    def put(step: int, e: int) -> None:
+        try:
+            out[step] = network_in_force(scenario, e, faults, step)
+        except ReconfigurationError:
+            out.pop(step, None)
     for k in range(t.size):
-        e = int(eta[k + 1] if k + 1 < t.size else eta[k])
-        out[int(t[k])] = scenario.task(e).network
+        put(int(t[k]), int(eta[k + 1] if k + 1 < t.size else eta[k]))
     if t.size and receipts is not None and int(t[-1]) in receipts.steps():
         last = int(t[-1])
         last_masks = dict(iter(receipts))[last]
         nxt = int(eta[-1]) + 1
-        net = out[last]
-        if last_masks.shape != (net.L, net.size) and nxt <= len(scenario.tasks):
-            out[last] = scenario.task(nxt).network
+        net = out.get(last)
+        if net is not None and last_masks.shape != (net.L, net.size) \
+                and nxt <= len(scenario.tasks):
+            put(last, nxt)
     return out
 
 
@@ -596,7 +606,8 @@ def loss_figures(run_dir: Path | str, out_dir: Path | str | None = None, *,
              f"({summary.get('bounds', '?')} bounds, window K = {summary.get('window', '?')}): "
              f'{pattern_label(summary)}')
     try:
-        ll = link_losses(receipts, networks_in_force(scenario, arrays, receipts))
+        faults = [Fault.from_record(f) for f in summary.get('faults') or ()]
+        ll = link_losses(receipts, networks_in_force(scenario, arrays, receipts, faults))
     except LossModelError as exc:
         raise RunFilesError(f'{run}: receipts.npz does not fit the run ({exc}); a run with '
                             'crash faults is not drawn') from None

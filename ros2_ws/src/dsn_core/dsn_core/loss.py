@@ -193,6 +193,10 @@ class RecordedReceipts:
         Step ``t`` (1-based) -> ``(L, N)`` masks over the network in force at ``t``. A step
         that is absent is *unknown* (:meth:`masks` returns ``None``): a run cannot be
         reproduced through it and the robot cannot certify any later step of the task.
+        A step that survivors redid after a crash fault (:class:`~dsn_core.faults.Fault`)
+        was computed over two networks: :meth:`record` with the network's name keeps the
+        earlier attempt's masks too (its estimates drove the decisions before the fault), and
+        :meth:`masks` answers by network.
     known
         Decision ``t`` -> the last step whose masks the robot had when it decided ``t``
         (``TriggerStatus.masks_through`` of a real-time run), for the decisions where that was
@@ -202,6 +206,10 @@ class RecordedReceipts:
     def __init__(self, masks: Mapping[int, ArrayLike] | None = None,
                  known: Mapping[int, int] | None = None) -> None:
         self._masks: dict[int, MaskArray] = {}
+        #: Step -> the name of the network its masks are over (None: not said).
+        self._network: dict[int, str | None] = {}
+        #: (step, network name) -> masks of an attempt that a redo superseded.
+        self._superseded: dict[tuple[int, str], MaskArray] = {}
         for t, m in (masks or {}).items():
             self.record(int(t), m)
         self.known: dict[int, int] = {}
@@ -220,24 +228,34 @@ class RecordedReceipts:
         unless recorded otherwise."""
         return self.known.get(t, t - 1)
 
-    def record(self, t: int, masks: ArrayLike) -> None:
-        """Store the masks of step ``t`` (validated: non-negative integers, 2-d)."""
+    def record(self, t: int, masks: ArrayLike, network: str | None = None) -> None:
+        """Store the masks of step ``t`` (validated: non-negative integers, 2-d), over the
+        network named ``network`` if given. Masks of step ``t`` over another named network
+        are kept as a superseded attempt (a redo after a fault records the redo last)."""
         arr = np.asarray(masks)
         if arr.ndim != 2 or arr.dtype.kind not in 'iu' or (arr.size and
                                                            int(arr.min()) < 0):
             raise LossModelError('masks', f'step {t}: expected a 2-d array of non-negative '
                                           f'integers, got shape {arr.shape} dtype {arr.dtype}')
+        old = self._network.get(t)
+        if network is not None and old is not None and old != network:
+            self._superseded[(t, old)] = self._masks[t]
         self._masks[t] = arr.astype(np.uint64)
+        self._network[t] = network
 
     def masks(self, network: Network, t: int) -> MaskArray | None:
-        """The recorded masks of step ``t``, checked against ``network``; ``None``: unknown."""
+        """The recorded masks of step ``t`` over ``network``, checked against it; ``None``:
+        unknown."""
         m = self._masks.get(t)
+        name = self._network.get(t)
+        if m is not None and name is not None and name != network.name:
+            m = self._superseded.get((t, network.name))
         if m is not None:
             check_masks(network, m, t)
         return m
 
     def steps(self) -> list[int]:
-        """The recorded steps, ascending."""
+        """The recorded steps, ascending (each with its last masks: :meth:`__iter__`)."""
         return sorted(self._masks)
 
     def __iter__(self) -> Iterator[tuple[int, MaskArray]]:
@@ -247,27 +265,38 @@ class RecordedReceipts:
         return len(self._masks)
 
     def to_arrays(self) -> dict[str, NDArray[Any]]:
-        """``{'t': (S,), 'masks': (S, L_max, N_max)}`` (zero-padded) for an ``.npz`` file."""
-        ts = self.steps()
-        Lm = max((self._masks[t].shape[0] for t in ts), default=0)
-        Nm = max((self._masks[t].shape[1] for t in ts), default=0)
-        out = np.zeros((len(ts), Lm, Nm), dtype=np.uint64)
-        shape = np.zeros((len(ts), 2), dtype=np.int64)
-        for k, t in enumerate(ts):
-            m = self._masks[t]
+        """``{'t': (S,), 'masks': (S, L_max, N_max)}`` (zero-padded), ``shape``, ``network``
+        (the name, '' if not said) and ``known_*`` for an ``.npz`` file; a step's superseded
+        attempts come before its last masks."""
+        rows: list[tuple[int, str, MaskArray]] = []
+        for t in self.steps():
+            rows += [(t, name, m) for (s, name), m in sorted(self._superseded.items(),
+                                                             key=lambda kv: kv[0])
+                     if s == t]
+            rows.append((t, self._network[t] or '', self._masks[t]))
+        Lm = max((m.shape[0] for _, _, m in rows), default=0)
+        Nm = max((m.shape[1] for _, _, m in rows), default=0)
+        out = np.zeros((len(rows), Lm, Nm), dtype=np.uint64)
+        shape = np.zeros((len(rows), 2), dtype=np.int64)
+        for k, (_, _, m) in enumerate(rows):
             out[k, :m.shape[0], :m.shape[1]] = m
             shape[k] = m.shape
         kt = sorted(self.known)
-        return {'t': np.array(ts, dtype=np.int64), 'masks': out, 'shape': shape,
+        return {'t': np.array([t for t, _, _ in rows], dtype=np.int64), 'masks': out,
+                'shape': shape, 'network': np.array([n for _, n, _ in rows], dtype=np.str_),
                 'known_t': np.array(kt, dtype=np.int64),
                 'known_through': np.array([self.known[t] for t in kt], dtype=np.int64)}
 
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, NDArray[Any]]) -> RecordedReceipts:
-        """The inverse of :meth:`to_arrays` (files without ``known_*`` have no late masks)."""
+        """The inverse of :meth:`to_arrays` (files without ``known_*`` have no late masks,
+        without ``network`` no superseded attempts)."""
         rec = cls()
-        for t, m, (L, N) in zip(arrays['t'], arrays['masks'], arrays['shape'], strict=True):
-            rec.record(int(t), m[:int(L), :int(N)])
+        names = (arrays['network'] if 'network' in arrays
+                 else np.full(len(arrays['t']), '', dtype=np.str_))
+        for t, m, (L, N), name in zip(arrays['t'], arrays['masks'], arrays['shape'], names,
+                                      strict=True):
+            rec.record(int(t), m[:int(L), :int(N)], str(name) or None)
         if 'known_t' in arrays:
             for t, k in zip(arrays['known_t'], arrays['known_through'], strict=True):
                 rec.note_known(int(t), int(k))

@@ -281,11 +281,13 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
     known = receipts.masks_known if isinstance(receipts, RecordedReceipts) else None
     late: list[tuple[int, MaskArray]] = []
 
-    def consensus_step(net: Network, t: int, x: Array) -> None:
+    def consensus_step(net: Network, t: int, x: Array, decision: int | None = None) -> None:
+        """Step ``t``'s consensus; its masks reach the robot by ``decision`` (default
+        ``t + 1``; a step redone after a fault: the first decision after the redo)."""
         masks = sensor_step(sc, net, sensors, t, x, nz.v, receipts)
         if used is not None and masks is not None:
-            used.record(t, masks)
-            if known is not None and known(t + 1) < t:
+            used.record(t, masks, net.name)
+            if known is not None and known(t + 1 if decision is None else decision) < t:
                 late.append((t, masks))
             else:
                 robot.receive_masks(t, masks)
@@ -293,6 +295,14 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
     def hand_over_late(t: int) -> None:
         while late and known is not None and late[0][0] <= known(t):
             robot.receive_masks(*late.pop(0))
+
+    def before_redo(k: int) -> None:
+        """A reconfiguration restarts the bound chain at step ``k``: the masks before ``k`` are
+        the robot's by then (it reconfigures a second or more after its last decision), and
+        those from ``k`` on are superseded by the survivors' redo."""
+        while late and late[0][0] < k:
+            robot.receive_masks(*late.pop(0))
+        late.clear()
 
     sensors = {i: SensorEstimator(sc, i, sc.x1 + nz.e0[i]) for i in sorted(sc.sensors)}
     rec = Recorder(sc)
@@ -316,7 +326,8 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
             break
         try:
             if t == 1:
-                xhat_s = _apply_faults(robot, sensors, faults, 1, xhat_s, starts, consensus_step)
+                xhat_s = _apply_faults(robot, sensors, faults, 1, xhat_s, starts, consensus_step,
+                                       before_redo)
             hand_over_late(t)
             dec = robot.step(t, xhat_s, x_true=x)
         except ReconfigurationError as exc:
@@ -334,7 +345,8 @@ def simulate(scenario: Scenario, seed: int, *, bounds: str = 'tight',
         try:
             # Found dead while the robot waits for x_hat(t + 1): the survivors (re)do step t
             # (and the steps from an earlier redo step on).
-            _apply_faults(robot, sensors, faults, t + 1, xhat_s, starts, consensus_step)
+            _apply_faults(robot, sensors, faults, t + 1, xhat_s, starts, consensus_step,
+                          before_redo)
         except ReconfigurationError as exc:
             stop_reason = f'step {t + 1}: {exc}'
             break
@@ -426,12 +438,14 @@ def sensor_step(sc: Scenario, net: Network, sensors: dict[int, SensorEstimator],
 def _apply_faults(robot: TaskSwitchController, sensors: dict[int, SensorEstimator],
                   faults: Sequence[Fault], t: int, xhat_s: Array,
                   starts: dict[int, tuple[Array, dict[int, Array]]],
-                  consensus_step: Callable[[Network, int, Array], None]) -> Array:
+                  consensus_step: Callable[..., None],
+                  before_redo: Callable[[int], None]) -> Array:
     """Apply the faults found while the robot waits for ``x_hat(t)``; return the estimate the
     robot will use (the new reporting sensor's, when the network in force changed).
 
     With a redo step before ``t - 1`` the survivors go back to the start of that step and redo
-    the steps up to ``t - 2`` over the survivor network here (step ``t - 1`` is the caller's).
+    the steps up to ``t - 2`` over the survivor network here (step ``t - 1`` is the caller's);
+    their masks reach the robot by its decision of step ``t``.
     """
     now = [f for f in faults if f.t == t]
     # Consecutive faults with the same redo step (and recovery) were one announcement; another
@@ -444,6 +458,8 @@ def _apply_faults(robot: TaskSwitchController, sensors: dict[int, SensorEstimato
         else:
             groups.append((key, [f.sensor]))
     for (k, _), dead in groups:
+        if set(dead) & set(robot.network.members) - robot.dead:
+            before_redo(k)
         rc = robot.reconfigure(t, dead, redo=k)
         if rc is None:
             continue
@@ -454,7 +470,7 @@ def _apply_faults(robot: TaskSwitchController, sensors: dict[int, SensorEstimato
             for i in rc.members:
                 sensors[i].xhat = xhat[i]
             for j in range(k, t - 1):
-                consensus_step(robot.network, j, starts[j][0])
+                consensus_step(robot.network, j, starts[j][0], t)
                 x_next, before = starts[j + 1]
                 starts[j + 1] = (x_next, {**before, **{i: sensors[i].xhat for i in rc.members}})
         xhat_s = sensors[rc.reporting].xhat
