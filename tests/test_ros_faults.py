@@ -30,9 +30,9 @@ from helpers import assert_no_node_left, finish, launch, launch_during, node_pid
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-#: Detection bound asserted here. By design a death is confirmed at most the 0.5 s liveliness
-#: lease + runtime.LIVELINESS_CONFIRM (0.5 s) + two checks (0.2 s) after it, 1.2 s; measured on
-#: a quiet machine 0.9-1.1 s (docs/RELIABILITY.md). The margin is for a loaded 2-core machine.
+#: Detection bound asserted here. By design a death is confirmed at most the liveliness lease
+#: (0.25 s) + runtime.LIVELINESS_CONFIRM (0.75 s) + two checks (0.2 s) after it, 1.2 s; measured
+#: on a quiet machine 0.9-1.1 s (docs/RELIABILITY.md). The margin is for a loaded 2-core machine.
 DETECTION_LIMIT_S = 2.0
 
 
@@ -58,8 +58,7 @@ def _run_and_kill(tmp_path: Path, domain: int, victims: list[str], *, after: flo
 
 def _same_as_simulate(out: Path, summary: dict) -> None:
     sc = load_scenario(PAPER)
-    faults = [Fault(t=f['t'], sensor=f['sensor'], redo=f.get('redo'),
-                    recovery=f['recovery']) for f in summary['faults']]
+    faults = [Fault.from_record(f) for f in summary['faults']]
     ref = simulate(sc, 1, faults=faults)
     got = load_trajectory(out / 'trajectory.npz')
     want = {k: v.copy() for k, v in ref.arrays.items()}
@@ -221,7 +220,7 @@ def test_a_killed_plant_or_robot_ends_the_run_with_the_reason(tmp_path, ros_doma
     assert summary['steps'] > 0
 
 
-#: How long the pause test stops a process: past the 0.5 s lease (its liveliness is lost), well
+#: How long the pause test stops a process: past the 0.25 s lease (its liveliness is lost), well
 #: short of the lease plus runtime.LIVELINESS_CONFIRM (it is back before the verdict).
 PAUSE_S = 0.65
 

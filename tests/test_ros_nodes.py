@@ -159,6 +159,35 @@ def test_the_round_timeout_grows_with_the_steps_of_the_network_in_force(ros_cont
         node.destroy_node()
 
 
+def test_a_suspect_that_is_still_heard_from_is_not_taken_for_dead(ros_context, monkeypatch):
+    """A lost liveliness with messages still arriving (a lossy link that lost several
+    liveliness announcements in a row, not the repaired traffic) is no death; once the
+    suspect is quiet for LIVELINESS_CONFIRM, two checks apart, it is."""
+    from dsn_runtime import runtime
+    now = [1000.0]
+    monkeypatch.setattr(runtime.time, 'monotonic', lambda: now[0])
+    node = RobotNode(context=ros_context, parameter_overrides=params(scenario=str(PAPER)))
+    try:
+        lost: list[str] = []
+        node._suspect('sensor_2', lost.append)
+        for _ in range(30):                      # 3 s without liveliness, a message each tick
+            now[0] += runtime.CONFIRM_TICK
+            node.heard('sensor_2')
+            node._confirm()
+        assert lost == [] and not node.lost
+        quiet = round(runtime.LIVELINESS_CONFIRM / runtime.CONFIRM_TICK)
+        for _ in range(quiet):                   # then quiet: still a suspect ...
+            now[0] += runtime.CONFIRM_TICK
+            node._confirm()
+        assert lost == []
+        for _ in range(2):                       # ... until two checks past the confirmation
+            now[0] += runtime.CONFIRM_TICK
+            node._confirm()
+        assert lost == ['sensor_2'] and 'sensor_2' in node.lost
+    finally:
+        node.destroy_node()
+
+
 @pytest.mark.parametrize(('cls', 'overrides'), [
     (SensorNode, {'sensor_id': -3}),
     (SensorNode, {'seed': -2}),

@@ -302,6 +302,7 @@ class RecorderNode(LockStepNode):
         except DecodeError as exc:
             self._reject(exc)
             return
+        self.heard('plant')
         if self._keep_first('ground_truth', g.t, self.truth):
             self.truth[g.t] = g.x
             self._check_finite()
@@ -314,6 +315,7 @@ class RecorderNode(LockStepNode):
         except DecodeError as exc:
             self._reject(exc)
             return
+        self.heard('robot')
         if not self._keep_first('control', c.t, self.controls):
             return
         self.controls[c.t] = c
@@ -328,6 +330,7 @@ class RecorderNode(LockStepNode):
         except DecodeError as exc:
             self._reject(exc)
             return
+        self.heard('robot')
         if not self._keep_first('trigger_status', d.t, self.diags):
             return
         self.diags[d.t] = d
@@ -341,6 +344,7 @@ class RecorderNode(LockStepNode):
         except DecodeError as exc:
             self._reject(exc)
             return
+        self.heard('plant')
         if self._keep_first('timing', s.t, self.rt_log.timing):
             self.rt_log.keep_timing(s)
 

@@ -129,9 +129,10 @@ BARRIER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=DEPTH,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 #: Lease of the liveliness topics (s): a process that is killed or hung (stopped) is reported
-#: lost by the middleware within about this long (measured ~0.2 s for a SIGKILLed process at
-#: 0.5 s; docs/RELIABILITY.md).
-LIVELINESS_LEASE = 0.5
+#: lost by the middleware within about this long (docs/RELIABILITY.md). The middleware asserts
+#: a live writer every 2/3 of it, so one lost announcement on a lossy link is a loss; the
+#: verdict (dsn_runtime.runtime.LIVELINESS_CONFIRM) waits for several more in a row.
+LIVELINESS_LEASE = 0.25
 
 #: The liveliness topics: AUTOMATIC liveliness (asserted by the DDS participant's own threads,
 #: not by Python), so a busy but live node is never declared dead; a dead or stopped one is.

@@ -72,11 +72,15 @@ STATUS_PERIOD = 1.0
 IDLE_TICK = 0.1
 #: A lost liveliness is a suspicion, not a verdict (:meth:`LockStepNode.watch_alive`): the
 #: role is taken for dead only if it has not come back alive within this long (s) after the
-#: loss, seen on two consecutive checks :data:`CONFIRM_TICK` apart (so a watcher that was
-#: itself starved first handles what is queued, a regained liveliness included). A live node
-#: whose DDS threads a loaded machine delays past the 0.5 s lease comes back; a killed or
-#: stopped one does not. Worst case from the death: lease + CONFIRM + 2 ticks = 1.2 s.
-LIVELINESS_CONFIRM = 0.5
+#: loss, and nothing arrived from it meanwhile (:meth:`LockStepNode.heard`), seen on two
+#: consecutive checks :data:`CONFIRM_TICK` apart (so a watcher that was itself starved first
+#: handles what is queued, a regained liveliness included). A live node whose DDS threads a
+#: loaded machine delays past the 0.25 s lease comes back; a killed or stopped one does not.
+#: Lease + CONFIRM = 1 s of silence: six announcement periods (every 2/3 lease), so a link
+#: must lose five or six announcements in a row to fake a death (with the 0.5 s lease and
+#: 0.5 s here it was two or three, and 5 % loss on a link did it about once a minute).
+#: Worst case from the death: lease + CONFIRM + 2 ticks = 1.2 s.
+LIVELINESS_CONFIRM = 0.75
 CONFIRM_TICK = 0.1
 
 #: A parameter's value type (:meth:`LockStepNode.param` returns the type of its default).
@@ -439,6 +443,8 @@ class LockStepNode(Node):
         #: Liveliness losses that cleared (the role came back): role, wall time, seconds.
         self.suspicions: list[dict[str, Any]] = []
         self._suspects: dict[str, _Suspicion] = {}
+        #: role -> when (monotonic) a message from it last arrived (:meth:`heard`).
+        self._last_heard: dict[str, float] = {}
         self._confirm_timer: Timer | None = None
         self.ready = False
         #: Done when the node has finished its job (the recorder: the run is recorded).
@@ -576,6 +582,14 @@ class LockStepNode(Node):
             raw=True, event_callbacks=SubscriptionEventCallbacks(liveliness=changed))
         self.require(sub.get_publisher_count, 1, f'liveliness writer of {role}')
 
+    def heard(self, role: str) -> None:
+        """A message from ``role`` arrived (an authenticated, well-formed one): a sign of life
+        besides its liveliness. A suspect that is still heard from is not taken for dead
+        (a lossy link can lose several liveliness announcements in a row, never the repaired
+        traffic of a live node), so :meth:`_confirm` counts the quiet time from the later of
+        the loss and the last message."""
+        self._last_heard[role] = time.monotonic()
+
     def _suspect(self, role: str, on_lost: Callable[[str], None]) -> None:
         self._suspects[role] = _Suspicion(time.monotonic(), time.time(), on_lost)
         self.get_logger().warning(f'{role}: liveliness lost (wall {time.time():.3f}); taken '
@@ -591,13 +605,15 @@ class LockStepNode(Node):
                                   'suspicion that cleared)')
 
     def _confirm(self) -> None:
-        """The suspicions' check: a role past :data:`LIVELINESS_CONFIRM` on two consecutive
-        ticks is lost."""
+        """The suspicions' check: a role quiet (no liveliness, no message: :meth:`heard`) for
+        :data:`LIVELINESS_CONFIRM` on two consecutive ticks is lost."""
         if not self._suspects:
             return
         now = time.monotonic()
         for role, s in list(self._suspects.items()):
-            if now - s.since < LIVELINESS_CONFIRM:
+            quiet = now - max(s.since, self._last_heard.get(role, s.since))
+            if quiet < LIVELINESS_CONFIRM:
+                s.overdue = False
                 continue
             if not s.overdue:
                 s.overdue = True  # decide on the next tick, after what is queued meanwhile
@@ -605,7 +621,8 @@ class LockStepNode(Node):
             del self._suspects[role]
             self.lost[role] = time.time()
             self.get_logger().warning(f'{role} is not alive any more (liveliness lost at wall '
-                                      f'{s.wall:.3f}, not back after {now - s.since:.3f} s)')
+                                      f'{s.wall:.3f}, not back after {now - s.since:.3f} s, '
+                                      f'no message from it for {quiet:.3f} s)')
             s.on_lost(role)
 
     # -- start-up gate and barrier ---------------------------------------------------

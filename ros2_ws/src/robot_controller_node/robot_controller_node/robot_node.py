@@ -206,8 +206,10 @@ class RobotNode(LockStepNode):
         self.require_readers(self.pub_reconfig, len(ids) + 1,
                              'reconfiguration subscribers (sensors, recorder)')
         self.announce_alive('robot')
+        #: Each sensor's role name (liveliness; a message from it is a sign of life).
+        self.role = {i: f'sensor_{i}' for i in ids}
         for i in ids:
-            self.watch_alive(f'sensor_{i}', self._on_sensor_lost)
+            self.watch_alive(self.role[i], self._on_sensor_lost)
         # The start-up barrier: every sensor process, the plant and the recorder.
         self.start_gate(ROBOT, coordinate=[*ids, PLANT, RECORDER])
 
@@ -237,6 +239,7 @@ class RobotNode(LockStepNode):
             except DecodeError as exc:
                 self._reject(exc)
                 return
+            self.heard(self.role[sensor])
             if e.t < 2 or e.gen != self.gen or e.t - 1 < self.mask_next:
                 return  # x_hat(1), another configuration, or a step already handed over
             if e.t - 1 > self.t:
@@ -427,6 +430,7 @@ class RobotNode(LockStepNode):
     def _on_progress(self, msg: bytes) -> None:
         try:
             p = Progress.decode(msg, senders=self.reporters)
+            self.heard(self.role[p.sender])
             if self.asked is None or p.seq != self.seq:
                 return  # an answer to a recovery that was started again: superseded
             if p.sender not in self.asked or p.sender in self.answers:
