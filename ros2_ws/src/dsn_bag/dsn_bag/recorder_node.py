@@ -29,6 +29,7 @@ import numpy as np
 from dsn_bag import rows as collect
 from dsn_bag.timing import RealTimeLog
 from dsn_core.bounds import BOUND_MODES, DEFAULT_WINDOW, NO_RECONFIGURATION
+from dsn_core.controller import UNCERTIFIED_RESTART
 from dsn_core.errors import ReconfigurationError
 from dsn_core.faults import survivor_network
 from dsn_core.simulate import diverged_reason, non_finite, RunResult, write_run
@@ -385,9 +386,10 @@ class RecorderNode(LockStepNode):
             # carries the facts: task, dead sensors, step).
             try:
                 survivor_network(sc, sc.task(rc.eta).network, rc.dead)
-                # The survivors could go on, so the bound mode could not follow them.
-                why = NO_RECONFIGURATION if self.mode == 'paper' else \
-                    f'the survivors of task {rc.eta} cannot go on'
+                # The survivors could go on, so the bound mode could not follow them (under
+                # loss: not from an uncertified bound).
+                why = (NO_RECONFIGURATION if self.mode == 'paper' else UNCERTIFIED_RESTART
+                       if self.with_receipts else f'the survivors of task {rc.eta} cannot go on')
             except ReconfigurationError as exc:
                 why = str(exc)
             self._stop(rc.t - 1, f'step {rc.t}: {why}')
@@ -513,13 +515,14 @@ class RecorderNode(LockStepNode):
             extra['diverged'] = True
         receipts = None
         if self.with_receipts:
-            receipts = self.rt_log.pattern(sc, got.diags)
+            receipts = self.rt_log.pattern(sc, got.diags, got.fault_list())
             extra['receipt_pattern'] = 'recorded (real time)' if self.realtime else \
                 'emulated loss (sensors)'
             extra['uncertified_steps'] = int(np.sum(~np.isfinite(rec.arrays()['h_c'])))
             extra['window'] = self.window
         if self.realtime:
-            extra['realtime'] = self.rt_log.summary(sc, got.diags, rate=self.rate)
+            extra['realtime'] = self.rt_log.summary(sc, got.diags, rate=self.rate,
+                                                    faults=got.fault_list())
         if self.bag is not None:
             extra['bag'] = str(self.bag.path)
             extra['bag_message_counts'] = dict(sorted(self.bag.counts.items()))

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from dsn_core.faults import Fault
 from dsn_core.scenario import Scenario
 from dsn_core.simulate import Recorder
 from dsn_msgs_py.errors import DecodeError
@@ -112,6 +113,11 @@ class Collected:
     #: decided), the ``summary.json`` ``faults`` (the recorder adds the wall time).
     faults: list[dict[str, Any]] = field(default_factory=list)
     _halt_gen: dict[int, int] = field(default_factory=dict)
+
+    def fault_list(self) -> list[Fault]:
+        """:attr:`faults` as the core's :class:`~dsn_core.faults.Fault` (what the receipt
+        pattern needs to know which network each step's consensus ran over)."""
+        return [Fault.from_record(f) for f in self.faults]
 
     def note_reconfig(self, rc: ReconfigMessage) -> list[dict[str, Any]]:
         """Take one of the robot's ``reconfig`` messages; return the faults it adds."""

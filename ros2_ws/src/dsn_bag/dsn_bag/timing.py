@@ -10,12 +10,14 @@ the decisions the robot took without the previous step's masks, how far they wer
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from dsn_core.errors import ReconfigurationError
+from dsn_core.faults import Fault, network_in_force
 from dsn_core.loss import full_masks, RecordedReceipts
 from dsn_core.scenario import Scenario
 from dsn_msgs_py.messages import Estimate, StepTiming, TriggerStatus
@@ -35,8 +37,9 @@ def percentile(values: list[float], q: float) -> float | None:
 class RealTimeLog:
     """Receipts, late values and step timing of one run."""
 
-    #: (consensus step t, sender) -> the masks of its L rounds (from ``x_hat(t + 1)``).
-    receipts: dict[tuple[int, int], tuple[int, ...]] = field(default_factory=dict)
+    #: (consensus step t, sender, configuration generation) -> the masks of its L rounds
+    #: (from ``x_hat(t + 1)``; a step redone after a fault has those of each attempt).
+    receipts: dict[tuple[int, int, int], tuple[int, ...]] = field(default_factory=dict)
     #: (estimate step, sender) -> values that came after their round had closed.
     late: dict[tuple[int, int], int] = field(default_factory=dict)
     #: step -> the plant's timing of its release.
@@ -45,7 +48,7 @@ class RealTimeLog:
     def keep_estimate(self, e: Estimate) -> None:
         """Note the receipts and late count an estimate carries (``x_hat(1)`` has none)."""
         if e.t >= 2 and e.receipts:
-            self.receipts[(e.t - 1, e.sender)] = tuple(int(m) for m in e.receipts)
+            self.receipts[(e.t - 1, e.sender, e.gen)] = tuple(int(m) for m in e.receipts)
         if e.late:
             self.late[(e.t, e.sender)] = int(e.late)
 
@@ -53,24 +56,46 @@ class RealTimeLog:
         """Note the plant's timing of step ``s.t``."""
         self.timing[s.t] = s
 
-    def pattern(self, sc: Scenario, diags: Mapping[int, TriggerStatus]) -> RecordedReceipts:
-        """The receipt pattern of the decided steps: masks of every step whose members' masks
-        are all in (over the network of ``eta_next``), and the late-mask decisions."""
+    def pattern(self, sc: Scenario, diags: Mapping[int, TriggerStatus],
+                faults: Sequence[Fault] = ()) -> RecordedReceipts:
+        """The receipt pattern of the decided steps: the masks of every step whose members'
+        masks are all in, of one configuration, and the late-mask decisions.
+
+        A step's consensus ran over ``eta_next``'s network and, if survivors redid it after
+        faults, again over each re-design (:func:`~dsn_core.faults.network_in_force` with the
+        faults found so far): each attempt whose masks are complete is recorded under its
+        network, the last one last."""
         rec = RecordedReceipts()
+        gens: dict[tuple[int, int], list[int]] = {}
+        for t, i, g in self.receipts:
+            gens.setdefault((t, i), []).append(g)
         for t in sorted(diags):
             d = diags[t]
             rec.note_known(t, d.masks_through)
             if d.mission_complete:
                 continue
-            net = sc.task(d.eta_next).network
-            rows = [self.receipts.get((t, i)) for i in net.members]
-            if any(r is None or len(r) != net.L for r in rows):
-                continue
-            rec.record(t, np.array(rows, dtype=np.uint64).T.reshape(net.L, net.size))
+            seen: set[str] = set()
+            for j in range(len(faults) + 1):
+                try:
+                    net = network_in_force(sc, d.eta_next, faults[:j], t)
+                except ReconfigurationError:
+                    break                   # the survivors stopped: no step t over them
+                if net.name in seen:
+                    continue
+                seen.add(net.name)
+                common = set.intersection(*(set(gens.get((t, i), ())) for i in net.members))
+                if not common:
+                    continue
+                g = max(common)
+                rows = [self.receipts[(t, i, g)] for i in net.members]
+                if any(len(r) != net.L for r in rows):
+                    continue
+                rec.record(t, np.array(rows, dtype=np.uint64).T.reshape(net.L, net.size),
+                           net.name)
         return rec
 
     def summary(self, sc: Scenario, diags: Mapping[int, TriggerStatus], *,
-                rate: float | None) -> dict[str, Any]:
+                rate: float | None, faults: Sequence[Fault] = ()) -> dict[str, Any]:
         """The ``realtime`` entry of ``summary.json``: deadline misses per kind, late values,
         step latency, the achieved rate and the share of steps that met every deadline
         (``rate``: the run's, for the record; None if unknown).
@@ -79,13 +104,15 @@ class RealTimeLog:
         robot had the masks of step ``t`` when it decided ``t + 1``, and ``control(t + 1)``
         reached the plant before its tick. Its latency is from the release of ``y(t)`` to the
         arrival of ``control(t + 1)``."""
-        pattern = self.pattern(sc, diags)
+        pattern = self.pattern(sc, diags, faults)
         short_rounds = missing = 0
         short_steps: set[int] = set()
-        for t, masks in pattern:
-            net = sc.task(diags[t].eta_next).network
-            full = full_masks(net)
-            gap = full & ~masks
+        for t in pattern.steps():
+            net = network_in_force(sc, diags[t].eta_next, faults, t)
+            masks = pattern.masks(net, t)       # the step's last attempt (if complete)
+            if masks is None:
+                continue
+            gap = full_masks(net) & ~masks
             bits = sum(_popcount(int(g)) for g in gap.flat)
             missing += bits
             short_rounds += int(np.count_nonzero(gap))

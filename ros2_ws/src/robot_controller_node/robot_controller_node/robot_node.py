@@ -139,8 +139,10 @@ class RobotNode(LockStepNode):
         self.reporters = ids
         self.decode_report = Estimate.report_decoder(sc.n, frozenset(ids))
         self.t = 1
-        #: Configuration generation: reconfigurations that changed the network in force.
+        #: Configuration generation: reconfigurations that changed the network in force, and
+        #: the redo step of the last one (its survivors report the steps from there again).
         self.gen = 0
+        self.redo_from = 0
         #: Why the mission was stopped (survivors that cannot go on), None while it runs.
         self.stop_reason: str | None = None
         self.reports: dict[int, Estimate] = {}
@@ -298,9 +300,12 @@ class RobotNode(LockStepNode):
             else:
                 self._reject(exc)
             return
+        self.heard(self.role[e.sender])
         try:
             if e.gen < self.gen:
                 return  # computed before the last reconfiguration: superseded, not an error
+            if self.gen and e.gen == self.gen and self.redo_from <= e.t < self.t:
+                return  # the survivors' redo of a step decided before the fault: not needed
             want = self.controller.network.reporting
             # Lock-step: report(t + 1) cannot exist before control(t) is out, so the only
             # report this step can use is the one of step t, from the task's reporting sensor.
@@ -465,6 +470,10 @@ class RobotNode(LockStepNode):
         if rc is not None:
             self.gen += 1
             self.reports.clear()  # a report still buffered was computed before the fault
+            # The bound chain restarts at the redo step: the masks it needs are the redo's,
+            # over the survivors (those buffered are of the old configuration).
+            self.masks.clear()
+            self.mask_next = self.redo_from = redo
             self.get_logger().warning(
                 f'sensors {dead} dead while waiting for x_hat({t}): task {rc.eta} goes on '
                 f'with {list(rc.members)} (reporting {rc.reporting}), who redo the steps from '
