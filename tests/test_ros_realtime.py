@@ -11,19 +11,23 @@ actually happened. How *many* deadlines are met is load-dependent and measured b
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
+import signal
 
 import numpy as np
 import pytest
 from test_ros_system import assert_same_run
 
 from dsn_bag import replay
+from dsn_bag.reader import RunBag
 from dsn_core.bounds import DEFAULT_WINDOW
+from dsn_core.faults import Fault
 from dsn_core.loss import full_masks, LossModel, RecordedReceipts
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
 
-from helpers import assert_no_node_left, finish, launch, node_pids, PAPER
+from helpers import assert_no_node_left, finish, launch, launch_during, node_pids, PAPER
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -45,15 +49,21 @@ def _pattern(out: Path) -> RecordedReceipts:
 
 def _assert_reproduced(out: Path, summary: dict, pattern: object, *,
                        window: int = DEFAULT_WINDOW) -> None:
-    """The run equals simulate() with ``pattern`` (and the bound's ``window``), its bag
-    verifies (tags included; verify reads the window from the bag), and the certificate held
-    at every step."""
+    """The run equals simulate() with ``pattern`` (and the bound's ``window``, and the faults
+    the robot found, if any), the certificate held at every step, and its bag verifies (tags
+    included; verify reads the window from the bag) or, with faults, which verify does not
+    recompute, replays to the same rows."""
     sc = load_scenario(PAPER)
-    ref = simulate(sc, 1, receipts=pattern, window=window)  # type: ignore[arg-type]
+    faults = [Fault.from_record(f) for f in summary.get('faults') or ()]
+    ref = simulate(sc, 1, receipts=pattern, window=window,  # type: ignore[arg-type]
+                   faults=faults)
     assert summary['window'] == window
     assert_same_run(load_trajectory(out / 'trajectory.npz'), ref.arrays)
     assert summary['switch_times'] == ref.switch_times
     assert summary['mission_complete'] and summary['bound_violations'] == 0
+    if faults:
+        assert_same_run(replay.analyze(out / 'bag').arrays, ref.arrays)
+        return
     rep = replay.verify(out / 'bag', key=(out / '.auth_key').read_bytes())
     assert rep.mission_complete and rep.steps == ref.steps and rep.tags_checked > 0
 
@@ -137,3 +147,31 @@ def test_a_slow_sensor_loses_its_values_but_the_certificate_holds(tmp_path, ros_
     log = (out / 'logs' / 'robot.log').read_text()
     assert 'not alive any more' not in log
     _assert_reproduced(out, summary, pattern)
+
+
+@pytest.mark.timeout(300)
+def test_a_sensor_killed_in_real_time_stops_the_mission_it_can_no_longer_certify(
+        tmp_path, ros_domain_id):
+    """Sensor 2 SIGKILLed 3 s into a run at a quarter of real time. Its neighbours close their
+    rounds without it until the robot finds it dead (about 1 s, some 25 steps), so from the
+    step it died in on the masks are never complete: those decisions have no certificate, and
+    the survivors' bound chain could only restart from no bound (a redo from the step the dead
+    sensor died in is not sound: the decisions since then stand, made from the estimates the
+    redo would replace). The robot stops the mission with that reason instead of running
+    uncertified to the horizon, with 0 bound violations; the trajectory keeps the rows whose
+    estimates all came (up to the death), the finalized bag every message."""
+    out = tmp_path / 'run'
+    rc, log = launch_during(out, lambda _: os.kill(node_pids(out)['sensor_2'], signal.SIGKILL),
+                            '--scenario', str(PAPER), '--seed', '1', '--timeout', '200',
+                            '--domain-id', str(ros_domain_id), '--realtime', '--rate', '0.25',
+                            after=3.0, timeout=240)
+    assert rc == 1, log
+    assert_no_node_left(node_pids(out))
+    summary = json.loads((out / 'summary.json').read_text())
+    assert [f['sensor'] for f in summary['faults']] == [2], summary['faults']
+    assert not summary['mission_complete'] and 'not certified' in summary['stop_reason'], \
+        summary['stop_reason']
+    assert 'FAILED: mission stopped: ' in log and 'not certified' in log
+    assert summary['bound_violations'] == 0 and summary['steps'] > 0
+    with RunBag(out / 'bag') as rb:               # finalized and readable
+        assert rb.finished, log
