@@ -10,12 +10,13 @@ import pytest
 
 from dsn_core.cli import main
 from dsn_core.errors import RunFilesError
+from dsn_core.faults import Fault
 from dsn_core.figures import link_losses, LOSS_FIGURES, loss_figures, networks_in_force
 from dsn_core.loss import RecordedReceipts
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory
 
-from helpers import MIXED
+from helpers import MIXED, PAPER
 
 PNG = b'\x89PNG\r\n\x1a\n'
 HORIZON = 260
@@ -104,3 +105,26 @@ def test_simulate_figures_without_a_pattern_is_one_line_exit_2(tmp_path: Path, c
     assert err.startswith('dsn-nav: error: --figures') and err.count('\n') == 1
     assert '--loss' in err and '--receipts' in err
     assert not out.exists()
+
+
+def test_a_run_with_a_crash_fault_draws_the_survivors_network_from_its_redo_step(tmp_path):
+    """`--fault 150:2` under loss: from the redo step 149 on the consensus ran over DSN 1
+    without sensor 2 (the summary's faults say so), and the raster has a block of its own."""
+    out = tmp_path / 'run'
+    assert main(['simulate', str(PAPER), '--loss', '0.2', '--fault', '150:2', '--horizon', '200',
+                 '--figures', '--out', str(out)]) == 0
+    sc = load_scenario(PAPER)
+    s = json.loads((out / 'summary.json').read_text())
+    faults = [Fault.from_record(f) for f in s['faults']]
+    arrays = load_trajectory(out / 'trajectory.npz')
+    with np.load(out / 'receipts.npz') as d:
+        rec = RecordedReceipts.from_arrays({k: np.array(d[k]) for k in d.files})
+    nets = networks_in_force(sc, arrays, rec, faults)
+    assert nets[148].name == 'dsn1' and nets[149].members == (1, 3, 4)
+    ll = link_losses(rec, nets)
+    blocks = {name for name, _, _ in ll.links}
+    assert blocks == {'dsn1', nets[149].name}
+    rows = [k for k, (name, _, _) in enumerate(ll.links) if name == 'dsn1']
+    col = list(ll.steps).index(149)
+    assert np.isnan(ll.lost[rows, col:]).all() and not np.isnan(ll.lost[rows, :col]).any()
+    assert (out / 'links_lost.png').read_bytes()[:8] == PNG
