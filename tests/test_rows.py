@@ -122,3 +122,35 @@ def test_the_states_of_a_step_come_from_its_row_or_the_decision_before(paper):
     del got.diags[2]
     got.faults.append({'t': 2, 'sensor': members[-1], 'recovery': 1})
     assert got.step_states(paper, 2) is None                  # with faults: the row's own
+
+
+def test_the_receipt_pattern_keeps_each_configurations_attempt_over_its_network():
+    """Step 10 computed over DSN 1 (generation 0), then redone without the dead sensor 2
+    (generation 1): both attempts, each over its network, the redo last. Step 11 has only
+    survivors' masks of generation 0 (sensor 2 died in it and the mission stopped there, no
+    redo): no masks, and the real-time summary still adds up (CI once saw the recorder take
+    those masks for the survivors' network and crash)."""
+    from types import SimpleNamespace
+
+    from dsn_bag.timing import RealTimeLog
+    from dsn_core.faults import survivor_network
+    from dsn_core.scenario import load_scenario
+
+    from helpers import PAPER
+    sc = load_scenario(PAPER)
+    dsn1 = sc.task(1).network
+    without_2 = survivor_network(sc, dsn1, {2})
+    rt = RealTimeLog()
+    for i in dsn1.members:
+        rt.receipts[(10, i, 0)] = (3,) * dsn1.L
+    for i in without_2.members:
+        rt.receipts[(10, i, 1)] = (1,) * dsn1.L
+        rt.receipts[(11, i, 0)] = (3,) * dsn1.L
+    diags = {t: SimpleNamespace(t=t, masks_through=t - 1, mission_complete=False, eta_next=1)
+             for t in (10, 11)}
+    pattern = rt.pattern(sc, diags, lambda t, g: {2} if g == 1 else set())
+    assert pattern.steps() == [10]
+    assert pattern.masks(without_2, 10).shape == (dsn1.L, 3)
+    assert pattern.masks(dsn1, 10).shape == (dsn1.L, 4)
+    summary = rt.summary(sc, diags, rate=0.25, dead=lambda t, g: set())
+    assert summary['deadline_misses']['consensus_values'] == 0

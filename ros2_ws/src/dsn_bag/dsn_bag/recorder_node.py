@@ -515,14 +515,14 @@ class RecorderNode(LockStepNode):
             extra['diverged'] = True
         receipts = None
         if self.with_receipts:
-            receipts = self.rt_log.pattern(sc, got.diags, got.fault_list())
+            receipts = self.rt_log.pattern(sc, got.diags, got.dead_in)
             extra['receipt_pattern'] = 'recorded (real time)' if self.realtime else \
                 'emulated loss (sensors)'
             extra['uncertified_steps'] = int(np.sum(~np.isfinite(rec.arrays()['h_c'])))
             extra['window'] = self.window
         if self.realtime:
             extra['realtime'] = self.rt_log.summary(sc, got.diags, rate=self.rate,
-                                                    faults=got.fault_list())
+                                                    dead=got.dead_in)
         if self.bag is not None:
             extra['bag'] = str(self.bag.path)
             extra['bag_message_counts'] = dict(sorted(self.bag.counts.items()))

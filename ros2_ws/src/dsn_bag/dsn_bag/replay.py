@@ -173,13 +173,13 @@ def analyze(path: Path | str, out: Path | str | None = None) -> RunResult:
         }
         pattern = None
         if p.rt.receipts:
-            pattern = p.rt.pattern(sc, p.diags, p.fault_list())
+            pattern = p.rt.pattern(sc, p.diags, p.dead_in)
             extra['receipt_pattern'] = ('recorded (real time)' if rb.rate is not None
                                         else 'emulated loss (sensors)')  # as the collector
             extra['window'] = rb.window
             extra['uncertified_steps'] = int(np.sum(~np.isfinite(rec.arrays()['h_c'])))
         if p.rt.timing:
-            extra['realtime'] = p.rt.summary(sc, p.diags, rate=rb.rate, faults=p.fault_list())
+            extra['realtime'] = p.rt.summary(sc, p.diags, rate=rb.rate, dead=p.dead_in)
         res = RunResult(scenario=sc, seed=rb.seed, bounds=rb.bounds, arrays=rec.arrays(),
                         switch_times=switches,
                         mission_complete=bool(finished and p.end is not None

@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 
-from dsn_core.faults import Fault
 from dsn_core.scenario import Scenario
 from dsn_core.simulate import Recorder
 from dsn_msgs_py.errors import DecodeError
@@ -113,11 +112,26 @@ class Collected:
     #: decided), the ``summary.json`` ``faults`` (the recorder adds the wall time).
     faults: list[dict[str, Any]] = field(default_factory=list)
     _halt_gen: dict[int, int] = field(default_factory=dict)
+    #: Each ``go``: (generation after it, the step T waited for, every sensor dead then).
+    _gos: list[tuple[int, int, frozenset[int]]] = field(default_factory=list)
 
-    def fault_list(self) -> list[Fault]:
-        """:attr:`faults` as the core's :class:`~dsn_core.faults.Fault` (what the receipt
-        pattern needs to know which network each step's consensus ran over)."""
-        return [Fault.from_record(f) for f in self.faults]
+    def dead_in(self, t: int, gen: int) -> frozenset[int]:
+        """The sensors dead for step ``t`` in configuration generation ``gen`` (what the
+        receipt pattern re-designs each attempt's network for): those the ``go`` that made
+        ``gen`` announced, and those a later ``go`` of the same generation announced (dead
+        outside the network in force, found while waiting for ``x_hat(T)``, ``T <= t + 1``).
+        A fault that stopped the mission changed no configuration."""
+        dead: frozenset[int] = frozenset()
+        extra: set[int] = set()
+        made = 0
+        for g, found, announced in self._gos:
+            if g > gen:
+                break
+            if g != made:
+                dead, made = announced, g
+            elif g == gen and found <= t + 1:
+                extra |= announced
+        return dead | extra
 
     def note_reconfig(self, rc: ReconfigMessage) -> list[dict[str, Any]]:
         """Take one of the robot's ``reconfig`` messages; return the faults it adds."""
@@ -135,6 +149,8 @@ class Collected:
             f['recovery'] = rc.seq
             if rc.phase == 'go':
                 f['redo'] = rc.redo
+        if rc.phase == 'go':
+            self._gos.append((rc.gen, rc.t, frozenset(rc.dead)))
         self.recoveries.append(Recovery(t=rc.t, gen=gen, dead=frozenset(rc.dead),
                                         progress=dict(rc.progress)))
         return new

@@ -10,17 +10,21 @@ the decisions the robot took without the previous step's masks, how far they wer
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from dsn_core.errors import ReconfigurationError
-from dsn_core.faults import Fault, network_in_force
+from dsn_core.faults import survivor_network
 from dsn_core.loss import full_masks, RecordedReceipts
-from dsn_core.scenario import Scenario
+from dsn_core.scenario import Network, Scenario
 from dsn_msgs_py.messages import Estimate, StepTiming, TriggerStatus
+
+#: ``(step, configuration generation) -> the sensors dead then`` (:meth:`RealTimeLog.attempts`).
+DeadIn = Callable[[int, int], Collection[int]]
 
 
 def _popcount(x: int) -> int:
@@ -56,46 +60,51 @@ class RealTimeLog:
         """Note the plant's timing of step ``s.t``."""
         self.timing[s.t] = s
 
-    def pattern(self, sc: Scenario, diags: Mapping[int, TriggerStatus],
-                faults: Sequence[Fault] = ()) -> RecordedReceipts:
-        """The receipt pattern of the decided steps: the masks of every step whose members'
-        masks are all in, of one configuration, and the late-mask decisions.
+    def attempts(self, sc: Scenario, diags: Mapping[int, TriggerStatus],
+                 dead: DeadIn | None = None,
+                 ) -> Iterator[tuple[int, Network, NDArray[np.uint64]]]:
+        """``(t, network, masks)`` of every decided step's consensus whose members' masks are
+        all in, per attempt, in step order and, within a step, by configuration generation
+        (the last attempt last).
 
-        A step's consensus ran over ``eta_next``'s network and, if survivors redid it after
-        faults, again over each re-design (:func:`~dsn_core.faults.network_in_force` with the
-        faults found so far): each attempt whose masks are complete is recorded under its
-        network, the last one last."""
-        rec = RecordedReceipts()
-        gens: dict[tuple[int, int], list[int]] = {}
+        ``dead(t, g)``: the sensors dead for step ``t`` in configuration generation ``g``
+        (:meth:`~dsn_bag.rows.Collected.dead_in`; none without faults). Generation ``g``'s
+        masks of step ``t`` are over ``eta_next``'s network re-designed for them
+        (:func:`~dsn_core.faults.survivor_network`); a step that survivors redid after a fault
+        has an attempt of each generation that computed it."""
+        gens: dict[tuple[int, int], set[int]] = {}
         for t, i, g in self.receipts:
-            gens.setdefault((t, i), []).append(g)
+            gens.setdefault((t, i), set()).add(g)
         for t in sorted(diags):
             d = diags[t]
-            rec.note_known(t, d.masks_through)
             if d.mission_complete:
                 continue
-            seen: set[str] = set()
-            for j in range(len(faults) + 1):
+            task_net = sc.task(d.eta_next).network
+            for g in sorted(set().union(*(gens.get((t, i), set()) for i in task_net.members))):
                 try:
-                    net = network_in_force(sc, d.eta_next, faults[:j], t)
+                    net = survivor_network(sc, task_net, dead(t, g) if dead else ())
                 except ReconfigurationError:
-                    break                   # the survivors stopped: no step t over them
-                if net.name in seen:
                     continue
-                seen.add(net.name)
-                common = set.intersection(*(set(gens.get((t, i), ())) for i in net.members))
-                if not common:
+                if any(g not in gens.get((t, i), ()) for i in net.members):
                     continue
-                g = max(common)
                 rows = [self.receipts[(t, i, g)] for i in net.members]
                 if any(len(r) != net.L for r in rows):
                     continue
-                rec.record(t, np.array(rows, dtype=np.uint64).T.reshape(net.L, net.size),
-                           net.name)
+                yield t, net, np.array(rows, dtype=np.uint64).T.reshape(net.L, net.size)
+
+    def pattern(self, sc: Scenario, diags: Mapping[int, TriggerStatus],
+                dead: DeadIn | None = None) -> RecordedReceipts:
+        """The receipt pattern of the decided steps (:meth:`attempts`, each under its
+        network's name) and the late-mask decisions."""
+        rec = RecordedReceipts()
+        for t in sorted(diags):
+            rec.note_known(t, diags[t].masks_through)
+        for t, net, masks in self.attempts(sc, diags, dead):
+            rec.record(t, masks, net.name)
         return rec
 
     def summary(self, sc: Scenario, diags: Mapping[int, TriggerStatus], *,
-                rate: float | None, faults: Sequence[Fault] = ()) -> dict[str, Any]:
+                rate: float | None, dead: DeadIn | None = None) -> dict[str, Any]:
         """The ``realtime`` entry of ``summary.json``: deadline misses per kind, late values,
         step latency, the achieved rate and the share of steps that met every deadline
         (``rate``: the run's, for the record; None if unknown).
@@ -104,14 +113,10 @@ class RealTimeLog:
         robot had the masks of step ``t`` when it decided ``t + 1``, and ``control(t + 1)``
         reached the plant before its tick. Its latency is from the release of ``y(t)`` to the
         arrival of ``control(t + 1)``."""
-        pattern = self.pattern(sc, diags, faults)
+        last = {t: (net, masks) for t, net, masks in self.attempts(sc, diags, dead)}
         short_rounds = missing = 0
         short_steps: set[int] = set()
-        for t in pattern.steps():
-            net = network_in_force(sc, diags[t].eta_next, faults, t)
-            masks = pattern.masks(net, t)       # the step's last attempt (if complete)
-            if masks is None:
-                continue
+        for t, (net, masks) in sorted(last.items()):    # each step's last attempt
             gap = full_masks(net) & ~masks
             bits = sum(_popcount(int(g)) for g in gap.flat)
             missing += bits

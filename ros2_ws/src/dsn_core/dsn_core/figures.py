@@ -606,7 +606,9 @@ def loss_figures(run_dir: Path | str, out_dir: Path | str | None = None, *,
              f"({summary.get('bounds', '?')} bounds, window K = {summary.get('window', '?')}): "
              f'{pattern_label(summary)}')
     try:
-        faults = [Fault.from_record(f) for f in summary.get('faults') or ()]
+        # A fault that stopped the mission (no redo step) changed no network.
+        faults = [Fault.from_record(f) for f in summary.get('faults') or ()
+                  if f.get('redo') is not None]
         ll = link_losses(receipts, networks_in_force(scenario, arrays, receipts, faults))
     except LossModelError as exc:
         raise RunFilesError(f'{run}: receipts.npz does not fit the run ({exc}); a run with '
