@@ -611,8 +611,7 @@ def loss_figures(run_dir: Path | str, out_dir: Path | str | None = None, *,
                   if f.get('redo') is not None]
         ll = link_losses(receipts, networks_in_force(scenario, arrays, receipts, faults))
     except LossModelError as exc:
-        raise RunFilesError(f'{run}: receipts.npz does not fit the run ({exc}); a run with '
-                            'crash faults is not drawn') from None
+        raise RunFilesError(f'{run}: receipts.npz does not fit the run ({exc})') from None
     out.mkdir(parents=True, exist_ok=True)
     return [fig_links_lost(ll, out / LOSS_FIGURES[0], switches=switch_steps(arrays),
                            title=title),

@@ -268,22 +268,20 @@ class RecordedReceipts:
         """``{'t': (S,), 'masks': (S, L_max, N_max)}`` (zero-padded), ``shape``, ``network``
         (the name, '' if not said) and ``known_*`` for an ``.npz`` file; a step's superseded
         attempts come before its last masks."""
-        rows: list[tuple[int, str, MaskArray]] = []
-        for t in self.steps():
-            rows += [(t, name, m) for (s, name), m in sorted(self._superseded.items(),
-                                                             key=lambda kv: kv[0])
-                     if s == t]
-            rows.append((t, self._network[t] or '', self._masks[t]))
-        Lm = max((m.shape[0] for _, _, m in rows), default=0)
-        Nm = max((m.shape[1] for _, _, m in rows), default=0)
+        # By step; within a step the superseded attempts (by name), then the last masks.
+        rows = sorted([(t, 0, name, m) for (t, name), m in self._superseded.items()]
+                      + [(t, 1, self._network[t] or '', m) for t, m in self._masks.items()],
+                      key=lambda r: r[:3])
+        Lm = max((r[3].shape[0] for r in rows), default=0)
+        Nm = max((r[3].shape[1] for r in rows), default=0)
         out = np.zeros((len(rows), Lm, Nm), dtype=np.uint64)
         shape = np.zeros((len(rows), 2), dtype=np.int64)
-        for k, (_, _, m) in enumerate(rows):
+        for k, (_, _, _, m) in enumerate(rows):
             out[k, :m.shape[0], :m.shape[1]] = m
             shape[k] = m.shape
         kt = sorted(self.known)
-        return {'t': np.array([t for t, _, _ in rows], dtype=np.int64), 'masks': out,
-                'shape': shape, 'network': np.array([n for _, n, _ in rows], dtype=np.str_),
+        return {'t': np.array([r[0] for r in rows], dtype=np.int64), 'masks': out,
+                'shape': shape, 'network': np.array([r[2] for r in rows], dtype=np.str_),
                 'known_t': np.array(kt, dtype=np.int64),
                 'known_through': np.array([self.known[t] for t in kt], dtype=np.int64)}
 
