@@ -181,26 +181,100 @@ def test_the_network_in_force_leaves_out_the_sensors_dead_by_its_redo_step(paper
 
 
 def test_a_fault_under_loss_with_late_masks_is_reproduced_from_the_masks_it_used(paper):
-    """Emulated loss, masks the robot had late around a fault, and a redo from the first step
-    whose masks were late (what a real-time robot does): the survivors' masks of the redone
-    steps are over the survivor network, the certificate holds, and feeding the masks used
-    (and when they were known) back reproduces the run bit for bit."""
+    """Emulated loss and masks the robot had late before a fault: the reconfiguration hands
+    them over first, the survivors' masks of the redone step are over the survivor network,
+    the certificate holds, and feeding the masks used (and when they were known) back
+    reproduces the run bit for bit."""
     from dsn_core.loss import LossModel, RecordedReceipts
     T, dead, late_from = 150, 2, 145
-    faults = [Fault(T, dead, redo=late_from)]
+    faults = [Fault(T, dead)]                                   # redo T - 1
     model = simulate(paper, 3, receipts=LossModel(0.2, 3), faults=faults)
     pattern = RecordedReceipts.from_arrays(model.receipts.to_arrays())   # a receipts.npz
     for t in range(late_from + 2, T):
         pattern.note_known(t, late_from - 1)
     first = simulate(paper, 3, receipts=pattern, faults=faults)
     assert first.mission_complete and first.violations() == {'estimation': 0, 'tracking': 0}
+    assert not np.isfinite(first.arrays['h_c'][late_from + 1:T - 2]).any()  # masks still late
     assert np.isfinite(first.arrays['h_c'][T:T + 50]).all()   # certified again after the redo
     used = first.receipts
-    assert dict(iter(used))[late_from].shape == (5, 3)          # the redo's, over (1, 3, 4)
-    assert used.masks(paper.task(1).network, late_from).shape == (5, 4)   # the first attempt
+    assert dict(iter(used))[T - 1].shape == (5, 3)              # the redo's, over (1, 3, 4)
+    assert used.masks(paper.task(1).network, T - 2).shape == (5, 4)      # the last before
     again = simulate(paper, 3, receipts=used, faults=faults)
     for key, arr in first.arrays.items():
         assert np.array_equal(again.arrays[key], arr, equal_nan=True), key
+
+
+def test_a_redo_over_decisions_made_without_a_certificate_stops_the_mission(paper):
+    """A redo from the first step whose masks were late: the decisions after it were made from
+    estimates with no certified bound (their masks are superseded by the redo, in real time
+    the dead sensor's never come), so nothing bounds the controls they applied, and the
+    mission stops with the reason instead of restarting the survivors' chain; the stopped run
+    is reproduced bit for bit from the masks it used."""
+    from dsn_core.loss import LossModel, RecordedReceipts
+    T, dead, late_from = 150, 2, 145
+    faults = [Fault(T, dead, redo=late_from)]
+    model = simulate(paper, 3, receipts=LossModel(0.2, 3), faults=faults)
+    pattern = RecordedReceipts.from_arrays(model.receipts.to_arrays())
+    for t in range(late_from + 2, T):
+        pattern.note_known(t, late_from - 1)
+    first = simulate(paper, 3, receipts=pattern, faults=faults)
+    assert not first.mission_complete and first.steps == T - 1
+    assert 'had no certified estimate' in first.extra['stop_reason']
+    assert first.violations() == {'estimation': 0, 'tracking': 0}
+    again = simulate(paper, 3, receipts=first.receipts, faults=faults)
+    for key, arr in first.arrays.items():
+        assert np.array_equal(again.arrays[key], arr, equal_nan=True), key
+
+
+def _without_the_decisions(monkeypatch):
+    """Reconfigurations that restart the chain as before the decisions were modelled."""
+    from dsn_core import bounds
+    plain = bounds.TightBounds.reconfigure
+    monkeypatch.setattr(bounds.TightBounds, 'reconfigure',
+                        lambda self, net, m, now, decisions=(): plain(self, net, m, now))
+
+
+def test_a_redo_from_before_the_last_decision_is_certified_for_the_controls_applied(
+        paper, monkeypatch):
+    """The decisions of the steps a redo goes back over stand: their controls came from
+    estimates the survivors' redo replaces. The restarted chain bounds the difference (the
+    used estimate's bound plus the new reporting sensor's, through B K, as one extra
+    process-noise term), so its bounds hold; a chain that ignored it (as before) is violated
+    a dozen steps back and holds only by luck nearer."""
+    T = 100
+    deep = [simulate(paper, seed, faults=[Fault(T, 2, redo=88)]) for seed in (1, 2)]
+    assert all(r.violations() == {'estimation': 0, 'tracking': 0} for r in deep)
+    assert all(r.mission_complete for r in deep)          # the kicks die out (their tail decays)
+    near = simulate(paper, 1, faults=[Fault(125, 2, redo=123)])     # the kill tests' T - 2
+    assert near.mission_complete and near.violations() == {'estimation': 0, 'tracking': 0}
+    reporting = simulate(paper, 1, faults=[Fault(T, 4)])          # x_hat(99) was sensor 4's
+    assert reporting.mission_complete
+    assert reporting.violations() == {'estimation': 0, 'tracking': 0}
+    kept = simulate(paper, 1, faults=[Fault(T, 2)])               # sensor 4 keeps x_hat(99)
+    with monkeypatch.context() as mp:
+        _without_the_decisions(mp)
+        blind = [simulate(paper, seed, faults=[Fault(T, 2, redo=88)]) for seed in (1, 2)]
+        assert all(sum(r.violations().values()) > 0 for r in blind)
+        plain_near = simulate(paper, 1, faults=[Fault(125, 2, redo=123)])
+        plain_reporting = simulate(paper, 1, faults=[Fault(T, 4)])
+        plain_kept = simulate(paper, 1, faults=[Fault(T, 2)])
+    for key, arr in kept.arrays.items():                          # nothing to model
+        assert np.array_equal(plain_kept.arrays[key], arr, equal_nan=True), key
+    for res, plain, enters in ((near, plain_near, 124), (reporting, plain_reporting, T - 1)):
+        a, b = res.arrays, plain.arrays
+        for key in ('hbar_e', 'hbar_c', 'h_e', 'h_c'):
+            assert np.array_equal(a[key][:enters], b[key][:enters]), key   # before x_hat(T)
+            assert (a[key][enters:enters + 20] > b[key][enters:enters + 20]).all(), key
+            assert (a[key][enters:400] >= b[key][enters:400]).all(), key
+
+
+def test_a_redo_further_back_than_the_simulator_keeps_is_refused(paper, capsys):
+    from dsn_core.cli import main
+    from dsn_core.errors import DsnCoreError
+    with pytest.raises(DsnCoreError, match='further back than the simulator keeps'):
+        simulate(paper, 1, faults=[Fault(100, 2, redo=80)])
+    assert main(['simulate', str(PAPER), '--fault', '100:2:80']) == 2
+    assert 'redo step 80 is further back than the simulator keeps' in capsys.readouterr().err
 
 
 def test_a_reconfiguration_whose_bounds_at_the_redo_step_are_uncertified_is_refused(paper):
@@ -219,3 +293,28 @@ def test_a_reconfiguration_whose_bounds_at_the_redo_step_are_uncertified_is_refu
     with pytest.raises(ReconfigurationError, match=r'not certified .* \(redo step 5\)'):
         robot([1, 2, 3]).reconfigure(6, [2], redo=5)
     assert robot([1, 2, 3, 4]).reconfigure(6, [2], redo=5).members == (1, 3, 4)
+
+
+def test_under_loss_the_decisions_a_redo_goes_back_over_are_certified_too(paper, monkeypatch):
+    """The same under emulated loss: each such decision's part runs through a noise-free
+    realised-pattern recursion over the survivors' masks; the bounds hold, are above the old
+    chain's from x_hat(T) on and equal before, and the run is reproduced from its masks."""
+    from dsn_core.loss import LossModel
+    loss = LossModel(0.2, 5)
+    cases = [(Fault(150, 2, redo=148), 149), (Fault(150, 4), 149)]
+    runs = [simulate(paper, 5, receipts=loss, faults=[f]) for f, _ in cases]
+    with monkeypatch.context() as mp:
+        _without_the_decisions(mp)
+        plain = [simulate(paper, 5, receipts=loss, faults=[f]) for f, _ in cases]
+    for res, old, (f, enters) in zip(runs, plain, cases, strict=True):
+        assert res.mission_complete, f
+        assert res.violations() == {'estimation': 0, 'tracking': 0}, f
+        a, b = res.arrays, old.arrays
+        assert np.array_equal(a['h_c'][:enters], b['h_c'][:enters], equal_nan=True)
+        both = np.isfinite(a['h_c'][enters:400]) & np.isfinite(b['h_c'][enters:400])
+        assert both[:10].all()
+        assert (a['h_c'][enters:400][both] >= b['h_c'][enters:400][both]).all()
+        assert (a['h_c'][enters:enters + 10] > b['h_c'][enters:enters + 10]).all()
+        again = simulate(paper, 5, receipts=res.receipts, faults=[f])
+        for key, arr in a.items():
+            assert np.array_equal(again.arrays[key], arr, equal_nan=True), key

@@ -15,7 +15,8 @@ step); tasks are 1-based; members of a network are in ascending id order.
 
 from __future__ import annotations
 
-from collections.abc import Generator
+from collections.abc import Generator, Sequence
+import dataclasses
 from dataclasses import dataclass
 import math
 from typing import Any
@@ -237,6 +238,10 @@ class TightCoefficients:
     exact_steps: int
     converged: bool
     spectral_radius: float
+    #: ``delta >= ||Psi^(K0 - 1)||_2`` of a converged sequence (``K0 = exact_steps``), NaN
+    #: otherwise: for ``m = Q (K0 - 1) + r >= K0`` the tail entries times ``delta^(Q - 1)`` still
+    #: bound ``||S Psi^m J||`` (:meth:`initial_part`).
+    tail_decay: float = math.nan
 
     @property
     def length(self) -> int:
@@ -254,6 +259,22 @@ class TightCoefficients:
             h_e=float(a['De_s'][k] * eps0 + b['De_s'][k] * c0 + g['De_s'][k]),
             h_c=float(a['Dc'][k] * eps0 + b['Dc'][k] * c0 + g['Dc'][k]),
             e_s=float(a['e_s'][k] * eps0 + b['e_s'][k] * c0 + g['e_s'][k]))
+
+    def initial_part(self, m: int, eps0: float, c0: float) -> list[float]:
+        """The part of the initial bounds alone (no noise sums) at local step ``m``, as
+        ``[hbar_e, hbar_c, h_e, h_c, e_s]``; past the exact powers of a converged sequence the
+        tail decays as ``||Psi^m|| <= ||Psi^(K0-1)||^Q max_(r < K0-1) ||Psi^r||``, so a large
+        initial bound (a reconfiguration's kick, :class:`_Kick`) dies out instead of staying at
+        the tail entry's constant bound."""
+        k = min(m, self.length - 1)
+        scale = 1.0
+        if m > self.exact_steps - 1 and self.converged:
+            scale = self.tail_decay ** (m // (self.exact_steps - 1) - 1)
+        a, b = self.a, self.b
+        e = a['e'][:, k] * eps0 + b['e'][:, k] * c0
+        return [float(np.max(e)) * scale] + [
+            float(a[name][k] * eps0 + b[name][k] * c0) * scale
+            for name in ('c', 'De_s', 'Dc', 'e_s')]
 
 
 def _batched_norm(X: Array) -> Array:
@@ -533,7 +554,7 @@ def tight_coefficients(scenario: Scenario, eta: int, *, max_steps: int | None = 
         dct['e_s'] = dct[f'e{sysm.s}'].copy()
         dct['e'] = np.vstack([dct.pop(f'e{k}') for k in range(N)])
     return TightCoefficients(a=a, b=b, g=g, exact_steps=K0, converged=converged,
-                             spectral_radius=rho)
+                             spectral_radius=rho, tail_decay=delta if converged else math.nan)
 
 
 def _noise_sums(inc: Array) -> Array:
@@ -1311,6 +1332,26 @@ UNCERTIFIED = Bounds(hbar_e=math.inf, hbar_c=math.inf, h_e=math.inf, h_c=math.in
                      e_s=math.inf)
 
 
+@dataclass
+class _Kick:
+    """A decision the restarted chain of a reconfiguration does not model (its control came
+    from an estimate the survivors' redo replaced, or another reporting sensor's): at chain
+    step ``step`` the control applied was ``K (x_hat_old - r) + u_r``, the chain's
+    ``K (x_hat_s - r) + u_r``, so ``z(step + 1)`` has the extra term ``J_w B K delta`` with
+    ``delta = x_hat_old - x_hat_s``, ``||delta|| <= e_used + e_s(step)`` (``e_used``: the
+    bound on the used estimate's error from the chain it was decided under). Its part of the
+    bounds at a later chain step is that of a noise-free chain started at ``step + 1`` from
+    ``||E|| <= sqrt(N) size``, ``||c|| <= size`` (``J_w = [-1_N (x) I_n; I_n]``), ``size``
+    the bound on ``||B K delta||``.
+    """
+
+    step: int
+    e_used: float
+    size: float | None = None
+    rec: RealisedRun | None = None
+    realised: list[Bounds] = dataclasses.field(default_factory=list)
+
+
 class TightBounds:
     """Bound tracker of the ``tight`` mode; :meth:`at` may be called in any order.
 
@@ -1339,10 +1380,12 @@ class TightBounds:
         self.m0 = 0
         self.eps0 = math.sqrt(N1) * scenario.q_x
         self.c0 = scenario.q_r
+        self._bk = norm2(scenario.B @ scenario.K)
         self._restart()
 
     def _restart(self) -> None:
         """Forget the realised pattern: a new chain starts at local step ``m0``."""
+        self._kicks: list[_Kick] = []
         self._W: dict[int, Array | None] = {}      # chain step -> W_L (None: lost mask)
         self._first_loss: int | None = None
         self._known = 0                             # chain steps 0 .. known-1 are all known
@@ -1365,9 +1408,15 @@ class TightBounds:
         self.c0 = info.bounds.hbar_c + info.r_jump
         self._restart()
 
-    def reconfigure(self, network: Network, m: int, now: Bounds) -> None:
+    def reconfigure(self, network: Network, m: int, now: Bounds,
+                    decisions: Sequence[tuple[int, float]] = ()) -> None:
         """Switch to a survivor ``network`` within the task at local step ``m``: the chain
-        restarts from the bounds in force (independent errors, ``eps0 = sqrt(N') hbar_e``)."""
+        restarts from the bounds in force (independent errors, ``eps0 = sqrt(N') hbar_e``).
+
+        ``decisions``: ``(local step, e_used)`` of each decision from ``m`` on whose control
+        came from an estimate the new chain does not hold, ``e_used`` the bound on that
+        estimate's error (:class:`_Kick`; :meth:`TaskSwitchController.reconfigure` says which).
+        """
         self.current = tight_coefficients(self.scenario, self.eta, network=network,
                                           independent=True)
         self.network = network
@@ -1376,6 +1425,10 @@ class TightBounds:
         self.eps0 = math.sqrt(network.size) * now.hbar_e
         self.c0 = now.hbar_c
         self._restart()
+        self._kicks = sorted((_Kick(step=j - m, e_used=e) for j, e in decisions),
+                             key=lambda kick: kick.step)
+        if any(kick.step < 0 for kick in self._kicks):
+            raise DsnCoreError(f'a decision before the redo step {m} cannot be re-modelled')
 
     def record(self, m: int, W_L: Array | None, *, lost: bool) -> None:
         """The consensus of local step ``m`` used ``W_L`` (``lost``: some value did not arrive);
@@ -1414,6 +1467,13 @@ class TightBounds:
     def at(self, m: int) -> Bounds:
         """Bounds at local step ``m`` of the current task (:data:`UNCERTIFIED` if none)."""
         k = m - self.m0
+        bd = self._chain(k)
+        if not self._kicks or k <= self._kicks[0].step or not math.isfinite(bd.h_c):
+            return bd
+        return self._kicked(k, bd)
+
+    def _chain(self, k: int) -> Bounds:
+        """The chain's own bounds at chain step ``k`` (without the kicks)."""
         if not self.lossy:
             return self.current.bounds(k, self.eps0, self.c0)
         if k > self._known:
@@ -1422,6 +1482,44 @@ class TightBounds:
             return self.current.bounds(k, self.eps0, self.c0)
         self._advance(k)
         return self._realised[k]
+
+    def _kicked(self, k: int, bd: Bounds) -> Bounds:
+        """``bd`` (chain step ``k``, certified) plus the part of every earlier kick."""
+        vals = [bd.hbar_e, bd.hbar_c, bd.h_e, bd.h_c, bd.e_s]
+        for kick in self._kicks:
+            if k <= kick.step:
+                break
+            if kick.size is None:
+                # at(step) holds the kicks before this one only (each enters one step later).
+                e_s = self.at(self.m0 + kick.step).e_s
+                kick.size = self._bk * (kick.e_used + e_s)
+            part = self._kick_part(kick, k - kick.step - 1)
+            vals = [a + b for a, b in zip(vals, part, strict=True)]
+        vals = [v if math.isfinite(v) else math.inf for v in vals]
+        return Bounds(hbar_e=vals[0], hbar_c=vals[1], h_e=vals[2], h_c=vals[3], e_s=vals[4])
+
+    def _kick_part(self, kick: _Kick, q: int) -> list[float]:
+        """A kick's part of ``[hbar_e, hbar_c, h_e, h_c, e_s]`` ``q`` steps after it enters.
+
+        Lossless: the coefficients without their noise sums (the tail decaying,
+        :meth:`TightCoefficients.initial_part`); under loss a noise-free
+        :class:`RealisedRun` over the realised steps since (every one known: the caller's
+        step is certified)."""
+        assert kick.size is not None
+        eps0, c0 = math.sqrt(self.network.size) * kick.size, kick.size
+        if not self.lossy:
+            return self.current.initial_part(q, eps0, c0)
+        if kick.rec is None:
+            sysm = error_system(self.scenario, self.eta, self.network)
+            kick.rec = RealisedRun(sysm, self.scenario.task(self.eta).D, independent=True,
+                                   eps0=eps0, c0=c0, q_w=0.0, q_v=0.0, window=self.window)
+            kick.realised = [kick.rec.bounds]
+        while len(kick.realised) <= q:
+            W = self._W[kick.step + len(kick.realised)]
+            assert W is not None
+            kick.realised.append(kick.rec.push(W))
+        r = kick.realised[q]
+        return [r.hbar_e, r.hbar_c, r.h_e, r.h_c, r.e_s]
 
 
 #: Why the ``paper`` mode cannot go on after a crash (the mission stops with this reason).
@@ -1572,7 +1670,8 @@ class PaperBounds:
         self._hc = []
         self._acc = 0.0
 
-    def reconfigure(self, network: Network, m: int, now: Bounds) -> None:
+    def reconfigure(self, network: Network, m: int, now: Bounds,
+                    decisions: Sequence[tuple[int, float]] = ()) -> None:
         """Not available in this mode (Theorem 1 has no survivor-network version here)."""
         raise ReconfigurationError(NO_RECONFIGURATION)
 

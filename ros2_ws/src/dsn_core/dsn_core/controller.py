@@ -119,6 +119,12 @@ class TaskSwitchController:
         #: sensors known to be dead.
         self.network: Network = scenario.task(1).network
         self.dead: set[int] = set()
+        #: The estimate each decision of the task in force used, as far as a reconfiguration
+        #: needs it: step -> (the reporting sensor, the bound on its error from the chain the
+        #: decision was made under); filled at a reconfiguration for the decisions since the
+        #: last one (``_chain_from``: the first step decided under the chain in force).
+        self._used: dict[int, tuple[int, float]] = {}
+        self._chain_from = 1
 
     def reconfigure(self, t: int, dead: Collection[int], *,
                     redo: int | None = None) -> Reconfiguration | None:
@@ -150,15 +156,39 @@ class TaskSwitchController:
         if not new & set(self.network.members):
             return None
         net = survivor_network(self.scenario, self.scenario.task(self.eta).network, self.dead)
-        m = max(k - self.t_start, 0)
+        for j in range(max(k, self._chain_from), t):
+            self._used[j] = (self.network.reporting, self.tracker.at(j - self.t_start).e_s)
+        missing = [j for j in range(k, t) if j not in self._used]
+        if missing:
+            # Decided under a chain an earlier reconfiguration replaced, before its redo step.
+            raise ReconfigurationError(
+                f'the bounds at redo step {k} cannot be certified: the decision of step '
+                f'{missing[0]} was made under a bound chain that a later reconfiguration '
+                f'replaced from a later redo step')
+        m = k - self.t_start
         now = self.tracker.at(m)
         if not math.isfinite(now.hbar_e) or not math.isfinite(now.hbar_c):
             # The chain would restart from no bound and stay uncertified (the trigger could
             # never fire again in this task): the masks of a step before the redo are missing,
             # in real time those a dead sensor never sent.
             raise ReconfigurationError(f'{UNCERTIFIED_RESTART} (redo step {k})')
-        self.tracker.reconfigure(net, m, now)
+        # The decisions of steps k .. t - 1 stand: their controls came from estimates the
+        # survivors' redo does not reproduce (redone after k; at k another reporting sensor's),
+        # which the restarted chain takes into account (TightBounds.reconfigure).
+        decisions = []
+        for j in range(k, t):
+            s_used, e_used = self._used[j]
+            kept = j == k and k >= self._chain_from and s_used == net.reporting
+            handed = j == self.t_start and self.eta > 1     # every member holds the hand-over's
+            if kept or handed:
+                continue
+            if not math.isfinite(e_used):
+                raise ReconfigurationError(f'{UNCERTIFIED_RESTART} (redo step {k}: the decision '
+                                           f'of step {j} had no certified estimate)')
+            decisions.append((j - self.t_start, e_used))
+        self.tracker.reconfigure(net, m, now, decisions)
         self.network = net
+        self._chain_from = t
         return Reconfiguration(eta=self.eta, t=t, members=net.members, reporting=net.reporting,
                                redo=k)
 
@@ -238,6 +268,8 @@ class TaskSwitchController:
                 self.network = net
                 self.eta += 1
                 self.t_start = t
+                self._used = {}
+                self._chain_from = t
                 self.count = 0
                 r, u_r = r_new, u_new
         u = feedback_control(sc.K, xhat_s, r, u_r)

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from dsn_core import rng
 from dsn_core.bounds import DEFAULT_WINDOW
 from dsn_core.controller import Decision, TaskSwitchController
-from dsn_core.errors import LossModelError, ReconfigurationError
+from dsn_core.errors import DsnCoreError, LossModelError, ReconfigurationError
 from dsn_core.estimator import measure, network_round, SensorEstimator
 from dsn_core.faults import Fault
 from dsn_core.loss import (
@@ -463,6 +463,9 @@ def _apply_faults(robot: TaskSwitchController, sensors: dict[int, SensorEstimato
         rc = robot.reconfigure(t, dead, redo=k)
         if rc is None:
             continue
+        if k < t - 1 and k not in starts:
+            raise DsnCoreError(f'fault at step {t}: redo step {k} is further back than the '
+                               f'simulator keeps sensor steps (from step {min(starts)})')
         for i in rc.members:
             sensors[i].apply_reconfiguration(rc)
         if k < t - 1:
