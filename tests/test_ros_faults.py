@@ -220,9 +220,33 @@ def test_a_killed_plant_or_robot_ends_the_run_with_the_reason(tmp_path, ros_doma
     assert summary['steps'] > 0
 
 
-#: How long the pause test stops a process: past the 0.25 s lease (its liveliness is lost), well
-#: short of the lease plus runtime.LIVELINESS_CONFIRM (it is back before the verdict).
-PAUSE_S = 0.65
+#: How long the pause test stops a process: past the 0.25 s lease (its liveliness is lost, and
+#: the watcher has 0.3 s to see it), well short of the verdict (0.25 s lease + 0.75 s
+#: runtime.LIVELINESS_CONFIRM from its last announcement, at most 1/6 s before the stop: the
+#: resumed process has 0.38 s or more to be heard again). 0.65 s left 0.28 s, and CI on a loaded
+#: machine once took the paused sensor for dead.
+PAUSE_S = 0.55
+
+
+def _stopped_for(pid: int, seconds: float) -> float:
+    """SIGSTOP ``pid``, SIGCONT it ``seconds`` later; returns how long it was stopped. The
+    pausing thread runs at real-time priority where the system allows it, so that a loaded
+    machine does not stretch the pause the test names (the test's own sleep overshooting was a
+    second way to fail besides the system under test)."""
+    try:
+        before = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+    except (OSError, AttributeError):  # (not permitted: an ordinary pause)
+        before = None
+    try:
+        os.kill(pid, signal.SIGSTOP)
+        t0 = time.monotonic()
+        time.sleep(seconds)
+        os.kill(pid, signal.SIGCONT)
+        return time.monotonic() - t0
+    finally:
+        if before is not None:
+            os.sched_setscheduler(0, *before)
 
 
 @pytest.mark.timeout(240)
@@ -233,26 +257,24 @@ def test_a_node_paused_past_its_lease_is_suspected_not_taken_for_dead(tmp_path, 
     long): its watcher sees the liveliness lost, then back, and the run is the clean one, bit
     for bit. A lost lease is a suspicion to confirm, not a verdict (issue 13)."""
     out = tmp_path / 'run'
+    stopped: list[float] = []
 
     def pause(_: object) -> None:
-        pid = node_pids(out)[victim]
-        os.kill(pid, signal.SIGSTOP)
-        time.sleep(PAUSE_S)
-        os.kill(pid, signal.SIGCONT)
+        stopped.append(_stopped_for(node_pids(out)[victim], PAUSE_S))
     rc, log = launch_during(out, pause, '--scenario', str(PAPER), '--seed', '1', '--timeout',
                             '150', '--domain-id', str(ros_domain_id), after=1.0, timeout=180)
     nodes = node_pids(out)
     assert_no_node_left(nodes)
-    assert rc == 0, log
+    watcher_log = (out / 'logs' / ('recorder.log' if victim == 'robot' else 'robot.log'))
+    text = watcher_log.read_text()
+    assert rc == 0, f'{victim} stopped {stopped} s\n{log}\n{watcher_log.name}:\n{text[-3000:]}'
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['mission_complete'] and summary.get('faults', []) == [], summary
     ref = simulate(load_scenario(PAPER), 1)
     assert_same_run(load_trajectory(out / 'trajectory.npz'), ref.arrays)
     assert summary['switch_times'] == ref.switch_times
-    watcher_log = (out / 'logs' / ('recorder.log' if victim == 'robot' else 'robot.log'))
-    text = watcher_log.read_text()
     assert f'{victim}: liveliness lost' in text and f'{victim}: alive again after' in text, text
-    print(f'\n[pause] {victim} stopped {PAUSE_S} s: suspicions that cleared (robot and plant, '
-          f'seen by the recorder): {summary.get("liveliness_suspicions", [])}')
+    print(f'\n[pause] {victim} stopped {stopped[0]:.3f} s: suspicions that cleared (robot and '
+          f'plant, seen by the recorder): {summary.get("liveliness_suspicions", [])}')
     if victim == 'robot':  # (others may show too: a live plant was once seen lost here)
         assert 'robot' in {s['role'] for s in summary['liveliness_suspicions']}
