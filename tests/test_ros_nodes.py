@@ -444,3 +444,24 @@ def test_plant_holds_a_control_that_arrives_before_its_gate_opens(ros_context):
         assert plant.t == 1 and plant.early is not None and plant.x.tobytes() == x1.tobytes()
     finally:
         plant.destroy_node()
+
+
+def test_the_recorders_stop_reason_says_why_the_survivors_stopped(paper):
+    """The recorder's summary gives the robot's reason for a ``stop`` from the facts the
+    announcement carries: survivors that cannot make a network, or a bound that could not
+    follow survivors that could (each mode's own reason; a lossless refusal is not "cannot go
+    on", which it used to say)."""
+    from dsn_bag.recorder_node import stop_reason
+    from dsn_core.bounds import NO_RECONFIGURATION
+    from dsn_core.controller import UNCERTIFIED_RESTART
+    from dsn_msgs_py.messages import ReconfigMessage
+
+    def stop(*dead: int) -> ReconfigMessage:
+        return ReconfigMessage(t=150, eta=1, gen=1, phase='stop', seq=2, reporting=0,
+                               members=(), dead=dead)
+    assert 'cannot go on without sensor(s) [1, 3]' in stop_reason(paper, stop(1, 3), 'tight',
+                                                                  False)
+    assert stop_reason(paper, stop(2), 'paper', False) == NO_RECONFIGURATION
+    assert stop_reason(paper, stop(2), 'tight', True) == UNCERTIFIED_RESTART
+    why = stop_reason(paper, stop(2), 'tight', False)
+    assert 'could go on' in why and 'cannot be certified' in why and 'cannot go on' not in why

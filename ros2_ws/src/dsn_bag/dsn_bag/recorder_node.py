@@ -32,6 +32,7 @@ from dsn_core.bounds import BOUND_MODES, DEFAULT_WINDOW, NO_RECONFIGURATION
 from dsn_core.controller import UNCERTIFIED_RESTART
 from dsn_core.errors import ReconfigurationError
 from dsn_core.faults import survivor_network
+from dsn_core.scenario import Scenario
 from dsn_core.simulate import diverged_reason, non_finite, RunResult, write_run
 from dsn_msgs_py import topics
 from dsn_msgs_py.errors import DecodeError
@@ -382,17 +383,8 @@ class RecorderNode(LockStepNode):
         for f in self.collected.note_reconfig(rc):
             f['announced_wall'] = now
         if rc.stop and self.stop_reason is None:
-            # The robot's reason, recomputed with the same core function (the message
-            # carries the facts: task, dead sensors, step).
-            try:
-                survivor_network(sc, sc.task(rc.eta).network, rc.dead)
-                # The survivors could go on, so the bound mode could not follow them (under
-                # loss: not from an uncertified bound).
-                why = (NO_RECONFIGURATION if self.mode == 'paper' else UNCERTIFIED_RESTART
-                       if self.with_receipts else f'the survivors of task {rc.eta} cannot go on')
-            except ReconfigurationError as exc:
-                why = str(exc)
-            self._stop(rc.t - 1, f'step {rc.t}: {why}')
+            self._stop(rc.t - 1, f'step {rc.t}: '
+                       f'{stop_reason(sc, rc, self.mode, self.with_receipts)}')
 
     def _on_lost(self, role: str) -> None:
         if self.end is not None or self.stop_reason is not None:
@@ -555,6 +547,25 @@ class RecorderNode(LockStepNode):
             self.bag.close(finished=self.recorded, diverged_at=self.diverged_at)
         if self.out_dir and not self.written:
             self.write(Path(self.out_dir))
+
+
+def stop_reason(sc: Scenario, rc: ReconfigMessage, mode: str, with_receipts: bool) -> str:
+    """Why the robot stopped the mission (its ``stop`` announcement ``rc``), recomputed with
+    the core's own function from the facts the message carries (task, dead sensors): the
+    survivors' network cannot be built, or it can and the bounds could not follow it (the
+    ``paper`` mode has no reconfiguration; under loss the restarted chain lacks masks; a
+    lossless chain refused for the decisions a redo goes back over, which only the robot's log
+    details)."""
+    try:
+        survivor_network(sc, sc.task(rc.eta).network, rc.dead)
+    except ReconfigurationError as exc:
+        return str(exc)
+    if mode == 'paper':
+        return NO_RECONFIGURATION
+    if with_receipts:
+        return UNCERTIFIED_RESTART
+    return (f'the survivors of task {rc.eta} could go on, but the bounds of their redo cannot '
+            'be certified (robot.log gives the step)')
 
 
 def _one_row(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
