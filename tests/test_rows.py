@@ -154,3 +154,9 @@ def test_the_receipt_pattern_keeps_each_configurations_attempt_over_its_network(
     assert pattern.masks(dsn1, 10).shape == (dsn1.L, 4)
     summary = rt.summary(sc, diags, rate=0.25, dead=lambda t, g: set())
     assert summary['deadline_misses']['consensus_values'] == 0
+    assert summary['steps_without_masks'] == 1               # step 11: what it missed is unknown
+    for t in (10, 11, 12):
+        rt.keep_timing(SimpleNamespace(t=t, release=0.04 * t, control_in=0.04 * t + 0.01,
+                                       control_late=False))
+    summary = rt.summary(sc, diags, rate=0.25, dead=lambda t, g: set())
+    assert summary['steps_judged'] == 2 and summary['steps_on_time'] == 1  # 10, not 11

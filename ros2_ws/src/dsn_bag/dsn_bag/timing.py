@@ -112,7 +112,10 @@ class RealTimeLog:
         Step ``t`` is *on time* when every value of its consensus rounds arrived in time, the
         robot had the masks of step ``t`` when it decided ``t + 1``, and ``control(t + 1)``
         reached the plant before its tick. Its latency is from the release of ``y(t)`` to the
-        arrival of ``control(t + 1)``."""
+        arrival of ``control(t + 1)``. A decided step whose members' masks did not all come
+        (a sensor that died in it, a run stopped before they came) is not on time: what it
+        missed is unknown, so ``deadline_misses`` cannot count it and
+        ``steps_without_masks`` does."""
         last = {t: (net, masks) for t, net, masks in self.attempts(sc, diags, dead)}
         short_rounds = missing = 0
         short_steps: set[int] = set()
@@ -131,8 +134,9 @@ class RealTimeLog:
         span = tm[steps[-1]].release - tm[steps[0]].release if len(steps) > 1 else 0.0
         per_s = (len(steps) - 1) / span if span > 0 else None
         judged = [t for t in steps if t + 1 in tm]
+        unknown = {t for t, d in diags.items() if not d.mission_complete and t not in last}
         on_time = [t for t in judged if t not in short_steps and not tm[t + 1].control_late
-                   and (t + 1) not in mask_late]
+                   and (t + 1) not in mask_late and t not in unknown]
         return {
             'rate': rate,
             'wall_step_period_s': None if rate is None else sc.dt / rate,
@@ -144,6 +148,7 @@ class RealTimeLog:
                 'control': len(late_control),
                 'masks': len(mask_late),
             },
+            'steps_without_masks': len(unknown),
             'late_values': int(sum(self.late.values())),
             'step_latency_s': {'p50': percentile(latency, 50), 'p99': percentile(latency, 99),
                                'max': max(latency) if latency else None},
