@@ -937,10 +937,11 @@ def test_repair_a_sigkilled_writer_loses_nothing_it_flushed(tmp_path, capsys):
 @pytest.mark.timeout(240)
 def test_repair_a_bag_whose_recorder_was_sigkilled_mid_run(tmp_path, ros_domain_id, capsys):
     out = tmp_path / 'run'
-    # 1 s into the run: the seed run takes several seconds across processes.
+    # 1 s into the run, which takes at least 6 s with sensor 2's values 3 ms late (a fast
+    # machine runs the seed mission in 4 s, a grouped one in 2).
     rc, log = launch_during(out, lambda _: os.kill(node_pids(out)['recorder'], signal.SIGKILL),
-                            '--timeout', '150', '--domain-id', str(ros_domain_id), after=1.0,
-                            timeout=90)
+                            '--slow', '2:0.003', '--timeout', '150', '--domain-id',
+                            str(ros_domain_id), after=1.0, timeout=90)
     nodes = node_pids(out)
     assert rc == 1 and 'the recorder exited with status 137' in log, log
     assert_no_node_left(nodes)

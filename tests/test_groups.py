@@ -169,8 +169,10 @@ def test_killing_a_group_process_kills_each_of_its_sensors(tmp_path, ros_domain_
     def kill(_: object) -> None:
         killed.append(time.time())
         os.kill(node_pids(out)['sensor_5'], signal.SIGKILL)
-    rc, log = launch_during(out, kill, '--group', 'network', '--timeout', '150',
-                            '--domain-id', str(ros_domain_id), after=1.0, timeout=180)
+    # Sensor 2's values 3 ms late: task 1 takes at least 6 s, so the kill lands in it (this
+    # grouped run once ran the whole mission in 1.8 s, past the kill and the verdict).
+    rc, log = launch_during(out, kill, '--group', 'network', '--slow', '2:0.003', '--timeout',
+                            '150', '--domain-id', str(ros_domain_id), after=1.0, timeout=180)
     assert_no_node_left(node_pids(out))
     assert rc == 1, log
     assert 'process sensors_2 (sensor_5, sensor_6, sensor_7, sensor_8) died' in log

@@ -36,6 +36,17 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 DETECTION_LIMIT_S = 2.0
 
 
+def _slow_task_1(victims: list[str]) -> tuple[str, str]:
+    """The launch.sh arguments that make the lock-step's task 1 (406 steps of 5 rounds) take
+    at least 6 s whatever the machine: a sensor of DSN 1 that is not a victim sends its
+    consensus values 3 ms late. A kill 1 s into the run is then in task 1 and found there.
+    A fast machine ran task 1 in 1.7 s (237 steps/s) and a grouped run the whole mission in
+    1.8 s, so a death found about 1.1 s after the kill came after the switch, or after the
+    end."""
+    slow = next(i for i in (2, 1) if f'sensor_{i}' not in victims)
+    return '--slow', f'{slow}:0.003'
+
+
 def _run_and_kill(tmp_path: Path, domain: int, victims: list[str], *, after: float = 1.0,
                   sig: int = signal.SIGKILL) -> tuple[int, str, Path, float]:
     out = tmp_path / 'run'
@@ -47,7 +58,8 @@ def _run_and_kill(tmp_path: Path, domain: int, victims: list[str], *, after: flo
         for name in victims:
             os.kill(nodes[name], sig)
     rc, log = launch_during(out, kill, '--scenario', str(PAPER), '--seed', '1', '--timeout',
-                            '150', '--domain-id', str(domain), after=after, timeout=180)
+                            '150', '--domain-id', str(domain), *_slow_task_1(victims),
+                            after=after, timeout=180)
     killed_at = killed[0]
     nodes = node_pids(out)
     assert_no_node_left(nodes)
@@ -121,7 +133,7 @@ def test_a_killed_sensor_is_left_out_and_the_mission_goes_on(tmp_path, ros_domai
 @pytest.mark.parametrize('pair', [(1, 3), (5, 7)], ids=['active-network', 'next-network'])
 def test_two_killed_sensors_that_disconnect_a_network_stop_the_mission(tmp_path,
                                                                        ros_domain_id, pair):
-    """DSN 1 at once; DSN 2 (killed during task 1) at its switch, step 407."""
+    """DSN 1 at once; DSN 2 (killed during task 1, found there) at its switch, step 407."""
     rc, log, out, killed_at = _run_and_kill(tmp_path, ros_domain_id,
                                             [f'sensor_{i}' for i in pair])
     assert rc == 1, log
@@ -262,7 +274,8 @@ def test_a_node_paused_past_its_lease_is_suspected_not_taken_for_dead(tmp_path, 
     def pause(_: object) -> None:
         stopped.append(_stopped_for(node_pids(out)[victim], PAUSE_S))
     rc, log = launch_during(out, pause, '--scenario', str(PAPER), '--seed', '1', '--timeout',
-                            '150', '--domain-id', str(ros_domain_id), after=1.0, timeout=180)
+                            '150', '--domain-id', str(ros_domain_id), *_slow_task_1([victim]),
+                            after=1.0, timeout=180)
     nodes = node_pids(out)
     assert_no_node_left(nodes)
     watcher_log = (out / 'logs' / ('recorder.log' if victim == 'robot' else 'robot.log'))

@@ -150,9 +150,12 @@ def test_a_timeout_during_start_up_still_leaves_a_summary(tmp_path, ros_domain_i
 @pytest.mark.timeout(120)
 def test_launch_timeout_fails_with_a_reason_and_still_writes_a_summary(tmp_path, ros_domain_id):
     out = tmp_path / 'run'
-    # paper bounds never fire: the mission would run 2000 steps, far beyond 8 s.
+    # paper bounds never fire: the mission would run 2000 steps, and with sensor 1's values
+    # 10 ms late (3 rounds a step) they take at least 60 s, far beyond 8 s on any machine (a
+    # fast one ran all 2000 in under 8 s).
     rc, log = finish(launch('--scenario', str(MIXED), '--bounds', 'paper', '--out', str(out),
-                              '--timeout', '8', '--domain-id', str(ros_domain_id)), timeout=90)
+                            '--slow', '1:0.01', '--timeout', '8',
+                            '--domain-id', str(ros_domain_id)), timeout=90)
     assert rc == 1, log
     assert 'FAILED: timeout: the mission did not end within 8 s' in log
     assert_no_node_left(node_pids(out))
