@@ -89,7 +89,7 @@ def test_ros_applies_the_copy_over_the_shipped_file_and_the_runs_values_over_bot
     finally:
         node.destroy_node()
     assert got == {'probe_after': 60.0, 'answer_timeout': 3.0, 'bounds': 'paper',
-                   'mask_wait': 0.5}                          # mask_wait: the shipped YAML's
+                   'mask_wait': 0.7}                          # mask_wait: the shipped YAML's
 
 
 def test_the_prepare_step_refuses_a_bad_file_with_exit_2(tmp_path):

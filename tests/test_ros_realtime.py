@@ -109,7 +109,7 @@ def test_realtime_seed_mission_is_certified_and_reproduced_from_its_pattern(tmp_
 def test_a_slow_sensor_loses_its_values_but_the_certificate_holds(tmp_path, ros_domain_id):
     """Sensor 2's last consensus value of each step (round 4, which its neighbours need for
     their round 5) goes out 30 ms late at a quarter of real time (40 ms steps, the rounds
-    within 20 ms): its neighbours 1 and 3 always close round 5 without it, whatever the load.
+    within 28 ms): its neighbours 1 and 3 always close round 5 without it, whatever the load.
     The bound follows the realised pattern, the mission completes, and sensor 2 stays alive
     (never taken for dead).
 

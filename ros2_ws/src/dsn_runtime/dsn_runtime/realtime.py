@@ -26,8 +26,12 @@ from typing import Any
 DEFAULT_RATE = 1.0
 RATE_RANGE = (0.01, 1000.0)
 #: Default share of the wall step period the ``L`` rounds may use (the rest is the report, the
-#: robot's decision and the control's way to the plant).
-DEFAULT_BUDGET = 0.5
+#: robot's decision and the control's way to the plant, about a millisecond at the median).
+#: 0.7: at 100 Hz with the sensors grouped by network, four interleaved pairs put 99.5-100 %
+#: of the steps on time against 98.9-99.4 % with 0.5 (docs/PERFORMANCE.md, *Real time*): the
+#: misses were early rounds whose fair share of 0.5 was 2 ms. The robot's ``mask_wait``
+#: defaults to it (the masks of a slow sensor's neighbours come at the step deadline).
+DEFAULT_BUDGET = 0.7
 #: A round may wait this many times its fair share of the step time left.
 FAIR_SHARE_FACTOR = 2.0
 

@@ -37,8 +37,9 @@
     # consensus_budget: with realtime, the share of the wall step period the L rounds may
     # take, counted from the start of the step; the rounds share it out adaptively (a round
     # may wait about twice its fair share of the time left). Unit: none (a fraction).
-    # Range: 0.01..1. Default: 0.5.
-    consensus_budget: 0.5
+    # Range: 0.01..1. Default: 0.7 (0.5 until 2026-12-24: at 100 Hz its early rounds' 2 ms
+    # fair share missed values on about 1 % of the steps; docs/PERFORMANCE.md, "Real time").
+    consensus_budget: 0.7
 
     # publish_delay: fault injection for tests: every consensus value of this sensor goes out
     # this much later (a slow sensor; in real time its neighbours miss its values).

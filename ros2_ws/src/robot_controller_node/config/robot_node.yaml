@@ -47,10 +47,10 @@
 
     # mask_wait: with realtime, how long after the report the robot waits for the members'
     # masks of the previous step, as a share of the wall step period. Unit: none (a fraction).
-    # Range: 0..10. Default: 0.5, the sensors' consensus_budget: a member that waits for a slow
+    # Range: 0..10. Default: 0.7, the sensors' consensus_budget: a member that waits for a slow
     # neighbour until its step deadline sends its masks then, while the report may come much
     # earlier (docs/PROTOCOL.md, "Real time").
-    mask_wait: 0.5
+    mask_wait: 0.7
 
     # window: K of the realised-pattern bound (SPEC 5.6): the recursion keeps the products of
     # the last K steps' consensus matrices. Unit: steps. Range: 1..100000. Default: 100.

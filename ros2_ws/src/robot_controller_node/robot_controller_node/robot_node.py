@@ -96,7 +96,7 @@ def round_timeouts(probe_after: float, answer_timeout: float, typical_step: floa
 #: Parameter defaults (see config/robot_node.yaml).
 DEFAULTS: dict[str, Any] = {'scenario': '', 'bounds': 'tight', 'probe_after': 2.0,
                             'answer_timeout': 1.0, 'receipts': False, 'realtime': False,
-                            'rate': realtime.DEFAULT_RATE, 'mask_wait': 0.5,
+                            'rate': realtime.DEFAULT_RATE, 'mask_wait': realtime.DEFAULT_BUDGET,
                             'window': DEFAULT_WINDOW}
 
 
