@@ -40,9 +40,10 @@ dsn-nav replay analyze out/results_view/bag --figures --out out/results_view/ana
 mkdir -p "${out}/view"
 cp out/results_view/analyze/view.png "${out}/view/view.png"
 # docs/PERFORMANCE.md / RELIABILITY.md, real time: one seed mission at the scenario's own rate
-# (100 Hz; on this 2-core machine many values miss their rounds), drawn from its bag (which
-# links lost values when, the error against the bound of the realised pattern), and the
-# benchmark of the highest rate with >= 99 % of the steps on time.
+# (100 Hz, one process per node: on a slow 2-core machine many values miss their rounds),
+# drawn from its bag (which links lost values when, the error against the bound of the
+# realised pattern), and the benchmark of the highest rate with >= 99 % of the steps on time,
+# one process per node and with the sensors grouped by network.
 echo "+ scripts/launch.sh --realtime --out out/results_realtime; replay analyze --figures"
 bash scripts/launch.sh --realtime --out out/results_realtime
 dsn-nav replay analyze out/results_realtime/bag --figures --out out/results_realtime/analyze
@@ -51,6 +52,9 @@ cp out/results_realtime/analyze/{summary.json,links_lost.png,error_vs_bound.png}
   "${out}/realtime/"
 echo "+ scripts/bench_realtime.sh"
 bash scripts/bench_realtime.sh --out out/results_bench_realtime | tee "${out}/realtime/bench.txt"
+echo "+ scripts/bench_realtime.sh --group network"
+bash scripts/bench_realtime.sh --group network --out out/results_bench_realtime_grouped \
+  | tee "${out}/realtime/bench_grouped.txt"
 # docs/RELIABILITY.md: emulated message loss, the bound certified for the realised pattern.
 loss_runs="${LOSS_RUNS:-1000}"
 if (( loss_runs < 1000 )); then
