@@ -83,6 +83,17 @@ def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[int, str]:
     return proc.returncode, out
 
 
+def slow_task_1(victims: tuple[str, ...] | list[str] = ()) -> tuple[str, str]:
+    """launch.sh arguments that make the seed's lock-step task 1 (406 steps of 5 rounds) take
+    at least 6 s whatever the machine: a sensor of DSN 1 that is not a victim sends its
+    consensus values 3 ms late (the run is the same, bit for bit). A kill, pause or link cut
+    1 s into the run is then in task 1 and found there. A fast machine ran task 1 in 1.7 s
+    (237 steps/s) and a grouped run the whole mission in 1.8 s, so a death found about 1.1 s
+    after the kill came after the switch, or after the end."""
+    slow = next(i for i in (2, 1) if f'sensor_{i}' not in victims)
+    return '--slow', f'{slow}:0.003'
+
+
 def launch_during(out: Path, act: Callable[[subprocess.Popen[str]], object], *args: str,
                   after: float = 0.0, timeout: float = 240.0,
                   start_timeout: float = 90.0) -> tuple[int, str]:

@@ -43,6 +43,7 @@ from helpers import (
     node_pids,
     PAPER,
     REPO,
+    slow_task_1,
 )
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -937,10 +938,9 @@ def test_repair_a_sigkilled_writer_loses_nothing_it_flushed(tmp_path, capsys):
 @pytest.mark.timeout(240)
 def test_repair_a_bag_whose_recorder_was_sigkilled_mid_run(tmp_path, ros_domain_id, capsys):
     out = tmp_path / 'run'
-    # 1 s into the run, which takes at least 6 s with sensor 2's values 3 ms late (a fast
-    # machine runs the seed mission in 4 s, a grouped one in 2).
+    # 1 s into the run, in task 1 on any machine (slow_task_1).
     rc, log = launch_during(out, lambda _: os.kill(node_pids(out)['recorder'], signal.SIGKILL),
-                            '--slow', '2:0.003', '--timeout', '150', '--domain-id',
+                            *slow_task_1(), '--timeout', '150', '--domain-id',
                             str(ros_domain_id), after=1.0, timeout=90)
     nodes = node_pids(out)
     assert rc == 1 and 'the recorder exited with status 137' in log, log

@@ -30,7 +30,16 @@ from dsn_system.hosts import HostsError
 from dsn_system.launch import place
 from dsn_system.run import group_size, processes, run_nodes
 
-from helpers import assert_no_node_left, finish, LAUNCH, launch, launch_during, node_pids, PAPER
+from helpers import (
+    assert_no_node_left,
+    finish,
+    LAUNCH,
+    launch,
+    launch_during,
+    node_pids,
+    PAPER,
+    slow_task_1,
+)
 
 PREFIX = Path('/venv')
 
@@ -169,9 +178,8 @@ def test_killing_a_group_process_kills_each_of_its_sensors(tmp_path, ros_domain_
     def kill(_: object) -> None:
         killed.append(time.time())
         os.kill(node_pids(out)['sensor_5'], signal.SIGKILL)
-    # Sensor 2's values 3 ms late: task 1 takes at least 6 s, so the kill lands in it (this
-    # grouped run once ran the whole mission in 1.8 s, past the kill and the verdict).
-    rc, log = launch_during(out, kill, '--group', 'network', '--slow', '2:0.003', '--timeout',
+    # The kill in task 1 on any machine (slow_task_1).
+    rc, log = launch_during(out, kill, '--group', 'network', *slow_task_1(), '--timeout',
                             '150', '--domain-id', str(ros_domain_id), after=1.0, timeout=180)
     assert_no_node_left(node_pids(out))
     assert rc == 1, log

@@ -48,6 +48,7 @@ from helpers import (
     long_mission,
     node_pids,
     PAPER,
+    slow_task_1,
 )
 
 SEED_NODES = ['recorder', *(f'sensor_{i}' for i in range(1, 13)), 'robot', 'plant']
@@ -355,11 +356,10 @@ def test_a_sensor_host_whose_link_goes_down_is_left_out_and_the_mission_goes_on(
         'lonely': ['sensor_2'], 'plant_host': ['plant'],
         'rest': [n for n in SEED_NODES if n not in ('sensor_2', 'plant')]}}))
     out = tmp_path / 'run'
-    # Sensor 1's values 3 ms late: task 1 takes at least 6 s, so the cut is in it on any
-    # machine (a fast one runs the whole seed mission in about 4 s).
+    # The cut is in task 1 on any machine (slow_task_1).
     rc, log = launch_during(out, lambda _: _cut(out, 'lonely'), '--scenario', str(PAPER),
                             '--seed', '1', '--timeout', '200', '--domain-id', str(ros_domain_id),
-                            '--hosts', str(placement), '--slow', '1:0.003', after=1.0)
+                            '--hosts', str(placement), *slow_task_1(['sensor_2']), after=1.0)
     assert rc == 0, log
     assert_no_node_left(node_pids(out))
     assert not run_namespaces(_run_id(out))

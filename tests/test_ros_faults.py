@@ -26,7 +26,15 @@ from dsn_core.faults import Fault
 from dsn_core.scenario import load_scenario
 from dsn_core.simulate import load_trajectory, simulate
 
-from helpers import assert_no_node_left, finish, launch, launch_during, node_pids, PAPER
+from helpers import (
+    assert_no_node_left,
+    finish,
+    launch,
+    launch_during,
+    node_pids,
+    PAPER,
+    slow_task_1,
+)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -34,17 +42,6 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 #: (0.25 s) + runtime.LIVELINESS_CONFIRM (0.75 s) + two checks (0.2 s) after it, 1.2 s; measured
 #: on a quiet machine 0.9-1.1 s (docs/RELIABILITY.md). The margin is for a loaded 2-core machine.
 DETECTION_LIMIT_S = 2.0
-
-
-def _slow_task_1(victims: list[str]) -> tuple[str, str]:
-    """The launch.sh arguments that make the lock-step's task 1 (406 steps of 5 rounds) take
-    at least 6 s whatever the machine: a sensor of DSN 1 that is not a victim sends its
-    consensus values 3 ms late. A kill 1 s into the run is then in task 1 and found there.
-    A fast machine ran task 1 in 1.7 s (237 steps/s) and a grouped run the whole mission in
-    1.8 s, so a death found about 1.1 s after the kill came after the switch, or after the
-    end."""
-    slow = next(i for i in (2, 1) if f'sensor_{i}' not in victims)
-    return '--slow', f'{slow}:0.003'
 
 
 def _run_and_kill(tmp_path: Path, domain: int, victims: list[str], *, after: float = 1.0,
@@ -58,7 +55,7 @@ def _run_and_kill(tmp_path: Path, domain: int, victims: list[str], *, after: flo
         for name in victims:
             os.kill(nodes[name], sig)
     rc, log = launch_during(out, kill, '--scenario', str(PAPER), '--seed', '1', '--timeout',
-                            '150', '--domain-id', str(domain), *_slow_task_1(victims),
+                            '150', '--domain-id', str(domain), *slow_task_1(victims),
                             after=after, timeout=180)
     killed_at = killed[0]
     nodes = node_pids(out)
@@ -274,7 +271,7 @@ def test_a_node_paused_past_its_lease_is_suspected_not_taken_for_dead(tmp_path, 
     def pause(_: object) -> None:
         stopped.append(_stopped_for(node_pids(out)[victim], PAUSE_S))
     rc, log = launch_during(out, pause, '--scenario', str(PAPER), '--seed', '1', '--timeout',
-                            '150', '--domain-id', str(ros_domain_id), *_slow_task_1([victim]),
+                            '150', '--domain-id', str(ros_domain_id), *slow_task_1([victim]),
                             after=1.0, timeout=180)
     nodes = node_pids(out)
     assert_no_node_left(nodes)

@@ -16,8 +16,7 @@ step); tasks are 1-based; members of a network are in ascending id order.
 from __future__ import annotations
 
 from collections.abc import Generator, Sequence
-import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 from typing import Any
 
@@ -1349,7 +1348,7 @@ class _Kick:
     e_used: float
     size: float | None = None
     rec: RealisedRun | None = None
-    realised: list[Bounds] = dataclasses.field(default_factory=list)
+    realised: list[Bounds] = field(default_factory=list)
 
 
 class TightBounds:
