@@ -33,7 +33,7 @@ from dsn_core.errors import DsnCoreError
 from dsn_core.loss import full_masks, LossModel, step_matrices
 from dsn_core.montecarlo import run_montecarlo
 from dsn_core.simulate import simulate
-from dsn_core.sweep import sweep_row
+from dsn_core.sweep import sweep_row, SweepCounts
 
 # --- norm bounds ------------------------------------------------------------------------------
 
@@ -359,7 +359,7 @@ def test_the_bound_holds_at_every_step_for_many_seeds(which, p, window, paper, m
     mc = run_montecarlo(sc, runs, seed=seed, loss=LossModel(p, seed), horizon=H,
                         window=window)
     assert mc.violations() == {'estimation': 0, 'tracking': 0}
-    row = sweep_row(mc, mc, p, 1.0, certified=True)
+    row = sweep_row(SweepCounts.of(mc), mc.switch_times, p, 1.0, certified=True)
     assert row['false_target_claims']['steps'] == 0
     assert row['false_accomplishments']['tasks'] == 0
     # The bound is not vacuous: it is finite and the errors come within reach of it.

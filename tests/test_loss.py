@@ -320,6 +320,29 @@ def test_loss_sweep_rows(mixed):
     assert all(d['mean'] == 0.0 and d['paired_runs'] == 3 for d in zero['delay'].values())
 
 
+_SPEED = ('wall_seconds', 'run_steps_per_second')
+
+
+def test_loss_sweep_in_chunks_is_the_sweep_in_one_batch(mixed):
+    kw = {'seed': 5, 'horizon': 520, 'window': 60}
+    whole = loss_sweep(mixed, [0.3], 5, chunk=5, **kw)
+    parts = loss_sweep(mixed, [0.3], 5, chunk=2, **kw)       # chunks of 2, 2 and 1 runs
+    assert (whole['chunk'], parts['chunk']) == (5, 2)
+    zero, lossy = ({k: v for k, v in r.items() if k not in _SPEED} for r in parts['rows'])
+    zero_1, lossy_1 = ({k: v for k, v in r.items() if k not in _SPEED} for r in whole['rows'])
+    assert zero == zero_1                                      # lossless: bit for bit
+    assert lossy['switch_time_mean'] == lossy_1['switch_time_mean']
+    assert lossy['delay'] == lossy_1['delay'] and lossy['delay']['task_1']['paired_runs'] > 0
+    # Under loss the realised-pattern bounds are batched through BLAS: rounding only.
+    for kind in ('estimation', 'tracking'):
+        assert lossy['max_error_over_bound'][kind] == pytest.approx(
+            lossy_1['max_error_over_bound'][kind], rel=1e-12)
+    assert lossy['max_window_gain'] == pytest.approx(lossy_1['max_window_gain'], rel=1e-12)
+    same = {k for k in lossy if k not in ('max_error_over_bound', 'max_window_gain')}
+    assert {k: lossy[k] for k in same} == {k: lossy_1[k] for k in same}
+    assert lossy['runs'] == 5
+
+
 def test_losssweep_command_writes_json_csv_and_figure(tmp_path: Path, capsys):
     out = tmp_path / 'sweep'
     assert main(['losssweep', str(MIXED), '--runs', '2', '--p', '0,0.2', '--seed', '3',

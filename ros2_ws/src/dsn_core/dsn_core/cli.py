@@ -201,9 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="draw all three noise sources (process, measurement, initial error) "
                    "from this distribution, half-widths as in the scenario: corner puts "
                    "every element at its bound (default: the scenario's)")
-    m.add_argument('--chunk', type=_positive_int, default=None, metavar='RUNS',
-                   help='runs computed at once; memory grows with it, the results do not '
-                   'change (default: as many as fit in about 256 MiB, at most 1000)')
+    _chunk_option(m)
     _window_option(m)
 
     k = sub.add_parser('compare', help="the paper's Fig. 6: ours vs CKFFC vs CSGEFC vs "
@@ -234,6 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help='maximum steps per run (default: the scenario horizon)')
     w.add_argument('--out', type=Path, default=Path('out/losssweep'),
                    help='output directory, created if missing (default: %(default)s)')
+    _chunk_option(w)
     _window_option(w)
 
     _generate_parser(sub)
@@ -266,6 +265,13 @@ def _generate_parser(sub: Any) -> None:
                    help='do not simulate the generated mission once to check that it '
                    'completes (default: check, and say so in the file)')
     g.set_defaults(handler=cmd_generate)
+
+
+def _chunk_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--chunk', type=_positive_int, default=None, metavar='RUNS',
+                        help='runs computed at once; memory grows with it, the results do not '
+                        'change (under loss the bounds agree to rounding) (default: as many as '
+                        'fit in about 256 MiB, at most 1000)')
 
 
 def _window_option(parser: argparse.ArgumentParser) -> None:
@@ -538,7 +544,7 @@ def cmd_losssweep(args: argparse.Namespace) -> int:
         sys.stderr.write(f'losssweep: p = {q:g}, {args.runs} runs\n')
 
     res = loss_sweep(sc, args.p, args.runs, seed=seed, bounds=args.bounds, horizon=args.horizon,
-                     window=args.window, progress=report)
+                     window=args.window, chunk=args.chunk, progress=report)
     (out / 'loss_sweep.json').write_text(json.dumps(res, indent=2) + '\n', encoding='utf-8')
     header, rows = sweep_table(res)
     with open(out / 'loss_sweep.csv', 'w', newline='', encoding='utf-8') as fh:

@@ -24,7 +24,7 @@ across batch compositions to rounding only (1e-12 in the tests; a switch decided
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 import math
 from pathlib import Path
@@ -692,7 +692,8 @@ def error_over_bound(err: Array, bound: Array) -> float | None:
         return float(np.max(err[ok] / bound[ok])) if ok.any() else None
 
 
-def _max_none(a: float | None, b: float | None) -> float | None:
+def max_or_none(a: float | None, b: float | None) -> float | None:
+    """The larger of two :func:`error_over_bound` values, ``None`` standing for "none"."""
     return b if a is None else a if b is None else max(a, b)
 
 
@@ -835,6 +836,43 @@ class _Spool:
         return out
 
 
+def montecarlo_chunks(scenario: Scenario, runs: int, *, chunk: int, seed: int = 1,
+                      bounds: str = 'tight', horizon: int | None = None,
+                      switching: bool = True,
+                      progress: Callable[[int, int, int, int], None] | None = None,
+                      loss: LossModel | None = None,
+                      window: int = DEFAULT_WINDOW) -> Iterator[MonteCarloResult]:
+    """The ``runs`` runs of an experiment as :func:`run_montecarlo` results of ``chunk`` runs
+    each, in order, computed one at a time as they are asked for (so a caller that keeps
+    only what it needs of each holds one chunk's arrays at a time).
+
+    Chunk ``c`` runs ``j = c chunk .. min((c + 1) chunk, runs) - 1`` with seeds ``seed + j``
+    and loss models ``loss.for_run(j)``, as one call for the whole experiment would (see
+    :func:`run_montecarlo_chunked` for what is then bit for bit the same); the tight
+    coefficients are computed once for every chunk. ``progress`` is called as
+    ``progress(chunk_index, chunks, step, horizon)`` (0-based chunk) every 50 steps of a
+    chunk and at its end. Bad ``chunk`` or ``runs``: :class:`DsnCoreError`, at the call.
+    """
+    if chunk < 1:
+        raise DsnCoreError(f'chunk must be >= 1, got {chunk}')
+    if runs < 1:
+        raise DsnCoreError(f'runs must be >= 1, got {runs}')
+    starts = list(range(0, runs, chunk))
+    # The tight coefficients depend on the scenario and horizon only: once, for every chunk.
+    coefs = (None if bounds not in BOUND_MODES or bounds == 'paper' else
+             _coefficients(scenario, scenario.horizon if horizon is None else horizon))
+
+    def each() -> Iterator[MonteCarloResult]:
+        for c, j0 in enumerate(starts):
+            report = None if progress is None else _chunk_progress(progress, c, len(starts))
+            yield run_montecarlo(scenario, min(chunk, runs - j0), seed=seed + j0,
+                                 bounds=bounds, horizon=horizon, switching=switching,
+                                 progress=report,
+                                 loss=None if loss is None else loss.for_run(j0),
+                                 window=window, coefficients=coefs)
+    return each()
+
+
 def run_montecarlo_chunked(scenario: Scenario, runs: int, *, chunk: int, seed: int = 1,
                            bounds: str = 'tight', horizon: int | None = None,
                            switching: bool = True,
@@ -862,16 +900,11 @@ def run_montecarlo_chunked(scenario: Scenario, runs: int, *, chunk: int, seed: i
     samples
         Runs whose per-step arrays are kept whole (:attr:`MonteCarloStats.sample`), >= 1.
     """
-    if chunk < 1:
-        raise DsnCoreError(f'chunk must be >= 1, got {chunk}')
     if samples < 1:
         raise DsnCoreError(f'samples must be >= 1, got {samples}')
-    if runs < 1:
-        raise DsnCoreError(f'runs must be >= 1, got {runs}')
-    starts = list(range(0, runs, chunk))
-    # The tight coefficients depend on the scenario and horizon only: once, for every chunk.
-    coefs = (None if bounds not in BOUND_MODES or bounds == 'paper' else
-             _coefficients(scenario, scenario.horizon if horizon is None else horizon))
+    chunks = montecarlo_chunks(scenario, runs, chunk=chunk, seed=seed, bounds=bounds,
+                               horizon=horizon, switching=switching, progress=progress,
+                               loss=loss, window=window)
     with tempfile.TemporaryDirectory(prefix='dsn_mc_', dir=spool) as tmp:
         spools = {name: _Spool(Path(tmp), name) for name in ('track_error', 'f')}
         mu: Array = np.zeros(0)
@@ -884,13 +917,7 @@ def run_montecarlo_chunked(scenario: Scenario, runs: int, *, chunk: int, seed: i
         uncertified = 0
         parts: list[MonteCarloResult] = []
         st, done, steps = [], [], []
-        for c, j0 in enumerate(starts):
-            size = min(chunk, runs - j0)
-            report = None if progress is None else _chunk_progress(progress, c, len(starts))
-            mc = run_montecarlo(scenario, size, seed=seed + j0, bounds=bounds, horizon=horizon,
-                                switching=switching, progress=report,
-                                loss=None if loss is None else loss.for_run(j0),
-                                window=window, coefficients=coefs)
+        for mc in chunks:
             met = mc.metrics()
             mu, tau, f_max = (_fmax_grow(a, met[k]) for a, k in
                               ((mu, 'mu'), (tau, 'tau'), (f_max, 'f_max')))
@@ -904,7 +931,7 @@ def run_montecarlo_chunked(scenario: Scenario, runs: int, *, chunk: int, seed: i
                 sp.write(getattr(mc, name))
             have = sum(p.runs for p in parts)
             if have < samples:
-                parts.append(_take_runs(mc, min(samples - have, size)))
+                parts.append(_take_runs(mc, min(samples - have, mc.runs)))
             st.append(mc.switch_times)
             done.append(mc.complete)
             steps.append(mc.steps)
@@ -926,9 +953,9 @@ def run_montecarlo_chunked(scenario: Scenario, runs: int, *, chunk: int, seed: i
 def _ratios(mc: MonteCarloResult, acc: dict[str, float | None],
             k0: int) -> dict[str, float | None]:
     """``acc`` updated with :func:`error_over_bound` of ``mc`` from step index ``k0`` on."""
-    return {'estimation': _max_none(acc['estimation'],
+    return {'estimation': max_or_none(acc['estimation'],
                                     error_over_bound(mc.est_error[k0:], mc.hbar_e[k0:])),
-            'tracking': _max_none(acc['tracking'],
+            'tracking': max_or_none(acc['tracking'],
                                   error_over_bound(mc.track_error[k0:], mc.hbar_c[k0:]))}
 
 

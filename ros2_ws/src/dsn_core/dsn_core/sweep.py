@@ -14,6 +14,7 @@ claim (SPEC 5.4) rather than assuming there are none.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 import math
 import time
 from typing import Any
@@ -24,7 +25,13 @@ from numpy.typing import NDArray
 from dsn_core.bounds import DEFAULT_WINDOW
 from dsn_core.errors import LossModelError
 from dsn_core.loss import CERTIFIED_NOTE, LossModel
-from dsn_core.montecarlo import error_over_bound, MonteCarloResult, run_montecarlo
+from dsn_core.montecarlo import (
+    default_chunk,
+    error_over_bound,
+    max_or_none,
+    montecarlo_chunks,
+    MonteCarloResult,
+)
 from dsn_core.scenario import Scenario
 
 #: The probabilities of issue 6.
@@ -79,62 +86,132 @@ def _delays(st: NDArray[np.int64], st0: NDArray[np.int64]) -> dict[str, Any]:
             'min': float(d.min())}
 
 
-def sweep_row(mc: MonteCarloResult, mc0: MonteCarloResult, p: float, wall: float,
+@dataclass
+class SweepCounts:
+    """What a row of the sweep needs of its runs (:meth:`of` one :class:`MonteCarloResult`),
+    joined chunk of runs by chunk of runs (:meth:`join`), so no row keeps a run's per-step
+    arrays: per run the outcome (``complete``, ``switch_times`` (runs, tasks), ``steps``,
+    ``violating``: some step over a bound, ``false_claim``: some false target claim,
+    ``outside`` (runs, tasks), see :func:`_outside_when_done`) and over every step and run the
+    counts and maxima."""
+
+    seeds: list[int]
+    complete: NDArray[np.bool_]
+    switch_times: NDArray[np.int64]
+    steps: NDArray[np.int64]
+    violating: NDArray[np.bool_]
+    false_claim: NDArray[np.bool_]
+    outside: NDArray[np.float64]
+    #: (step, run) entries over the estimation bound, over the tracking bound, over either.
+    violating_estimation: int
+    violating_tracking: int
+    violating_steps: int
+    false_claim_steps: int
+    #: Steps whose tracking bound ``h_c`` was not finite (no certificate).
+    uncertified_steps: int
+    max_error_over_bound: dict[str, float | None]
+    max_estimation_error: float
+    #: The largest ``||Phi(t, t-K)||`` of the realised recursion (``None``: none reached).
+    max_window_gain: float | None
+
+    @classmethod
+    def of(cls, mc: MonteCarloResult) -> SweepCounts:
+        """The counts of the runs of ``mc``."""
+        gain = mc.window_gain
+        ve, vc = _violating(mc)
+        any_step = ve | vc
+        false = _false_claims(mc)
+        return cls(
+            seeds=list(mc.seeds), complete=mc.complete.copy(),
+            switch_times=mc.switch_times.copy(), steps=mc.steps.copy(),
+            violating=np.any(any_step, axis=0), false_claim=np.any(false, axis=0),
+            outside=_outside_when_done(mc), violating_estimation=int(np.sum(ve)),
+            violating_tracking=int(np.sum(vc)), violating_steps=int(np.sum(any_step)),
+            false_claim_steps=int(np.sum(false)), uncertified_steps=int(np.sum(np.isinf(mc.h_c))),
+            max_error_over_bound={'estimation': error_over_bound(mc.est_error, mc.hbar_e),
+                                  'tracking': error_over_bound(mc.track_error, mc.hbar_c)},
+            max_estimation_error=float(np.nanmax(mc.est_error)),
+            max_window_gain=(None if gain is None or not np.any(~np.isnan(gain))
+                             else float(np.nanmax(gain))))
+
+    def join(self, other: SweepCounts) -> SweepCounts:
+        """These runs followed by ``other``'s."""
+        def cat(a: NDArray[Any], b: NDArray[Any]) -> NDArray[Any]:
+            return np.concatenate([a, b])
+
+        return SweepCounts(
+            seeds=self.seeds + other.seeds, complete=cat(self.complete, other.complete),
+            switch_times=cat(self.switch_times, other.switch_times),
+            steps=cat(self.steps, other.steps), violating=cat(self.violating, other.violating),
+            false_claim=cat(self.false_claim, other.false_claim),
+            outside=cat(self.outside, other.outside),
+            violating_estimation=self.violating_estimation + other.violating_estimation,
+            violating_tracking=self.violating_tracking + other.violating_tracking,
+            violating_steps=self.violating_steps + other.violating_steps,
+            false_claim_steps=self.false_claim_steps + other.false_claim_steps,
+            uncertified_steps=self.uncertified_steps + other.uncertified_steps,
+            max_error_over_bound={k: max_or_none(v, other.max_error_over_bound[k])
+                                  for k, v in self.max_error_over_bound.items()},
+            max_estimation_error=float(np.fmax(self.max_estimation_error,
+                                               other.max_estimation_error)),
+            max_window_gain=max_or_none(self.max_window_gain, other.max_window_gain))
+
+    @property
+    def runs(self) -> int:
+        """Number of runs."""
+        return int(self.complete.size)
+
+
+def sweep_row(c: SweepCounts, st0: NDArray[np.int64], p: float, wall: float,
               *, certified: bool) -> dict[str, Any]:
-    """One row of the sweep: the Monte Carlo ``mc`` at ``p`` against the ``p = 0`` run ``mc0``.
+    """One row of the sweep: the counts ``c`` of the runs at ``p`` against the switch times
+    ``st0`` (runs, tasks) of the same seeds at ``p = 0``.
 
     Besides the outcome: ``uncertified_steps`` (steps whose bound was not finite: no
     certificate, never a target claim), ``max_window_gain`` (the largest ``||Phi(t, t-K)||``
     of the realised recursion, ``None`` if no run reached ``m > K`` after a loss) and
     ``run_steps_per_second`` (run-steps simulated per wall second, bounds included).
     """
-    d = len(mc.scenario.tasks)
-    gain = mc.window_gain
-    finite_gain = None if gain is None or not np.any(~np.isnan(gain)) else float(np.nanmax(gain))
-    ve, vc = _violating(mc)
-    any_step = ve | vc
-    per_run = np.any(any_step, axis=0)
-    false = _false_claims(mc)
-    outside = _outside_when_done(mc)
+    d = c.switch_times.shape[1]
+    st = c.switch_times
     with np.errstate(invalid='ignore'):
-        false_acc = outside > 0
+        false_acc = c.outside > 0
     return {
         'p': p,
-        'runs': mc.runs,
-        'success_rate': float(np.mean(mc.complete)),
-        'missions_complete': int(np.sum(mc.complete)),
-        'failed_seeds': [s for s, ok in zip(mc.seeds, mc.complete, strict=True) if not ok],
-        'switch_time_mean': {f'task_{k + 1}': (float(np.mean(mc.switch_times[:, k][
-            mc.switch_times[:, k] >= 0])) if np.any(mc.switch_times[:, k] >= 0) else None)
-            for k in range(d)},
-        'delay': {f'task_{k + 1}': _delays(mc.switch_times[:, k], mc0.switch_times[:, k])
-                  for k in range(d)},
+        'runs': c.runs,
+        'success_rate': float(np.mean(c.complete)),
+        'missions_complete': int(np.sum(c.complete)),
+        'failed_seeds': [s for s, ok in zip(c.seeds, c.complete, strict=True) if not ok],
+        'switch_time_mean': {f'task_{k + 1}': (float(np.mean(st[:, k][st[:, k] >= 0]))
+                                               if np.any(st[:, k] >= 0) else None)
+                             for k in range(d)},
+        'delay': {f'task_{k + 1}': _delays(st[:, k], st0[:, k]) for k in range(d)},
         'bound_certified': certified,
-        'violation_run_fraction': float(np.mean(per_run)),
-        'violating_runs': int(np.sum(per_run)),
-        'violating_steps': int(np.sum(any_step)),
-        'violating_steps_by_kind': {'estimation': int(np.sum(ve)), 'tracking': int(np.sum(vc))},
-        'max_error_over_bound': {'estimation': error_over_bound(mc.est_error, mc.hbar_e),
-                                 'tracking': error_over_bound(mc.track_error, mc.hbar_c)},
-        'max_estimation_error': float(np.nanmax(mc.est_error)),
-        'false_target_claims': {'steps': int(np.sum(false)),
-                                'runs': int(np.sum(np.any(false, axis=0)))},
+        'violation_run_fraction': float(np.mean(c.violating)),
+        'violating_runs': int(np.sum(c.violating)),
+        'violating_steps': c.violating_steps,
+        'violating_steps_by_kind': {'estimation': c.violating_estimation,
+                                    'tracking': c.violating_tracking},
+        'max_error_over_bound': dict(c.max_error_over_bound),
+        'max_estimation_error': c.max_estimation_error,
+        'false_target_claims': {'steps': c.false_claim_steps,
+                                'runs': int(np.sum(c.false_claim))},
         'false_accomplishments': {'tasks': int(np.sum(false_acc)),
                                   'runs': int(np.sum(np.any(false_acc, axis=1))),
-                                  'max_distance_outside': (float(np.max(outside[false_acc]))
+                                  'max_distance_outside': (float(np.max(c.outside[false_acc]))
                                                            if false_acc.any() else None)},
-        'verified_success_rate': float(np.mean(mc.complete & ~np.any(false_acc, axis=1))),
-        'uncertified_steps': int(np.sum(np.isinf(mc.h_c))),
-        'max_window_gain': finite_gain,
-        'run_steps': int(np.sum(mc.steps)),
-        'run_steps_per_second': float(np.sum(mc.steps)) / wall if wall > 0 else None,
+        'verified_success_rate': float(np.mean(c.complete & ~np.any(false_acc, axis=1))),
+        'uncertified_steps': c.uncertified_steps,
+        'max_window_gain': c.max_window_gain,
+        'run_steps': int(np.sum(c.steps)),
+        'run_steps_per_second': float(np.sum(c.steps)) / wall if wall > 0 else None,
         'wall_seconds': wall,
     }
 
 
 def loss_sweep(scenario: Scenario, probabilities: Sequence[float], runs: int, *, seed: int,
                bounds: str = 'tight', horizon: int | None = None,
-               window: int = DEFAULT_WINDOW,
+               window: int = DEFAULT_WINDOW, chunk: int | None = None,
                progress: Callable[[float], None] | None = None) -> dict[str, Any]:
     """Run the vectorised engine at every drop probability and compare with ``p = 0``.
 
@@ -155,6 +232,12 @@ def loss_sweep(scenario: Scenario, probabilities: Sequence[float], runs: int, *,
         Maximum steps per run (default: the scenario's).
     window
         ``K`` of the realised-pattern recursion (steps, SPEC 5.6).
+    chunk
+        Runs computed at once (default :func:`~dsn_core.montecarlo.default_chunk`): each
+        chunk is reduced to its :class:`SweepCounts` before the next is computed, so memory
+        is one chunk's arrays and the per-run outcomes, whatever ``runs``. Without loss the
+        rows do not depend on it; under loss the bounds agree across chunkings to rounding
+        (:mod:`dsn_core.montecarlo`).
     progress
         Called with each ``p`` before it runs.
 
@@ -172,18 +255,24 @@ def loss_sweep(scenario: Scenario, probabilities: Sequence[float], runs: int, *,
     if runs < 1:
         raise LossModelError('runs', f'must be >= 1, got {runs}')
     ps = sorted({float(LossModel(p, seed).probability) for p in [0.0, *probabilities]})
-    results: dict[float, tuple[MonteCarloResult, float]] = {}
+    size = default_chunk(scenario, horizon) if chunk is None else chunk
+    results: dict[float, tuple[SweepCounts, float]] = {}
     for p in ps:
         if progress is not None:
             progress(p)
         t0 = time.perf_counter()
-        mc = run_montecarlo(scenario, runs, seed=seed, bounds=bounds, horizon=horizon,
-                            loss=LossModel(p, seed), window=window)
-        results[p] = (mc, time.perf_counter() - t0)
-    mc0 = results[0.0][0]
+        counts: SweepCounts | None = None
+        for mc in montecarlo_chunks(scenario, runs, chunk=size, seed=seed, bounds=bounds,
+                                    horizon=horizon, loss=LossModel(p, seed), window=window):
+            part = SweepCounts.of(mc)
+            del mc
+            counts = part if counts is None else counts.join(part)
+        assert counts is not None                       # runs >= 1
+        results[p] = (counts, time.perf_counter() - t0)
+    st0 = results[0.0][0].switch_times
     certified = bounds != 'paper'
-    rows = [sweep_row(mc, mc0, p, wall, certified=certified or p == 0.0)
-            for p, (mc, wall) in results.items()]
+    rows = [sweep_row(c, st0, p, wall, certified=certified or p == 0.0)
+            for p, (c, wall) in results.items()]
     return {
         'scenario': scenario.name,
         'scenario_file': scenario.source,
@@ -196,6 +285,7 @@ def loss_sweep(scenario: Scenario, probabilities: Sequence[float], runs: int, *,
         'consensus_weights': ('alpha over the received values: w_ij = alpha for a received j, '
                               'w_ii = 1 - alpha |R_i| (SPEC 5.6)'),
         'window': window,
+        'chunk': size,
         'delay_definition': ('t_eta(p) - t_eta(0) per seed, over the seeds that accomplished '
                              'task eta at both p and 0'),
         'bounds_note': (CERTIFIED_NOTE if certified else
