@@ -3,10 +3,10 @@
 # certify (text + JSON), 100 Monte Carlo runs per bound mode, 10^4 runs with the noise at its
 # bounds, and the Fig. 6 comparison;
 # and for docs/RELIABILITY.md the figures of one run with message loss and the loss sweeps
-# (LOSS_RUNS runs per p, default 1000: 16-22 min per scenario, chunked, two side by side on the 2026-12-24
-# machine, 2-2.5 h on an earlier, slower one, see docs/PERFORMANCE.md "The realised-pattern
-# recursion of the lossy Monte Carlo"; the committed sweeps say how many runs they used); the
-# real-time run and benchmark of issue 15.
+# (LOSS_RUNS runs per p, default 1000: 16-22 min per scenario, chunked, two side by side on
+# the 2026-12-24 machine, 2-2.5 h on an earlier, slower one, see docs/PERFORMANCE.md "The
+# realised-pattern recursion of the lossy Monte Carlo"; the committed sweeps say how many runs
+# they used); the real-time run and benchmark of issue 15.
 # Outputs go to docs/results/ (figures are committed so the docs render without a run).
 set -euo pipefail
 # shellcheck source=scripts/env.sh

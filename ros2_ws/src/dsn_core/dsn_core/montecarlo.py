@@ -954,9 +954,9 @@ def _ratios(mc: MonteCarloResult, acc: dict[str, float | None],
             k0: int) -> dict[str, float | None]:
     """``acc`` updated with :func:`error_over_bound` of ``mc`` from step index ``k0`` on."""
     return {'estimation': max_or_none(acc['estimation'],
-                                    error_over_bound(mc.est_error[k0:], mc.hbar_e[k0:])),
+                                      error_over_bound(mc.est_error[k0:], mc.hbar_e[k0:])),
             'tracking': max_or_none(acc['tracking'],
-                                  error_over_bound(mc.track_error[k0:], mc.hbar_c[k0:]))}
+                                    error_over_bound(mc.track_error[k0:], mc.hbar_c[k0:]))}
 
 
 def _chunk_progress(progress: Callable[[int, int, int, int], None], c: int,
